@@ -1,0 +1,56 @@
+"""The `nwps` command: one entry point, a subcommand per job.
+
+Each subcommand lives in its own module as ``main(argv) -> int`` and is imported only when
+used, so `nwps replay` does not pay for CasADi or MAVSDK. Bad input ends in one clear line
+on stderr and a non-zero exit, never a traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+from companion.config import ConfigError
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "check-config": (
+        "companion.check_config",
+        "validate a configuration file, listing every problem",
+    ),
+}
+
+
+class UsageError(Exception):
+    """Bad command-line input or input file; the message is shown as it is."""
+
+
+def _usage() -> str:
+    width = max(len(n) for n in COMMANDS)
+    lines = ["usage: nwps COMMAND [ARGS]  (nwps COMMAND --help for its options)", "", "commands:"]
+    lines += [f"  {name:<{width}}  {text}" for name, (_, text) in sorted(COMMANDS.items())]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"nwps: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    try:
+        return int(module.main(rest) or 0)
+    except (ConfigError, UsageError) as e:
+        print(f"nwps {name}: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"nwps {name}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
