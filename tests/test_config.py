@@ -1,0 +1,81 @@
+"""The configuration loader: the default file is valid, and every bad input names its key."""
+
+import tomllib
+
+import pytest
+
+from companion.check_config import main as check_config
+from companion.config import DEFAULT_CONFIG, ConfigError, load_config, parse_config
+
+
+def _default() -> dict:
+    return tomllib.loads(DEFAULT_CONFIG.read_text())
+
+
+def test_default_config_is_the_papers_vehicle():
+    config = load_config()
+    assert config.vehicle.mass_kg == pytest.approx(4.5)
+    positions = [m.position_m for m in config.lidars]
+    assert positions == [(0, 0.2, 0), (0, -0.2, 0), (0, 0.2, -0.15), (0, -0.2, -0.15)]
+    assert all(m.direction == (1.0, 0.0, 0.0) for m in config.lidars)
+    assert config.vehicle.tool_tip_m == (0.8, 0.0, 0.0)
+    assert len(config.uwb.anchors) == 5
+
+
+@pytest.mark.parametrize(
+    "mutate, expected",
+    [
+        (
+            lambda d: d["vehicle"].update(mass_kg=-1),
+            "[vehicle].mass_kg: expected a finite number > 0",
+        ),
+        (lambda d: d["vehicle"].pop("mass_kg"), "[vehicle].mass_kg: missing"),
+        (lambda d: d["vehicle"].update(mass_kg="heavy"), "[vehicle].mass_kg"),
+        (lambda d: d["lidars"][1].update(direction=[0, 0, 0]), "[lidars[1]].direction"),
+        (
+            lambda d: d["lidars"][2].update(positon_m=[0, 0, 0]),
+            "[lidars[2]].positon_m: unknown key",
+        ),
+        (lambda d: d["lidars"][0].update(model="tfmini-x"), "[lidars[0]].model: expected one of"),
+        (lambda d: d.update(lidars=d["lidars"][:2]), "lidars: expected at least 3 entries"),
+        (
+            lambda d: d["uwb"]["anchors"][1].update(id=0x6001),
+            "[uwb].anchors: anchor ids must be unique",
+        ),
+        (lambda d: d.update(surprise={}), "[surprise]: unknown section"),
+        (lambda d: d["vehicle"]["thrusters"][0].update(max_reverse_n=0), "max_reverse_n"),
+    ],
+)
+def test_bad_configuration_names_the_key(mutate, expected):
+    data = _default()
+    mutate(data)
+    with pytest.raises(ConfigError) as err:
+        parse_config(data, "bad.toml")
+    assert expected in str(err.value)
+    assert all(line.startswith("bad.toml: ") for line in str(err.value).splitlines())
+
+
+def test_every_problem_is_reported_at_once():
+    data = _default()
+    data["vehicle"]["mass_kg"] = 0
+    data["uwb"].pop("port")
+    data["lidars"][3]["baudrate"] = "fast"
+    with pytest.raises(ConfigError) as err:
+        parse_config(data)
+    assert len(err.value.problems) == 3
+
+
+def test_unreadable_files_give_one_line(tmp_path):
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[vehicle\nmass_kg = 4")
+    for path, message in [(tmp_path / "absent.toml", "file not found"), (broken, "not valid TOML")]:
+        with pytest.raises(ConfigError, match=message):
+            load_config(path)
+
+
+def test_check_config_command(tmp_path, capsys):
+    assert check_config([]) == 0
+    bad = tmp_path / "bad.toml"
+    bad.write_text(DEFAULT_CONFIG.read_text().replace("mass_kg = 4.5", "mass_kg = -4.5"))
+    assert check_config([str(bad)]) == 1
+    assert "[vehicle].mass_kg" in capsys.readouterr().out
