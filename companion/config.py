@@ -10,6 +10,7 @@ as arguments without doing any I/O itself.
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -350,3 +351,54 @@ def load_config(path: str | Path | None = None) -> Config:
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(str(path), [f"not valid TOML: {e}"]) from None
     return parse_config(data, str(path))
+
+
+def dump_toml(data: dict) -> str:
+    """TOML text for the plain subset this project's files use (tables, arrays of tables,
+    strings, numbers, booleans, lists of scalars). The simulator writes the companion's
+    runtime configuration with it: the base file with the pty paths and link URL swapped in."""
+    lines: list[str] = []
+    _dump_table(data, [], lines)
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def _dump_table(table: dict, path: list[str], lines: list[str]) -> None:
+    scalars = {k: v for k, v in table.items() if not _is_table(v) and not _is_table_array(v)}
+    for key, value in scalars.items():
+        lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
+    for key, value in table.items():
+        if _is_table(value):
+            lines += ["", f"[{'.'.join(map(_toml_key, [*path, key]))}]"]
+            _dump_table(value, [*path, key], lines)
+        elif _is_table_array(value):
+            for item in value:
+                lines += ["", f"[[{'.'.join(map(_toml_key, [*path, key]))}]]"]
+                _dump_table(item, [*path, key], lines)
+
+
+def _is_table(v) -> bool:
+    return isinstance(v, dict)
+
+
+def _is_table_array(v) -> bool:
+    return isinstance(v, list) and bool(v) and all(isinstance(i, dict) for i in v)
+
+
+def _toml_key(key: str) -> str:
+    return key if key.replace("_", "").replace("-", "").isalnum() else json.dumps(key)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v) or math.isinf(v):
+            raise ValueError(f"TOML cannot hold {v}")
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(i) for i in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")

@@ -5,7 +5,7 @@ import tomllib
 import pytest
 
 from companion.check_config import main as check_config
-from companion.config import DEFAULT_CONFIG, ConfigError, load_config, parse_config
+from companion.config import DEFAULT_CONFIG, ConfigError, dump_toml, load_config, parse_config
 
 
 def _default() -> dict:
@@ -79,3 +79,9 @@ def test_check_config_command(tmp_path, capsys):
     bad.write_text(DEFAULT_CONFIG.read_text().replace("mass_kg = 4.5", "mass_kg = -4.5"))
     assert check_config([str(bad)]) == 1
     assert "[vehicle].mass_kg" in capsys.readouterr().out
+
+
+def test_written_toml_reads_back_identical():
+    data = _default()
+    data["lidars"][0]["port"] = '/dev/pts/7 "quoted"'
+    assert tomllib.loads(dump_toml(data)) == data
