@@ -69,9 +69,10 @@ class _Port:
         """Check the device just opened; False rejects it (closed, retried later)."""
         return True
 
-    def _lost(self) -> None:
+    def _lost(self, now: float) -> None:
         self.close()
         self.disconnects += 1
+        self._next_open = now + self.reopen_interval_s
 
     def close(self) -> None:
         if self.serial is not None:
@@ -99,7 +100,7 @@ class TfminiReader(_Port):
         try:
             data = self.serial.read(max(1, self.serial.in_waiting))
         except PORT_ERRORS:
-            self._lost()
+            self._lost(now)
             return []
         return self.parser.feed(data, now)
 
@@ -130,7 +131,7 @@ class PozyxReader(_Port):
         try:
             reading = self._position(now) if self.mode == "position" else self._ranges(now)
         except PORT_ERRORS:
-            self._lost()
+            self._lost(now)
             return []
         if reading is None:
             self.failed_polls += 1
