@@ -1,0 +1,406 @@
+"""The simulated vehicle: a rigid body with main rotors, horizontal thrusters and contacts.
+
+Frames: body FRD, world local NED (gravity +z). ``VehicleSim.step`` advances the sim's own
+time by dt with semi-implicit Euler (velocities first, then positions with the new
+velocities), 500 Hz by default.
+
+- Main rotors: collective thrust along body -z with a first-order motor lag, scaled by the
+  ground effect; the autopilot's attitude controller is folded in: a P attitude loop with
+  a ~0.1 s time constant and PX4's rate limits, driving a PI rate loop that produces
+  torque (saturated), so external moments (thruster yaw, wall effect, contact) disturb it.
+- Thrusters (config order): command -1..1 -> force by ``command_to_force`` (power law,
+  weaker in reverse), first-order lag and slew limit, yaw moment from their lever arms.
+- Drag per body axis on the air-relative velocity: linear + quadratic (config for x, y).
+- Contacts are spring-dampers with Coulomb friction on probe points: the tool tip
+  (soft), the rotor-tip disc (stiff), four landing-gear feet (stiff; the floor).
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.config import Thruster, Vehicle
+from sim.aero import (
+    CALM,
+    X930_AERO,
+    AeroParams,
+    Wind,
+    WindParams,
+    ground_effect_ratio,
+    wall_effects,
+)
+from sim.interfaces import RotorCommand, TruthState
+from sim.world import World
+
+GRAVITY = 9.80665
+
+
+@dataclass(frozen=True)
+class Airframe:
+    """What config.Vehicle does not say about the X930; orders of magnitude in the comments.
+
+    Inertia: 8 motor+prop+ESC of ~0.11 kg on a 0.4475 m radius (0.18 kg m^2 about z), arms
+    and a 2.8 kg centre (batteries, electronics) as a 0.25 x 0.25 x 0.15 m box: Izz ~0.23,
+    Ixx = Iyy ~ half the ring + the box ~0.12 kg m^2.
+    """
+
+    inertia_kg_m2: tuple[float, float, float] = (0.12, 0.12, 0.23)
+    max_thrust_n: float = 90.0  # 8 x 12" on 3S: about twice the hover thrust
+    rotor_time_constant_s: float = 0.05
+    attitude_time_constant_s: float = 0.1
+    max_rates_rad_s: tuple[float, float, float] = (
+        math.radians(220),  # PX4 MC_ROLLRATE_MAX
+        math.radians(220),  # MC_PITCHRATE_MAX
+        math.radians(200),  # MC_YAWRATE_MAX
+    )
+    rate_gain_per_s: float = 50.0  # PI rate loop: 1 / 20 ms
+    rate_integral_per_s2: float = 200.0
+    max_torque_n_m: tuple[float, float, float] = (6.0, 6.0, 1.5)  # yaw: rotor drag torque only
+    drag_z: tuple[float, float] = (1.0, 0.6)  # linear, quadratic along body z (N s/m, N s2/m2)
+    thrust_curve_exponent: float = 1.5  # static thrust ~ rpm^2, rpm ~ throttle^0.75
+    gear_feet_m: tuple[tuple[float, float, float], ...] = tuple(
+        (x, y, 0.30) for x in (0.2, -0.2) for y in (0.2, -0.2)
+    )
+    gear_stiffness_n_per_m: float = 10000.0
+    gear_damping_n_s_per_m: float = 200.0
+    gear_friction: float = 0.8
+    tool_stiffness_n_per_m: float = 2000.0
+    tool_damping_n_s_per_m: float = 40.0
+    tool_friction: float = 0.3
+    rotor_stiffness_n_per_m: float = 20000.0
+    rotor_damping_n_s_per_m: float = 300.0
+    rotor_friction: float = 0.5
+    friction_slip_mps: float = 0.05  # Coulomb friction regularised below this slip speed
+
+    @property
+    def rest_height_m(self) -> float:
+        """Height of the centre of mass above the floor when standing on the gear."""
+        return self.gear_feet_m[0][2]
+
+
+X930 = Airframe()
+
+
+def command_to_force(command: float, thruster: Thruster, exponent: float = 1.5) -> float:
+    """Static force (N, along +axis) for a command in -1..1: power law, weaker in reverse."""
+    u = min(max(command, -1.0), 1.0)
+    peak = thruster.max_forward_n if u >= 0 else thruster.max_reverse_n
+    return math.copysign(peak * abs(u) ** exponent, u)
+
+
+def force_to_command(force_n: float, thruster: Thruster, exponent: float = 1.5) -> float:
+    """Inverse of command_to_force, saturating at -1..1."""
+    peak = thruster.max_forward_n if force_n >= 0 else thruster.max_reverse_n
+    return math.copysign(min(abs(force_n) / peak, 1.0) ** (1.0 / exponent), force_n)
+
+
+def rng_for(seed: int, source: str) -> np.random.Generator:
+    """One independent generator per noise source, derived from the run's seed."""
+    return np.random.default_rng([seed, zlib.crc32(source.encode())])
+
+
+def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Body FRD -> world NED rotation matrix (ZYX Euler angles, rad)."""
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(roll),
+        math.sin(roll),
+        math.cos(pitch),
+        math.sin(pitch),
+        math.cos(yaw),
+        math.sin(yaw),
+    )
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def rpy_from_rotation(r: np.ndarray) -> tuple[float, float, float]:
+    return (
+        math.atan2(r[2, 1], r[2, 2]),
+        -math.asin(max(-1.0, min(1.0, r[2, 0]))),
+        math.atan2(r[1, 0], r[0, 0]),
+    )
+
+
+def wrap_angle(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for 3-vectors (np.cross costs ten times more on these sizes)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _exp_so3(w: np.ndarray) -> np.ndarray:
+    """Rotation by the vector w (rad), Rodrigues."""
+    angle = float(np.linalg.norm(w))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = w / angle
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(angle) * kx + (1 - math.cos(angle)) * (kx @ kx)
+
+
+@dataclass(frozen=True)
+class Contact:
+    """One touching probe this step: which part, which plane, the normal force (N)."""
+
+    part: str  # "tool" | "rotors" | "gear"
+    plane: str
+    normal_force_n: float
+
+
+class VehicleSim:
+    """The vehicle in its world. ``step(rotor, thruster_commands)`` -> TruthState."""
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        world: World,
+        *,
+        seed: int,
+        dt: float = 0.002,
+        initial_position_ned: Sequence[float] | None = None,
+        initial_yaw: float = 0.0,
+        airframe: Airframe = X930,
+        aero: AeroParams = X930_AERO,
+        wind: WindParams = CALM,
+    ):
+        if not 0 < dt <= 1 / 200:
+            raise ValueError(f"dt must be in (0, 1/200] s for a >= 200 Hz step, got {dt}")
+        self.vehicle, self.world, self.dt = vehicle, world, dt
+        self.mass = vehicle.mass_kg
+        self.airframe, self.aero = airframe, aero
+        self.wind = Wind(wind, rng_for(seed, "wind"))
+        if initial_position_ned is None:
+            initial_position_ned = (-2.5, 0.0, -airframe.rest_height_m)
+        self.t = 0.0
+        self.p = np.array(initial_position_ned, dtype=float)
+        self.v = np.zeros(3)
+        self.rot = rotation_from_rpy(0.0, 0.0, initial_yaw)
+        self.w = np.zeros(3)
+        airborne = self._height_above_floor() > airframe.rest_height_m + 0.05
+        self.thrust_n = self.mass * GRAVITY if airborne else 0.0  # placed in the air: hovering
+        self.rate_integral = np.zeros(3)
+        self.thruster_forces = np.zeros(len(vehicle.thrusters))
+        self.contacts: tuple[Contact, ...] = ()
+        self._contact_speed = 0.0
+        self._inertia = np.array(airframe.inertia_kg_m2)
+        self._normals = np.array([pl.normal for pl in world.planes]).reshape(-1, 3)
+        self._offsets = np.array([pl.offset for pl in world.planes])
+        self._thruster_pos = np.array([t.position_m for t in vehicle.thrusters]).reshape(-1, 3)
+        self._thruster_axis = np.array([t.axis for t in vehicle.thrusters]).reshape(-1, 3)
+        self._gear = np.array(airframe.gear_feet_m)
+        self._tool = np.array(vehicle.tool_tip_m)
+        self.state = self._truth()
+
+    def _height_above_floor(self) -> float:
+        floors = [pl.signed_distance(self.p) for pl in self.world.planes if pl.normal[2] > 0.7]
+        return min(floors, default=math.inf)
+
+    # --- one step ---------------------------------------------------------------------
+
+    def step(self, rotor: RotorCommand, thruster_commands: Sequence[float]) -> TruthState:
+        """Advance dt under these commands; return the truth at the new time."""
+        if len(thruster_commands) != len(self.thruster_forces):
+            raise ValueError(
+                f"expected {len(self.thruster_forces)} thruster commands, got "
+                f"{len(thruster_commands)}"
+            )
+        dt = self.dt
+        wind = self.wind.step(self.t, dt)
+        self._update_actuators(rotor, thruster_commands)
+
+        up = self.rot[:, 2] * -1.0
+        rotor_centre = self.p + self.rot[:, 2] * self.aero.rotor_plane_z_m
+        thrust = self.thrust_n * self._ground_effect(rotor_centre)
+        aero_f, aero_m = wall_effects(self.world.planes, self.p, up, thrust, self.aero)
+
+        body_f = (self._thruster_axis * self.thruster_forces[:, None]).sum(axis=0)
+        body_m = sum(
+            (_cross(r, a * f) for r, a, f in zip(self._thruster_pos, self._thruster_axis,
+                                                  self.thruster_forces, strict=True)),
+            np.zeros(3),
+        )  # fmt: skip
+        body_f = body_f + np.array([0.0, 0.0, -thrust]) + self._drag(wind)
+        contact_f, contact_m = self._contacts()
+
+        force = self.rot @ body_f + aero_f + contact_f + np.array([0.0, 0.0, self.mass * GRAVITY])
+        torque = (
+            self._control_torque(rotor) + body_m + self.rot.T @ (aero_m + contact_m)
+        ) - _cross(self.w, self._inertia * self.w)
+
+        self.v = self.v + force / self.mass * dt
+        self.p = self.p + self.v * dt
+        self.w = self.w + torque / self._inertia * dt
+        self.rot = self.rot @ _exp_so3(self.w * dt)
+        self.t += dt
+        self.state = self._truth()
+        return self.state
+
+    def _update_actuators(self, rotor: RotorCommand, commands: Sequence[float]) -> None:
+        af, dt = self.airframe, self.dt
+        target = min(max(rotor.thrust_n, 0.0), af.max_thrust_n)
+        self.thrust_n += (1 - math.exp(-dt / af.rotor_time_constant_s)) * (target - self.thrust_n)
+        for i, (thruster, command) in enumerate(zip(self.vehicle.thrusters, commands, strict=True)):
+            wanted = command_to_force(float(command), thruster, af.thrust_curve_exponent)
+            tau = thruster.time_constant_s
+            gain = 1.0 if tau <= 0 else 1 - math.exp(-dt / tau)
+            change = gain * (wanted - self.thruster_forces[i])
+            limit = thruster.max_rate_n_per_s * dt
+            self.thruster_forces[i] += min(max(change, -limit), limit)
+
+    def _ground_effect(self, rotor_centre: np.ndarray) -> float:
+        ratio = 1.0
+        for plane in self.world.planes:
+            if plane.normal[2] > 0.7 and plane.solid_at(rotor_centre):
+                height = plane.signed_distance(rotor_centre)
+                if height >= 0:
+                    ratio = max(ratio, ground_effect_ratio(height, self.aero))
+        return ratio
+
+    def _drag(self, wind_ned: np.ndarray) -> np.ndarray:
+        """Body-frame drag (N) on the air-relative velocity."""
+        v = self.rot.T @ (self.v - wind_ned)
+        lin = np.array([*self.vehicle.drag_linear_n_s_per_m, self.airframe.drag_z[0]])
+        quad = np.array([*self.vehicle.drag_quadratic_n_s2_per_m2, self.airframe.drag_z[1]])
+        return -(lin * v + quad * v * np.abs(v))
+
+    def _control_torque(self, rotor: RotorCommand) -> np.ndarray:
+        """The autopilot's attitude (P) and rate (PI) loops; body FRD torque (N m)."""
+        af = self.airframe
+        roll, pitch, yaw = rpy_from_rotation(self.rot)
+        error = np.array(
+            [rotor.roll_rad - roll, rotor.pitch_rad - pitch, wrap_angle(rotor.yaw_rad - yaw)]
+        )
+        limits = np.array(af.max_rates_rad_s)
+        euler_rates = np.clip(error / af.attitude_time_constant_s, -limits, limits)
+        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        rate_sp = np.array(
+            [
+                euler_rates[0] - sp * euler_rates[2],
+                cr * euler_rates[1] + sr * cp * euler_rates[2],
+                -sr * euler_rates[1] + cr * cp * euler_rates[2],
+            ]
+        )
+        rate_error = rate_sp - self.w
+        limit = np.array(af.max_torque_n_m) / self._inertia / af.rate_gain_per_s
+        self.rate_integral = np.clip(
+            self.rate_integral + af.rate_integral_per_s2 * rate_error * self.dt, -limit, limit
+        )
+        torque = self._inertia * (af.rate_gain_per_s * rate_error + self.rate_integral)
+        return np.clip(torque, -np.array(af.max_torque_n_m), np.array(af.max_torque_n_m))
+
+    # --- contacts ---------------------------------------------------------------------
+
+    def _probes(self) -> list[tuple[str, np.ndarray, float, float, float]]:
+        """(part, world point, stiffness, damping, friction) for every contact probe."""
+        af, rot = self.airframe, self.rot
+        probes = [
+            (
+                "tool",
+                self.p + rot @ self._tool,
+                af.tool_stiffness_n_per_m,
+                af.tool_damping_n_s_per_m,
+                af.tool_friction,
+            )
+        ]
+        for foot in self._gear:
+            probes.append(
+                (
+                    "gear",
+                    self.p + rot @ foot,
+                    af.gear_stiffness_n_per_m,
+                    af.gear_damping_n_s_per_m,
+                    af.gear_friction,
+                )
+            )
+        return probes
+
+    def _rotor_disc_points(self) -> list[tuple[int, np.ndarray]]:
+        """For each non-horizontal plane, the point of the rotor-tip disc nearest to it."""
+        z_body = self.rot[:, 2]
+        points = []
+        for i, n in enumerate(self._normals):
+            in_disc = n - (n @ z_body) * z_body
+            norm = np.linalg.norm(in_disc)
+            if norm > 0.5:
+                points.append((i, self.p + self.aero.rotor_tip_radius_m * in_disc / norm))
+        return points
+
+    def _contacts(self) -> tuple[np.ndarray, np.ndarray]:
+        """Total contact force and moment about the centre of mass, world NED."""
+        af = self.airframe
+        force, moment = np.zeros(3), np.zeros(3)
+        contacts = []
+        tool_speed = None
+        candidates = [(part, pt, k, c, mu, None) for part, pt, k, c, mu in self._probes()]
+        candidates += [
+            ("rotors", pt, af.rotor_stiffness_n_per_m, af.rotor_damping_n_s_per_m,
+             af.rotor_friction, i)
+            for i, pt in self._rotor_disc_points()
+        ]  # fmt: skip
+        for part, point, k, c, mu, only in candidates:
+            depths = point @ self._normals.T - self._offsets
+            for i in np.flatnonzero(depths > 0):
+                if only is not None and i != only:
+                    continue
+                plane = self.world.planes[i]
+                n = self._normals[i]
+                if not plane.solid_at(point - depths[i] * n):
+                    continue
+                velocity = self.v + self.rot @ _cross(self.w, self.rot.T @ (point - self.p))
+                into = float(velocity @ n)
+                normal = max(k * depths[i] + c * into, 0.0)
+                slip = velocity - into * n
+                slip_speed = float(np.linalg.norm(slip))
+                friction = np.zeros(3)
+                if slip_speed > 1e-9:
+                    scale = math.tanh(slip_speed / af.friction_slip_mps) / slip_speed
+                    friction = -mu * normal * scale * slip
+                f = -normal * n + friction
+                force += f
+                moment += _cross(point - self.p, f)
+                contacts.append(Contact(part, plane.name, float(normal)))
+                if part == "tool":
+                    tool_speed = into
+        self._record_tool_contact(tool_speed)
+        self.contacts = tuple(contacts)
+        return force, moment
+
+    def _record_tool_contact(self, approach_speed: float | None) -> None:
+        if approach_speed is None:
+            self._contact_speed = 0.0
+        elif self._contact_speed == 0.0:
+            self._contact_speed = max(approach_speed, 1e-6)
+
+    def _truth(self) -> TruthState:
+        wall_contacts = [c for c in self.contacts if c.part != "gear"]
+        tool = self.p + self.rot @ self._tool
+        return TruthState(
+            t=self.t,
+            position_ned=tuple(self.p.tolist()),
+            velocity_ned=tuple(self.v.tolist()),
+            attitude_rpy=rpy_from_rotation(self.rot),
+            rates_frd=tuple(self.w.tolist()),
+            thruster_forces_n=tuple(self.thruster_forces.tolist()),
+            tool_tip_ned=tuple(tool.tolist()),
+            contact=bool(wall_contacts),
+            contact_force_n=float(sum(c.normal_force_n for c in wall_contacts)),
+            contact_speed_mps=self._contact_speed,
+        )
+
+    @property
+    def on_ground(self) -> bool:
+        return any(c.part == "gear" for c in self.contacts)
