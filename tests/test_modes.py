@@ -1,0 +1,302 @@
+"""The flight-mode state machine: every switch position from every mode and health state."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import replace
+
+import pytest
+
+from flight_modes.modes import (
+    HORIZONTAL,
+    Mode,
+    ModeInputs,
+    ModesConfig,
+    ModeState,
+    Request,
+    step_modes,
+)
+from flight_modes.rc import Sticks, SwitchPosition
+
+CFG = ModesConfig()
+T = 100.0
+FULL = Sticks(roll=1.0, pitch=-1.0, throttle=0.0, yaw=1.0)  # pitch back: away from the wall
+TOWARDS = Sticks(roll=-1.0, pitch=1.0, throttle=None, yaw=None)
+
+
+def inputs(**kw) -> ModeInputs:
+    base = dict(
+        t=T,
+        switch=SwitchPosition.MANUAL,
+        sticks=Sticks(),
+        rc_ok=True,
+        link_ok=True,
+        offboard_active=False,
+        pilot_mode="POSCTL",
+        pose_ok=True,
+        wall_ok=True,
+        wall_distance_m=1.2,
+        wall_yaw_rad=0.1,
+        yaw_rad=0.3,
+    )
+    base.update(kw)
+    return ModeInputs(**base)
+
+
+def states() -> list[ModeState]:
+    """Every reachable kind of state, each consistent with how the machine builds it."""
+    flying = dict(own_offboard=True, restore_mode="POSCTL", yaw_target_rad=0.2, t_last=T - 0.02)
+    out = [
+        ModeState(t_last=T - 0.02),
+        ModeState(t_last=T - 0.02, locked="rc_lost"),
+        ModeState(t_last=T - 0.02, refused=SwitchPosition.AUTO_HORIZONTAL),
+        ModeState(**flying),  # MANUAL, still leaving OFFBOARD
+    ]
+    for mode in HORIZONTAL:
+        for confirmed, since in ((True, T - 5), (False, T - 0.1), (False, T - 10)):
+            out.append(
+                ModeState(
+                    mode=mode,
+                    mode_since=since,
+                    offboard_confirmed=confirmed,
+                    offboard_since=since,
+                    hold_distance_m=1.0,
+                    **flying,
+                )
+            )
+    for since in (T - 0.1, T - 10):
+        out.append(ModeState(mode=Mode.BRAKE, mode_since=since, offboard_confirmed=True, **flying))
+    return out
+
+
+SWITCHES = (None, *SwitchPosition)
+FLAGS = ("rc_ok", "link_ok", "offboard_active", "pose_ok", "wall_ok", "deadline_ok", "contact")
+
+
+def combinations():
+    for state, switch, sticks, *flags in itertools.product(
+        states(), SWITCHES, (FULL, TOWARDS), *[(True, False)] * len(FLAGS)
+    ):
+        yield state, inputs(switch=switch, sticks=sticks, **dict(zip(FLAGS, flags, strict=True)))
+
+
+CASES = list(combinations())
+
+
+def test_enumeration_covers_every_mode_switch_and_health_combination():
+    modes = {s.mode for s, _ in CASES}
+    assert modes == set(Mode)
+    assert len(CASES) == len(states()) * len(SWITCHES) * 2 * 2 ** len(FLAGS)
+
+
+@pytest.mark.parametrize("mode", list(Mode))
+def test_invariants_hold_for_every_combination(mode):
+    for s, i in CASES:
+        if s.mode != mode:
+            continue
+        new, out = step_modes(CFG, s, i)
+        why = f"{s} {i}"
+        assert out.mode == new.mode, why
+        # Thrusters only in an offboard mode with RC, link and OFFBOARD all there.
+        if out.thrusters_enabled:
+            assert out.mode != Mode.MANUAL and i.rc_ok and i.link_ok and i.offboard_active, why
+            assert out.reference is not None, why
+        else:
+            assert out.reference is None, why
+        if not (i.rc_ok and i.link_ok):
+            assert out.mode == Mode.MANUAL and not out.thrusters_enabled, why
+        # Auto-horizontal is never entered without a healthy wall estimate.
+        if out.mode == Mode.AUTO_HORIZONTAL:
+            assert i.wall_ok and i.pose_ok, why
+        if out.mode == Mode.MANUAL_HORIZONTAL:
+            assert i.pose_ok, why
+        # Leaving an offboard mode: thrusters zero, OFFBOARD left (if it is on) with the mode
+        # to restore, and setpoints keep flowing until the autopilot has switched.
+        if s.mode != Mode.MANUAL and out.mode == Mode.MANUAL:
+            assert not out.thrusters_enabled, why
+            if i.offboard_active:
+                assert out.request == Request.LEAVE_OFFBOARD and out.restore_mode == "POSCTL"
+                assert out.stream_setpoints, why
+        # The autopilot is asked into OFFBOARD only for an offboard mode, out only in MANUAL.
+        if out.request == Request.ENTER_OFFBOARD:
+            assert out.mode != Mode.MANUAL and not i.offboard_active, why
+        if out.request == Request.LEAVE_OFFBOARD:
+            assert out.mode == Mode.MANUAL, why
+        # The pilot took over (OFFBOARD left after we had it): never asked back in.
+        if s.mode != Mode.MANUAL and s.offboard_confirmed and not i.offboard_active:
+            assert out.mode == Mode.MANUAL and out.request == Request.NONE, why
+        # A hold never puts the tool tip inside the clearance unless contact is asked for.
+        ref = out.reference
+        if ref is not None and ref.kind == "hold":
+            if ref.contact:
+                assert i.contact and ref.distance_m == CFG.tool_reach_m, why
+            else:
+                tip_gap = ref.distance_m - CFG.tool_reach_m
+                assert tip_gap >= CFG.tool_clearance_m + CFG.clearance_margin_m - 1e-12, why
+                assert ref.distance_m <= CFG.hold_max_m, why
+        # Every mode change is announced; every text fits a STATUSTEXT.
+        if out.mode != s.mode:
+            assert any(out.mode.name in t.text for t in out.statustexts), why
+        assert all(len(t.text) <= 50 for t in out.statustexts), why
+        if out.stream_setpoints:
+            assert math.isfinite(out.yaw_target_rad), why
+        else:
+            assert out.yaw_target_rad is None, why
+        # The pilot can always get back to MANUAL with the switch.
+        if i.switch == SwitchPosition.MANUAL:
+            assert out.mode == Mode.MANUAL, why
+
+
+def test_refusal_is_announced_and_keeps_the_previous_mode():
+    for s, i in CASES:
+        if s.mode == Mode.AUTO_HORIZONTAL or i.switch != SwitchPosition.AUTO_HORIZONTAL:
+            continue
+        if i.wall_ok and i.pose_ok:
+            continue
+        new, out = step_modes(CFG, s, i)
+        assert out.mode != Mode.AUTO_HORIZONTAL
+        announced = any("AUTO_HORIZONTAL refused" in t.text for t in out.statustexts)
+        fresh = s.refused != i.switch and not s.locked and s.mode != Mode.BRAKE
+        if i.rc_ok and i.link_ok and fresh and out.mode == s.mode:
+            assert announced, (s, i)
+
+
+def test_failsafe_to_manual_locks_until_the_switch_is_cycled():
+    for s, i in CASES:
+        if s.mode not in HORIZONTAL or i.switch not in (SwitchPosition.MANUAL_HORIZONTAL,):
+            continue
+        new, out = step_modes(CFG, s, i)
+        if out.mode != Mode.MANUAL:
+            continue
+        healthy = replace(i, t=T + 0.02, rc_ok=True, link_ok=True, pose_ok=True, wall_ok=True)
+        again, out2 = step_modes(CFG, new, healthy)
+        assert out2.mode == Mode.MANUAL and out2.request != Request.ENTER_OFFBOARD, (s, i)
+        cycled, _ = step_modes(CFG, again, replace(healthy, switch=SwitchPosition.MANUAL))
+        back, out3 = step_modes(CFG, cycled, replace(healthy, t=T + 0.06))
+        assert out3.mode == Mode.MANUAL_HORIZONTAL, (s, i)
+
+
+class Flight:
+    """Drive the machine tick by tick like the shell would, with an obliging autopilot."""
+
+    def __init__(self, **kw):
+        self.state = ModeState()
+        self.i = inputs(t=0.0, **kw)
+        self.autopilot_offboard = False
+
+    def tick(self, dt: float = 0.02, **kw):
+        self.i = replace(self.i, t=self.i.t + dt, offboard_active=self.autopilot_offboard, **kw)
+        self.state, out = step_modes(CFG, self.state, self.i)
+        if out.request == Request.ENTER_OFFBOARD:
+            self.autopilot_offboard = True
+        elif out.request == Request.LEAVE_OFFBOARD:
+            self.autopilot_offboard = False
+        return out
+
+
+def test_a_flight_through_every_mode_and_the_estimate_failsafe():
+    f = Flight()
+    out = f.tick(switch=SwitchPosition.MANUAL_HORIZONTAL, pilot_mode="ALTCTL")
+    assert out.request == Request.ENTER_OFFBOARD and out.stream_setpoints
+    assert not out.thrusters_enabled  # not level-controlled until OFFBOARD is confirmed
+    out = f.tick(sticks=FULL)
+    assert out.thrusters_enabled and out.reference.kind == "velocity"
+    assert out.reference.velocity_mps == (-CFG.max_speed_mps, CFG.max_speed_mps)
+    yaw0 = out.yaw_target_rad
+    out = f.tick()
+    assert out.yaw_target_rad == pytest.approx(yaw0 + CFG.max_yaw_rate_rad_s * 0.02)
+
+    out = f.tick(switch=SwitchPosition.AUTO_HORIZONTAL, sticks=Sticks(), wall_distance_m=1.4)
+    assert out.mode == Mode.AUTO_HORIZONTAL and out.request == Request.NONE
+    assert out.reference.kind == "hold" and out.reference.distance_m == pytest.approx(1.4)
+    assert out.yaw_target_rad == pytest.approx(0.3 + 0.1)  # yaw + relative wall yaw
+    for _ in range(200):  # stick towards the wall for 4 s: stops at the clearance limit
+        out = f.tick(sticks=TOWARDS)
+    assert out.reference.distance_m == pytest.approx(CFG.min_hold_m)
+    assert out.reference.velocity_mps == (0.0, -CFG.max_sideways_speed_mps)
+
+    out = f.tick(wall_ok=False)
+    t_brake = f.i.t
+    assert out.mode == Mode.BRAKE and "estimate_lost" in out.failsafes
+    assert out.thrusters_enabled and out.reference.velocity_mps == (0.0, 0.0)
+    out = f.tick(pose_ok=False)
+    assert out.mode == Mode.BRAKE and not out.thrusters_enabled  # no velocity: nothing to hold
+    while out.mode == Mode.BRAKE:
+        out = f.tick(pose_ok=True)
+    assert f.i.t - t_brake == pytest.approx(CFG.brake_time_s, abs=0.021)  # within one tick
+    assert out.request == Request.LEAVE_OFFBOARD and out.restore_mode == "ALTCTL"
+    out = f.tick(wall_ok=True)
+    assert out.mode == Mode.MANUAL  # locked: the switch still reads AUTO_HORIZONTAL
+    f.tick(switch=SwitchPosition.MANUAL)
+    out = f.tick(switch=SwitchPosition.AUTO_HORIZONTAL)
+    assert out.mode == Mode.AUTO_HORIZONTAL
+
+
+def test_pilot_takeover_is_not_fought():
+    f = Flight(switch=SwitchPosition.MANUAL_HORIZONTAL)
+    f.tick()
+    assert f.tick().thrusters_enabled
+    f.autopilot_offboard = False  # the pilot flipped the autopilot's own mode switch
+    out = f.tick()
+    assert out.mode == Mode.MANUAL and "pilot_takeover" in out.failsafes
+    assert not out.thrusters_enabled and out.request == Request.NONE
+    assert all(f.tick().request == Request.NONE for _ in range(100))
+
+
+def test_offboard_never_confirmed_gives_up():
+    f = Flight(switch=SwitchPosition.MANUAL_HORIZONTAL)
+    outs = []
+    for _ in range(round(2 * CFG.offboard_timeout_s / 0.02)):
+        f.autopilot_offboard = False  # the autopilot ignores every request
+        outs.append(f.tick())
+    assert outs[0].request == Request.ENTER_OFFBOARD and outs[-1].mode == Mode.MANUAL
+    assert sum("offboard_refused" in o.failsafes for o in outs) == 1
+    assert not any(o.thrusters_enabled for o in outs)
+
+
+def test_refusal_is_announced_once_per_switch_movement():
+    f = Flight(wall_ok=False)
+    outs = [f.tick(switch=SwitchPosition.AUTO_HORIZONTAL) for _ in range(20)]
+    assert sum(len(o.statustexts) for o in outs) == 1 and outs[-1].mode == Mode.MANUAL
+    f.tick(wall_ok=True)
+    assert f.tick().mode == Mode.MANUAL  # not retried by itself when the wall appears
+    f.tick(switch=SwitchPosition.MANUAL)
+    assert f.tick(switch=SwitchPosition.AUTO_HORIZONTAL).mode == Mode.AUTO_HORIZONTAL
+
+
+def test_contact_request_targets_the_tool_reach():
+    f = Flight(switch=SwitchPosition.AUTO_HORIZONTAL)
+    f.tick()
+    out = f.tick(contact=True)
+    assert out.reference.contact and out.reference.distance_m == CFG.tool_reach_m
+    out = f.tick(contact=False)
+    assert not out.reference.contact and out.reference.distance_m >= CFG.min_hold_m
+
+
+def test_deadline_misses_are_counted_and_announced_on_the_edge():
+    f = Flight(switch=SwitchPosition.MANUAL_HORIZONTAL)
+    pattern = [True, False, False, True, False, True]
+    outs = [f.tick(deadline_ok=ok) for ok in pattern]
+    assert [o.fallback_allocation for o in outs] == [not ok for ok in pattern]
+    assert sum("deadline_missed" in o.failsafes for o in outs) == 2
+    assert f.state.deadline_misses == pattern.count(False)
+    assert outs[-1].mode == Mode.MANUAL_HORIZONTAL  # a missed deadline is not a mode change
+
+
+def test_rc_loss_leaves_offboard_and_zeroes_thrusters():
+    f = Flight(switch=SwitchPosition.AUTO_HORIZONTAL)
+    f.tick()
+    assert f.tick().thrusters_enabled
+    out = f.tick(rc_ok=False)
+    assert out.mode == Mode.MANUAL and not out.thrusters_enabled
+    assert out.request == Request.LEAVE_OFFBOARD and "rc_lost" in out.failsafes
+    assert f.tick().request == Request.NONE  # the autopilot has left: nothing more to ask
+
+
+def test_estimate_lost_before_offboard_is_confirmed_goes_straight_to_manual():
+    f = Flight(switch=SwitchPosition.MANUAL_HORIZONTAL)
+    assert f.tick().request == Request.ENTER_OFFBOARD
+    f.autopilot_offboard = False  # the switch has not happened yet
+    out = f.tick(pose_ok=False)
+    assert out.mode == Mode.MANUAL and "estimate_lost" in out.failsafes  # nothing to brake
