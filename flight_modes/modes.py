@@ -184,6 +184,11 @@ REASON_TEXT = {
 FAILSAFE_SEVERITY = {"rc_lost": Severity.CRITICAL, "link_lost": Severity.CRITICAL}
 
 
+def estimate_fresh(healthy: bool, t_estimate: float, now: float, max_age_s: float) -> bool:
+    """How the shell turns an estimate's healthy flag and timestamp (s) into pose_ok/wall_ok."""
+    return healthy and now - t_estimate <= max_age_s
+
+
 def wrap_angle(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 

@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import pytest
 
+from companion.config import ConfigError, load_config
 from flight_modes.modes import (
     HORIZONTAL,
     Mode,
@@ -15,9 +16,11 @@ from flight_modes.modes import (
     ModesConfig,
     ModeState,
     Request,
+    estimate_fresh,
     step_modes,
 )
 from flight_modes.rc import Sticks, SwitchPosition
+from flight_modes.settings import parse_flight_modes
 
 CFG = ModesConfig()
 T = 100.0
@@ -300,3 +303,41 @@ def test_estimate_lost_before_offboard_is_confirmed_goes_straight_to_manual():
     f.autopilot_offboard = False  # the switch has not happened yet
     out = f.tick(pose_ok=False)
     assert out.mode == Mode.MANUAL and "estimate_lost" in out.failsafes  # nothing to brake
+
+
+def test_default_configuration_parses_with_the_tool_reach_from_the_vehicle():
+    config = load_config()
+    parsed = parse_flight_modes(config)
+    assert parsed.modes.tool_reach_m == config.vehicle.tool_tip_m[0]
+    assert parsed.modes.min_hold_m == pytest.approx(0.8 + 0.10 + 0.05)
+    assert parsed.rc.mode_channel == 5 and parsed.rc.debounce_s == pytest.approx(0.05)
+
+
+def test_configuration_errors_name_the_key():
+    config = load_config()
+    modes = {
+        "hold_max_m": 0.9,
+        "velocity_frame": "world",
+        "typo": 1,
+        "rc": {"mode_channel": 1, "yaw_channel": 19, "reversed_axes": ["elevator"]},
+        "altitude": {"hover_thrust": 0.95},
+    }
+    with pytest.raises(ConfigError) as e:
+        parse_flight_modes(replace(config, extra={**config.extra, "modes": modes}))
+    text = str(e.value)
+    for key in (
+        "[modes].hold_max_m: must be >= 0.950",
+        "[modes].velocity_frame",
+        "[modes].typo: unknown key",
+        "[modes.rc]: two functions share an RC channel",
+        "[modes.rc].yaw_channel",
+        "[modes.rc].reversed_axes",
+        "[modes.altitude].hover_thrust",
+    ):
+        assert key in text, text
+
+
+def test_estimate_freshness():
+    assert estimate_fresh(True, 10.0, 10.2, 0.2)
+    assert not estimate_fresh(True, 10.0, 10.21, 0.2)
+    assert not estimate_fresh(False, 10.0, 10.0, 0.2)

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import math
 import time
+from dataclasses import replace
 
 import pytest
 import serial
 from hypothesis import given
 from hypothesis import strategies as st
 
+from companion.config import ConfigError, load_config
 from companion.thruster_board import (
     Board,
     BoardState,
@@ -18,6 +21,13 @@ from companion.thruster_board import (
     crc16_ccitt_false,
     encode_command,
     encode_status,
+)
+from companion.thruster_output import (
+    command_to_force,
+    force_to_command,
+    forces_to_commands,
+    parse_thruster_output,
+    px4_actuator_command,
 )
 from sim.thruster_board_device import SimulatedThrusterBoard
 
@@ -156,3 +166,55 @@ def test_board_on_a_pty_applies_commands_replies_and_stops_when_frames_stop():
 def test_encode_command_needs_four_values():
     with pytest.raises(ValueError, match="4 commands"):
         encode_command(0, (0.0, 0.0), True)
+
+
+# --- thruster outputs: the curve and the PX4 command ------------------------------------
+
+CONFIG = load_config()
+THRUSTER = CONFIG.vehicle.thrusters[0]  # 2.5 N forward, 2.3 N reverse
+OUTPUT = parse_thruster_output(CONFIG)
+
+
+@given(st.floats(-2.3, 2.5))
+def test_command_curve_inverts_the_static_thrust_curve(force):
+    u = force_to_command(force, THRUSTER, OUTPUT)
+    assert -1.0 <= u <= 1.0
+    if abs(force) < OUTPUT.min_force_n:
+        assert u == 0.0
+    else:
+        assert abs(u) > OUTPUT.deadband  # past the ESC's dead zone: the motor really turns
+        assert command_to_force(u, THRUSTER, OUTPUT) == pytest.approx(force, rel=1e-9)
+
+
+def test_curve_saturates_at_each_direction_maximum():
+    assert force_to_command(10.0, THRUSTER, OUTPUT) == 1.0
+    assert force_to_command(-10.0, THRUSTER, OUTPUT) == -1.0
+    assert command_to_force(-1.0, THRUSTER, OUTPUT) == -THRUSTER.max_reverse_n
+    assert command_to_force(OUTPUT.deadband, THRUSTER, OUTPUT) == 0.0
+    # Quadratic: a quarter of the maximum force needs half of the live command range.
+    u = force_to_command(THRUSTER.max_forward_n / 4, THRUSTER, OUTPUT)
+    assert u == pytest.approx(OUTPUT.deadband + (1 - OUTPUT.deadband) * 0.5)
+    assert force_to_command(float("nan"), THRUSTER, OUTPUT) == 0.0
+    assert forces_to_commands((0.0,) * 4, CONFIG.vehicle.thrusters, OUTPUT) == (0.0,) * 4
+
+
+def test_px4_actuator_command_fields():
+    fields = px4_actuator_command((0.5, -0.5, float("nan"), 2.0))
+    assert fields["command"] == 187 and fields["confirmation"] == 0
+    assert [fields[f"param{k}"] for k in range(1, 5)] == [0.5, -0.5, 0.0, 1.0]
+    assert math.isnan(fields["param5"]) and math.isnan(fields["param6"])
+    assert fields["param7"] == 0.0
+    shifted = px4_actuator_command((0.1, 0.2, 0.3, 0.4), first_actuator=3)
+    assert math.isnan(shifted["param1"]) and math.isnan(shifted["param2"])
+    assert [shifted[f"param{k}"] for k in range(3, 7)] == [0.1, 0.2, 0.3, 0.4]
+
+
+def test_thruster_output_config_errors_name_the_key():
+    extra = dict(CONFIG.extra)
+    extra["thruster_output"] = {"backend": "can", "deadband": 0.9, "px4_first_actuator": 5, "x": 1}
+    bad = replace(CONFIG, extra=extra)
+    with pytest.raises(ConfigError) as e:
+        parse_thruster_output(bad)
+    text = str(e.value)
+    for key in ("backend", "deadband", "px4_first_actuator", "x: unknown key"):
+        assert f"[thruster_output].{key}" in text

@@ -1,0 +1,122 @@
+"""From the MPC's thruster forces (N) to what a backend sends. Pure: builders, no sockets.
+
+Static curve of a thruster (ESC + propeller), command u in -1..1:
+
+    force(u) = 0                                              for |u| <= deadband
+    force(u) = sign(u) * F_max * ((|u| - deadband) / (1 - deadband)) ** exponent  otherwise
+
+with F_max = max_forward_n for u > 0 and max_reverse_n for u < 0 (a propeller pushes less in
+reverse). `force_to_command` is its inverse, so a requested force comes out as that force;
+requests below min_force_n give 0 (motor stopped) rather than a motor stuttering at the edge
+of its deadband.
+
+Backends ([thruster_output].backend):
+- "px4_actuator": MAV_CMD_DO_SET_ACTUATOR in a COMMAND_LONG, all four values in one command,
+  for outputs set to "Peripheral via Actuator Set N". Stream it at the control rate; do not
+  wait for the ack (MAVSDK's set_actuator does, 2 s timeout).
+- "board": the serial thruster board, companion.thruster_board.encode_command frames.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from companion.config import Config, ConfigError, Section, Thruster
+
+MAV_CMD_DO_SET_ACTUATOR = 187
+BACKENDS = ("px4_actuator", "board")
+
+
+@dataclass(frozen=True)
+class ThrusterOutputConfig:
+    backend: str = "px4_actuator"
+    exponent: float = 2.0
+    deadband: float = 0.05  # command units
+    min_force_n: float = 0.02
+    px4_first_actuator: int = 1  # the four thrusters are Actuator Set N..N+3 (N in 1..3)
+    board_port: str = "/dev/ttyS1"
+    board_baudrate: int = 115200
+    board_watchdog_s: float = 0.2  # the board's setting; the simulated board uses it
+
+
+def parse_thruster_output(config: Config) -> ThrusterOutputConfig:
+    """Read [thruster_output]; ConfigError names every bad key."""
+    problems: list[str] = []
+    s = Section(config.extra.get("thruster_output", {}), "thruster_output", problems)
+    d = ThrusterOutputConfig()
+    out = ThrusterOutputConfig(
+        backend=s.string("backend", d.backend, choices=BACKENDS),
+        exponent=s.number("exponent", d.exponent, min=1.0, max=4.0),
+        deadband=s.number("deadband", d.deadband, min=0.0, max=0.5),
+        min_force_n=s.number("min_force_n", d.min_force_n, min=0.0),
+        px4_first_actuator=s.integer("px4_first_actuator", d.px4_first_actuator, min=1),
+        board_port=s.string("board_port", d.board_port),
+        board_baudrate=s.integer("board_baudrate", d.board_baudrate, min=1200),
+        board_watchdog_s=s.number("board_watchdog_ms", 200.0, min=20.0, max=5000.0) / 1000,
+    )
+    if out.px4_first_actuator > 3:
+        s._fail("px4_first_actuator", f"expected 1..3 (4 of 6 slots), got {out.px4_first_actuator}")
+    s.finish()
+    if problems:
+        raise ConfigError(config.source, problems)
+    return out
+
+
+def command_to_force(u: float, thruster: Thruster, config: ThrusterOutputConfig) -> float:
+    """The static curve: steady force (N, along the thruster's axis) for a command in -1..1."""
+    u = max(-1.0, min(1.0, u))
+    if abs(u) <= config.deadband:
+        return 0.0
+    f_max = thruster.max_forward_n if u > 0 else thruster.max_reverse_n
+    fraction = (abs(u) - config.deadband) / (1.0 - config.deadband)
+    return math.copysign(f_max * fraction**config.exponent, u)
+
+
+def force_to_command(force_n: float, thruster: Thruster, config: ThrusterOutputConfig) -> float:
+    """The inverse curve: command in -1..1 for a force (N), saturating at the thruster's max.
+
+    NaN (no valid request) gives 0: stop, never "keep the last value".
+    """
+    if not abs(force_n) >= config.min_force_n or force_n == 0.0:
+        return 0.0
+    f_max = thruster.max_forward_n if force_n > 0 else thruster.max_reverse_n
+    fraction = min(1.0, abs(force_n) / f_max) ** (1.0 / config.exponent)
+    return math.copysign(config.deadband + (1.0 - config.deadband) * fraction, force_n)
+
+
+def forces_to_commands(
+    forces_n: tuple[float, ...], thrusters: tuple[Thruster, ...], config: ThrusterOutputConfig
+) -> tuple[float, ...]:
+    """One command per thruster, in configuration order."""
+    return tuple(force_to_command(f, t, config) for f, t in zip(forces_n, thrusters, strict=True))
+
+
+def px4_actuator_command(
+    values: tuple[float, ...],
+    first_actuator: int = 1,
+    target_system: int = 1,
+    target_component: int = 1,
+) -> dict:
+    """COMMAND_LONG fields for MAV_CMD_DO_SET_ACTUATOR carrying the four commands (-1..1).
+
+    params 1-6 are Actuator Set 1-6: the four values sit at first_actuator..+3, the other
+    slots are NaN ("leave unchanged"); param 7 = 0 selects the first group of six. Values are
+    clamped; a NaN value is sent as 0 (a NaN would keep that thruster at its last value).
+    """
+    if len(values) != 4 or not 1 <= first_actuator <= 3:
+        raise ValueError(
+            f"need 4 values and first_actuator in 1..3, got {values}, {first_actuator}"
+        )
+    params = [math.nan] * 6
+    for k, v in enumerate(values):
+        params[first_actuator - 1 + k] = 0.0 if math.isnan(v) else max(-1.0, min(1.0, v))
+    fields = {
+        "target_system": target_system,
+        "target_component": target_component,
+        "command": MAV_CMD_DO_SET_ACTUATOR,
+        "confirmation": 0,
+    }
+    fields.update({f"param{k + 1}": p for k, p in enumerate(params)})
+    fields["param7"] = 0.0
+    return fields
