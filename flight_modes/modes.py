@@ -200,9 +200,9 @@ def _needs_wall(config: ModesConfig, mode: Mode) -> bool:
 
 
 def _healthy(config: ModesConfig, mode: Mode, i: ModeInputs) -> bool:
-    """Whether the estimates a horizontal mode needs are there."""
+    """Whether the estimates a horizontal mode needs are there (and the vehicle's yaw)."""
     wall = i.wall_ok and math.isfinite(i.wall_distance_m) and math.isfinite(i.wall_yaw_rad)
-    return i.pose_ok and (wall or not _needs_wall(config, mode))
+    return i.pose_ok and math.isfinite(i.yaw_rad) and (wall or not _needs_wall(config, mode))
 
 
 def _failsafe(config: ModesConfig, s: ModeState, i: ModeInputs) -> str:

@@ -7,6 +7,8 @@ import math
 from dataclasses import replace
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from companion.config import ConfigError, load_config
 from flight_modes.modes import (
@@ -93,62 +95,68 @@ def test_enumeration_covers_every_mode_switch_and_health_combination():
     assert len(CASES) == len(states()) * len(SWITCHES) * 2 * 2 ** len(FLAGS)
 
 
+def check_step(s: ModeState, i: ModeInputs, new: ModeState, out) -> None:
+    """The safety rules, for one tick from state s with inputs i."""
+    why = f"{s} {i}"
+    assert out.mode == new.mode, why
+    # Thrusters only in an offboard mode with RC, link and OFFBOARD all there.
+    if out.thrusters_enabled:
+        assert out.mode != Mode.MANUAL and i.rc_ok and i.link_ok and i.offboard_active, why
+        assert out.reference is not None, why
+    else:
+        assert out.reference is None, why
+    if not (i.rc_ok and i.link_ok):
+        assert out.mode == Mode.MANUAL and not out.thrusters_enabled, why
+    # Auto-horizontal is never entered without a healthy wall estimate.
+    if out.mode == Mode.AUTO_HORIZONTAL:
+        assert i.wall_ok and i.pose_ok, why
+    if out.mode == Mode.MANUAL_HORIZONTAL:
+        assert i.pose_ok, why
+    # Leaving an offboard mode: thrusters zero, OFFBOARD left (if it is on) with the mode
+    # to restore, and setpoints keep flowing until the autopilot has switched.
+    if s.mode != Mode.MANUAL and out.mode == Mode.MANUAL:
+        assert not out.thrusters_enabled, why
+        if i.offboard_active:
+            assert out.request == Request.LEAVE_OFFBOARD and out.restore_mode == "POSCTL"
+            assert out.stream_setpoints, why
+    # The autopilot is asked into OFFBOARD only for an offboard mode, out only in MANUAL.
+    if out.request == Request.ENTER_OFFBOARD:
+        assert out.mode != Mode.MANUAL and not i.offboard_active, why
+    if out.request == Request.LEAVE_OFFBOARD:
+        assert out.mode == Mode.MANUAL, why
+    # The pilot took over (OFFBOARD left after we had it): never asked back in.
+    if s.mode != Mode.MANUAL and s.offboard_confirmed and not i.offboard_active:
+        assert out.mode == Mode.MANUAL and out.request == Request.NONE, why
+    # A hold never puts the tool tip inside the clearance unless contact is asked for.
+    ref = out.reference
+    if ref is not None and ref.kind == "hold":
+        if ref.contact:
+            assert i.contact and ref.distance_m == CFG.tool_reach_m, why
+        else:
+            tip_gap = ref.distance_m - CFG.tool_reach_m
+            assert tip_gap >= CFG.tool_clearance_m + CFG.clearance_margin_m - 1e-12, why
+            assert ref.distance_m <= CFG.hold_max_m, why
+    # Every mode change is announced; every text fits a STATUSTEXT.
+    if out.mode != s.mode:
+        assert any(out.mode.name in t.text for t in out.statustexts), why
+    assert all(len(t.text) <= 50 for t in out.statustexts), why
+    if out.stream_setpoints:
+        assert math.isfinite(out.yaw_target_rad), why
+    else:
+        assert out.yaw_target_rad is None, why
+    # The pilot can always get back to MANUAL with the switch.
+    if i.switch == SwitchPosition.MANUAL:
+        assert out.mode == Mode.MANUAL, why
+    # The machine's own bookkeeping: a lock only in MANUAL, OFFBOARD owned in offboard modes.
+    assert not new.locked or new.mode == Mode.MANUAL, why
+    assert new.mode == Mode.MANUAL or new.own_offboard, why
+
+
 @pytest.mark.parametrize("mode", list(Mode))
 def test_invariants_hold_for_every_combination(mode):
     for s, i in CASES:
-        if s.mode != mode:
-            continue
-        new, out = step_modes(CFG, s, i)
-        why = f"{s} {i}"
-        assert out.mode == new.mode, why
-        # Thrusters only in an offboard mode with RC, link and OFFBOARD all there.
-        if out.thrusters_enabled:
-            assert out.mode != Mode.MANUAL and i.rc_ok and i.link_ok and i.offboard_active, why
-            assert out.reference is not None, why
-        else:
-            assert out.reference is None, why
-        if not (i.rc_ok and i.link_ok):
-            assert out.mode == Mode.MANUAL and not out.thrusters_enabled, why
-        # Auto-horizontal is never entered without a healthy wall estimate.
-        if out.mode == Mode.AUTO_HORIZONTAL:
-            assert i.wall_ok and i.pose_ok, why
-        if out.mode == Mode.MANUAL_HORIZONTAL:
-            assert i.pose_ok, why
-        # Leaving an offboard mode: thrusters zero, OFFBOARD left (if it is on) with the mode
-        # to restore, and setpoints keep flowing until the autopilot has switched.
-        if s.mode != Mode.MANUAL and out.mode == Mode.MANUAL:
-            assert not out.thrusters_enabled, why
-            if i.offboard_active:
-                assert out.request == Request.LEAVE_OFFBOARD and out.restore_mode == "POSCTL"
-                assert out.stream_setpoints, why
-        # The autopilot is asked into OFFBOARD only for an offboard mode, out only in MANUAL.
-        if out.request == Request.ENTER_OFFBOARD:
-            assert out.mode != Mode.MANUAL and not i.offboard_active, why
-        if out.request == Request.LEAVE_OFFBOARD:
-            assert out.mode == Mode.MANUAL, why
-        # The pilot took over (OFFBOARD left after we had it): never asked back in.
-        if s.mode != Mode.MANUAL and s.offboard_confirmed and not i.offboard_active:
-            assert out.mode == Mode.MANUAL and out.request == Request.NONE, why
-        # A hold never puts the tool tip inside the clearance unless contact is asked for.
-        ref = out.reference
-        if ref is not None and ref.kind == "hold":
-            if ref.contact:
-                assert i.contact and ref.distance_m == CFG.tool_reach_m, why
-            else:
-                tip_gap = ref.distance_m - CFG.tool_reach_m
-                assert tip_gap >= CFG.tool_clearance_m + CFG.clearance_margin_m - 1e-12, why
-                assert ref.distance_m <= CFG.hold_max_m, why
-        # Every mode change is announced; every text fits a STATUSTEXT.
-        if out.mode != s.mode:
-            assert any(out.mode.name in t.text for t in out.statustexts), why
-        assert all(len(t.text) <= 50 for t in out.statustexts), why
-        if out.stream_setpoints:
-            assert math.isfinite(out.yaw_target_rad), why
-        else:
-            assert out.yaw_target_rad is None, why
-        # The pilot can always get back to MANUAL with the switch.
-        if i.switch == SwitchPosition.MANUAL:
-            assert out.mode == Mode.MANUAL, why
+        if s.mode == mode:
+            check_step(s, i, *step_modes(CFG, s, i))
 
 
 def test_refusal_is_announced_and_keeps_the_previous_mode():
@@ -341,3 +349,34 @@ def test_estimate_freshness():
     assert estimate_fresh(True, 10.0, 10.2, 0.2)
     assert not estimate_fresh(True, 10.0, 10.21, 0.2)
     assert not estimate_fresh(False, 10.0, 10.0, 0.2)
+
+
+TICK = st.fixed_dictionaries(
+    {
+        "switch": st.sampled_from(SWITCHES),
+        "sticks": st.sampled_from((FULL, TOWARDS, Sticks())),
+        "autopilot": st.sampled_from(("obey", "obey", "obey", "ignore", "flip")),
+        "dt": st.sampled_from((0.02, 0.02, 0.3, 3.0)),
+        **{flag: st.booleans() for flag in FLAGS if flag != "offboard_active"},
+    }
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(TICK, min_size=1, max_size=60))
+def test_invariants_hold_along_random_flights(ticks):
+    """Reachable states, not only constructed ones: random inputs against a capricious
+    autopilot that obeys, ignores requests or switches mode by itself."""
+    s, offboard, t = ModeState(), False, 0.0
+    for drawn in ticks:
+        tick = dict(drawn)
+        autopilot, dt = tick.pop("autopilot"), tick.pop("dt")
+        t += dt
+        i = inputs(t=t, offboard_active=offboard, **tick)
+        new, out = step_modes(CFG, s, i)
+        check_step(s, i, new, out)
+        if autopilot == "flip":
+            offboard = not offboard
+        elif autopilot == "obey" and out.request != Request.NONE:
+            offboard = out.request == Request.ENTER_OFFBOARD
+        s = new
