@@ -48,6 +48,7 @@ def test_command_frame_layout():
     assert frame[7:15] == bytes.fromhex("e80318fc0000f401")
     assert frame[15] == 0x01 and len(frame) == 18
     assert int.from_bytes(frame[16:], "little") == crc16_ccitt_false(frame[2:16])
+    assert frame.hex() == "a55a0101093412e80318fc0000f40101bfef"  # docs/thruster_board.md
 
 
 @given(SEQ, COMMANDS, st.booleans())
