@@ -94,20 +94,3 @@ def paper_lab(*, wall_holes: tuple[Box, ...] = (), anchors_ned=None) -> World:
 def outdoor() -> World:
     """An airfield (the paper's traverse, section 5.4): a floor and nothing else."""
     return World(planes=(Plane("floor", (0.0, 0.0, 1.0), 0.0),))
-
-
-def anchors_ned(uwb) -> tuple[tuple[float, float, float], ...]:
-    """The surveyed anchors of a config.Uwb in world NED (m), by the survey transform."""
-    import math
-
-    heading = math.radians(uwb.frame_heading_deg)
-    c, s = math.cos(heading), math.sin(heading)
-    origin = np.asarray(uwb.frame_origin_ned_m)
-    points = []
-    for anchor in uwb.anchors:
-        x, y, z = (v / 1000.0 for v in anchor.position_mm)
-        # Pozyx x at `heading` clockwise from north, y 90 degrees anticlockwise of x, z up.
-        north = c * x + s * y
-        east = s * x - c * y
-        points.append(tuple((origin + np.array([north, east, -z])).tolist()))
-    return tuple(points)

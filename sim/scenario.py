@@ -1,0 +1,278 @@
+"""Scenarios: a TOML file each (sim/scenarios/), validated on load like the config.
+
+A scenario is a world (the paper's lab, with optional openings in the wall, or an outdoor
+airfield), an initial pose, a duration, a seed, and either a pilot (RC keyframes: a flight)
+or a conveyor (a forced kinematic trajectory, no flight: the paper's static and conveyor
+tests). A file may hold several ``[[variants]]`` that override its tables, each a scenario
+by its own name (``static_1m`` .. ``static_3m`` live in static.toml).
+
+Frames: world local NED; the wall is the lab's plane "wall" (north = 0, room south of it).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from companion.config import Config, ConfigError, Section, load_config
+from sensors.pozyx import anchors_ned
+from sim.aero import WindParams
+from sim.interfaces import TruthState
+from sim.pilot import MODES, STICKS, RcScript
+from sim.vehicle import X930
+from sim.world import Box, World, outdoor, paper_lab
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Conveyor:
+    """The paper's conveyor belt: the vehicle carried along a straight line towards the wall.
+
+    Distances are perpendicular, wall to body origin (m). The belt runs at direction_rad from
+    the wall normal, the vehicle's heading is yaw_rad off facing the wall squarely; it
+    stands for hold_s, moves at speed_mps, then stands again. start == end is a stand.
+    """
+
+    start_distance_m: float
+    end_distance_m: float
+    speed_mps: float
+    height_m: float
+    lateral_m: float
+    yaw_rad: float
+    direction_rad: float
+    hold_s: float
+
+    def truth_at(self, t: float, world: World, tool_tip_m: Vec3) -> TruthState:
+        """The kinematic truth at t (s); level, thrusters off, no contact."""
+        wall = world.wall()
+        n = np.array(wall.normal)
+        along = np.array([-n[1], n[0], 0.0])  # horizontal, along the wall
+        path = abs(self.start_distance_m - self.end_distance_m) / math.cos(self.direction_rad)
+        travelled = min(max(self.speed_mps * (t - self.hold_s), 0.0), path)
+        moving = 0.0 < self.speed_mps * (t - self.hold_s) < path
+        towards = math.copysign(1.0, self.start_distance_m - self.end_distance_m)
+        heading = towards * (
+            math.cos(self.direction_rad) * n + math.sin(self.direction_rad) * along
+        )
+        start = wall.offset * n - self.start_distance_m * n + self.lateral_m * along
+        position = start + travelled * heading + np.array([0.0, 0.0, -self.height_m])
+        velocity = self.speed_mps * heading if moving else np.zeros(3)
+        yaw = math.atan2(n[1], n[0]) + self.yaw_rad
+        tool = np.array(tool_tip_m)
+        c, s = math.cos(yaw), math.sin(yaw)
+        tool_ned = position + np.array(
+            [c * tool[0] - s * tool[1], s * tool[0] + c * tool[1], tool[2]]
+        )
+        return TruthState(
+            t=t,
+            position_ned=tuple(position.tolist()),
+            velocity_ned=tuple(velocity.tolist()),
+            attitude_rpy=(0.0, 0.0, yaw),
+            rates_frd=(0.0, 0.0, 0.0),
+            thruster_forces_n=(),
+            tool_tip_ned=tuple(tool_ned.tolist()),
+            contact=False,
+            contact_force_n=0.0,
+            contact_speed_mps=0.0,
+        )
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    source: str
+    duration_s: float
+    seed: int
+    world: World
+    wind: WindParams
+    initial_position_ned: Vec3
+    initial_yaw_rad: float
+    pilot: RcScript | None  # a flight ...
+    conveyor: Conveyor | None  # ... or a forced trajectory
+
+    def conveyor_truth(self, t: float, tool_tip_m: Vec3) -> TruthState:
+        if self.conveyor is None:
+            raise ValueError(f"scenario {self.name!r} is a flight, not a conveyor run")
+        return self.conveyor.truth_at(t, self.world, tool_tip_m)
+
+
+# --- loading ------------------------------------------------------------------------------
+
+
+def scenario_names() -> list[str]:
+    """Every scenario under sim/scenarios/, variants by their own names."""
+    names = []
+    for path in sorted(SCENARIO_DIR.glob("*.toml")):
+        variants = _read_toml(path).get("variants")
+        if isinstance(variants, list) and variants:
+            names += [v.get("name", "?") for v in variants if isinstance(v, dict)]
+        else:
+            names.append(path.stem)
+    return names
+
+
+def load_scenario(path_or_name: str | Path, config: Config | None = None) -> Scenario:
+    """A scenario by file path or by name; ``file.toml::variant`` picks a variant of a file.
+
+    The anchors come from ``config`` (default: sitl_configs/x930.toml). Raises ConfigError
+    naming every bad key.
+    """
+    config = config if config is not None else load_config()
+    path, variant = _locate(str(path_or_name))
+    data = _read_toml(path)
+    variants = data.pop("variants", None)
+    if variants is not None:
+        data, variant = _pick_variant(path, data, variants, variant)
+    elif variant is not None:
+        raise ConfigError(str(path), [f"has no [[variants]], so no {variant!r}"])
+    return _parse(data, str(path), variant or path.stem, config)
+
+
+def _locate(text: str) -> tuple[Path, str | None]:
+    file, _, variant = text.partition("::")
+    path = Path(file)
+    if path.suffix == ".toml" or path.exists():
+        return path, variant or None
+    if (SCENARIO_DIR / f"{file}.toml").exists():
+        return SCENARIO_DIR / f"{file}.toml", variant or None
+    for candidate in sorted(SCENARIO_DIR.glob("*.toml")):
+        variants = _read_toml(candidate).get("variants") or []
+        if any(isinstance(v, dict) and v.get("name") == file for v in variants):
+            return candidate, file
+    raise ConfigError(file, [f"no such scenario; known: {', '.join(scenario_names())}"])
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(str(path), ["file not found"]) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(str(path), [f"cannot read: {e}"]) from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(str(path), [f"not valid TOML: {e}"]) from None
+
+
+def _pick_variant(path: Path, data: dict, variants, name: str | None) -> tuple[dict, str]:
+    if not isinstance(variants, list) or not all(isinstance(v, dict) for v in variants):
+        raise ConfigError(str(path), ["variants: expected an array of tables ([[variants]])"])
+    names = [v.get("name") for v in variants]
+    if name not in names:
+        wanted = "a variant" if name is None else f"variant {name!r}"
+        raise ConfigError(str(path), [f"give {wanted} as {path.name}::NAME, one of {names}"])
+    merged = copy.deepcopy(data)
+    for key, value in variants[names.index(name)].items():
+        if key == "name":
+            continue
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = {**merged[key], **value}
+        else:
+            merged[key] = value
+    return merged, name
+
+
+def _parse(data: dict, source: str, name: str, config: Config) -> Scenario:
+    problems: list[str] = []
+    root = Section(data, "", problems)
+    root.string("name", name)  # informational: the file stem or the variant name is used
+    description = root.string("description", "")
+    duration = root.number("duration_s", positive=True)
+    seed = root.integer("seed", 0, min=0)
+    world = _world(root.table("world", optional=True), config)
+    wind = _wind(root.table("wind", optional=True))
+    initial = root.table("initial", optional=True)
+    position = initial.vector("position_ned_m", (-2.5, 0.0, -X930.rest_height_m))
+    yaw = math.radians(initial.number("yaw_deg", 0.0, min=-360.0, max=360.0))
+    initial.finish()
+    if root.has("pilot") == root.has("conveyor"):
+        problems.append("needs exactly one of [pilot] (a flight) or [conveyor] (a forced run)")
+    pilot = _pilot(root.table("pilot")) if root.has("pilot") else None
+    conveyor = _conveyor(root.table("conveyor")) if root.has("conveyor") else None
+    if conveyor is not None and all(p.name != "wall" for p in world.planes):
+        problems.append("[conveyor]: needs a world with a wall (kind = 'paper_lab')")
+    root.finish()
+    if problems:
+        raise ConfigError(source, problems)
+    return Scenario(
+        name=name,
+        description=description,
+        source=source,
+        duration_s=duration,
+        seed=seed,
+        world=world,
+        wind=wind,
+        initial_position_ned=position,
+        initial_yaw_rad=yaw,
+        pilot=pilot,
+        conveyor=conveyor,
+    )
+
+
+def _world(s: Section, config: Config) -> World:
+    kind = s.string("kind", "paper_lab", choices=("paper_lab", "outdoor"))
+    holes = []
+    for h in s.tables("holes"):
+        holes.append(Box(h.vector("lo"), h.vector("hi")))
+        h.finish()
+    s.finish()
+    if kind == "outdoor":
+        return outdoor()
+    anchors = tuple(tuple(a.tolist()) for a in anchors_ned(config.uwb).values())
+    return paper_lab(wall_holes=tuple(holes), anchors_ned=anchors)
+
+
+def _wind(s: Section) -> WindParams:
+    wind = WindParams(
+        steady_ned_mps=s.vector("steady_ned_mps", (0.0, 0.0, 0.0)),
+        turbulence_sigma_mps=s.number("turbulence_sigma_mps", 0.0, min=0.0),
+        turbulence_time_s=s.number("turbulence_time_s", 2.0, positive=True),
+        gust_rate_per_s=s.number("gust_rate_per_s", 0.0, min=0.0),
+        gust_amplitude_mps=s.number("gust_amplitude_mps", 0.0, min=0.0),
+        gust_duration_s=s.number("gust_duration_s", 3.0, positive=True),
+    )
+    s.finish()
+    return wind
+
+
+def _pilot(s: Section) -> RcScript | None:
+    interpolation = s.string("interpolation", "linear", choices=("linear", "hold"))
+    keyframes = []
+    for k in s.tables("keyframes", min_count=1):
+        t = k.number("t", min=0.0)
+        if keyframes and t <= keyframes[-1][0]:
+            k._fail("t", f"must be later than the keyframe before ({keyframes[-1][0]} s)")
+        values: dict[str, float | str] = {}
+        if k.has("mode_switch"):
+            values["mode_switch"] = k.string("mode_switch", choices=MODES)
+        for stick in STICKS:
+            if k.has(stick):
+                values[stick] = k.number(stick, min=0.0 if stick == "throttle" else -1.0, max=1.0)
+        k.finish()
+        keyframes.append((t, values))
+    s.finish()
+    if s.problems or not keyframes:
+        return None
+    return RcScript(keyframes, interpolation=interpolation)
+
+
+def _conveyor(s: Section) -> Conveyor:
+    conveyor = Conveyor(
+        start_distance_m=s.number("start_distance_m", positive=True),
+        end_distance_m=s.number("end_distance_m", positive=True),
+        speed_mps=s.number("speed_mps", 0.0, min=0.0),
+        height_m=s.number("height_m", 1.0, positive=True),
+        lateral_m=s.number("lateral_m", 0.0),
+        yaw_rad=math.radians(s.number("yaw_deg", 0.0, min=-90.0, max=90.0)),
+        direction_rad=math.radians(s.number("direction_deg", 0.0, min=-60.0, max=60.0)),
+        hold_s=s.number("hold_s", 0.0, min=0.0),
+    )
+    s.finish()
+    return conveyor

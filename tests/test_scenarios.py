@@ -1,0 +1,198 @@
+"""Scenario files, the scripted transmitter, the conveyor, and closed-loop flights."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from companion.config import ConfigError, load_config
+from sim.aero import CALM
+from sim.inprocess import ReferenceController, run_inprocess
+from sim.pilot import ChannelMap, RcScript, from_channels
+from sim.scenario import load_scenario, scenario_names
+from sim.vehicle import GRAVITY
+
+CONFIG = load_config()
+
+
+@pytest.mark.parametrize("name", scenario_names())
+def test_every_scenario_loads(name):
+    scenario = load_scenario(name)
+    assert scenario.name == name
+    assert (scenario.pilot is None) != (scenario.conveyor is None)
+
+
+def test_the_paper_scenarios_are_all_there():
+    names = set(scenario_names())
+    assert {f"static_{d}m" for d in ("1", "1.5", "2", "2.5", "3")} <= names
+    assert {"final_test", "traverse_thrusters", "traverse_tilt"} <= names
+    assert sum(n.startswith("conveyor_square_") for n in names) == 5
+    assert sum(n.startswith("conveyor_20deg_") for n in names) == 5
+
+
+def write(tmp_path, text: str):
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    return path
+
+
+PILOT = "[pilot]\n[[pilot.keyframes]]\nt = 0.0\nthrottle = 0.5\n"
+
+
+@pytest.mark.parametrize(
+    ("text", "named"),
+    [
+        ("duration_s = -1\n" + PILOT, "duration_s: expected"),
+        ("duration_s = 5\nspeed = 3\n" + PILOT, "speed: unknown key"),
+        ("duration_s = 5\n[world]\nkind = 'moon'\n" + PILOT, "[world].kind"),
+        (
+            "duration_s = 5\n" + PILOT + "mode_switch = 'sport'\n",
+            "[pilot.keyframes[0]].mode_switch",
+        ),
+        ("duration_s = 5\n" + PILOT + "roll = 2\n", "[pilot.keyframes[0]].roll"),
+        ("duration_s = 5\n" + PILOT + "[[pilot.keyframes]]\nt = 0.0\n", "keyframes[1]].t: must"),
+        ("duration_s = 5\n", "exactly one of [pilot]"),
+        (
+            "duration_s = 5\n[conveyor]\nstart_distance_m = 2\n",
+            "[conveyor].end_distance_m: missing",
+        ),
+        ("duration_s = 5\n[initial]\nposition_ned_m = [1, 2]\n" + PILOT, "position_ned_m"),
+    ],
+)
+def test_bad_scenario_files_name_the_key(tmp_path, text, named):
+    with pytest.raises(ConfigError) as error:
+        load_scenario(write(tmp_path, text))
+    assert named in str(error.value)
+    assert "Traceback" not in str(error.value)
+
+
+def test_unknown_scenario_lists_the_known_ones():
+    with pytest.raises(ConfigError, match="final_test"):
+        load_scenario("no_such_scenario")
+
+
+# --- the transmitter ----------------------------------------------------------------------
+
+
+def test_rc_script_microseconds_by_hand():
+    script = RcScript(
+        [
+            (0.0, {"mode_switch": "manual", "throttle": 0.0}),
+            (2.0, {"throttle": 1.0, "roll": -1.0}),
+            (4.0, {"mode_switch": "auto_horizontal", "pitch": 0.5, "yaw": 0.2}),
+        ],
+        interpolation="linear",
+    )
+    ch = script.channels_at(1.0)  # halfway through the ramp to t = 2
+    assert len(ch) == 18 and set(ch[5:]) == {65535}
+    assert ch[:5] == (1250, 1500, 1500, 1500, 1100)  # roll -0.5, throttle 0.5
+    ch = script.channels_at(3.0)  # pitch and yaw ramp towards t = 4; the switch jumps at 4
+    assert ch[:5] == (1000, 1625, 2000, 1550, 1100)
+    assert script.channels_at(10.0)[:5] == (1000, 1750, 2000, 1600, 1900)
+    assert script.channels_at(-1.0)[:5] == (1500, 1500, 1000, 1500, 1100)  # at rest
+
+
+def test_rc_script_hold_and_channel_map():
+    channel_map = ChannelMap(roll=2, pitch=3, throttle=1, yaw=4, mode_switch=7)
+    script = RcScript(
+        [(0.0, {"throttle": 0.2}), (5.0, {"mode_switch": "manual_horizontal", "pitch": -1.0})],
+        interpolation="hold",
+        channel_map=channel_map,
+    )
+    assert script.channels_at(4.99)[:7] == (1200, 1500, 1500, 1500, 65535, 65535, 1100)
+    assert script.channels_at(5.0)[:7] == (1200, 1500, 1000, 1500, 65535, 65535, 1500)
+    back = from_channels(script.channels_at(5.0), channel_map)
+    assert (back.mode_switch, back.pitch, back.throttle) == ("manual_horizontal", -1.0, 0.2)
+
+
+@pytest.mark.parametrize(
+    "keyframes",
+    [[(0.0, {"roll": 1.5})], [(0.0, {"flaps": 1.0})], [(1.0, {}), (1.0, {})]],
+)
+def test_rc_script_rejects_bad_keyframes(keyframes):
+    with pytest.raises(ValueError):
+        RcScript(keyframes)
+
+
+# --- the conveyor -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 20.0])
+def test_conveyor_moves_at_its_speed_towards_the_wall(angle_deg):
+    label = "square" if angle_deg == 0 else "20deg"
+    scenario = load_scenario(f"conveyor_{label}_0.5")
+    run = run_inprocess(scenario, CONFIG, None)
+    c = run.columns
+    moving = (c["t"] > 2.5) & (c["t"] < 5.5)
+    # The belt runs at 0.5 m/s at angle_deg off the normal: distance falls at 0.5 cos(angle).
+    rate = np.polyfit(c["t"][moving], c["wall_distance_m"][moving], 1)[0]
+    assert rate == pytest.approx(-0.5 * math.cos(math.radians(angle_deg)), rel=1e-6)
+    assert c["wall_distance_m"][0] == pytest.approx(3.0)
+    assert c["wall_distance_m"][-1] == pytest.approx(1.0)
+    assert np.all(c["relative_yaw_deg"] == pytest.approx(angle_deg))
+
+
+# --- closed-loop flights with the reference controller -------------------------------------
+
+
+def fly(name: str, **changes):
+    scenario = dataclasses.replace(load_scenario(name), **changes)
+    return run_inprocess(scenario, CONFIG, ReferenceController(CONFIG, scenario.world))
+
+
+def test_final_test_holds_one_metre_from_the_wall_level():
+    c = fly("final_test").columns
+    hold = (c["t"] > 16) & (c["t"] < 31)
+    # Setpoint 2.5 - 1.5 m, less the few mm the take-off drifts: within 2 cm, tool 0.2 m off.
+    assert np.all(np.abs(c["wall_distance_m"][hold] - 1.0) < 0.02)
+    assert np.all(np.abs(c["tool_gap_m"][hold] - 0.2) < 0.02)
+    assert np.max(c["tilt_deg"][c["mode"] == "auto_horizontal"]) < 1.0
+    assert not np.any(c["contact"])
+    # Back and landed near the take-off spot.
+    assert c["down"][-1] == pytest.approx(-0.30, abs=0.01)
+    assert c["wall_distance_m"][-1] == pytest.approx(2.5, abs=0.1)
+
+
+def test_traverse_with_thrusters_reaches_the_drag_limited_speed_level():
+    c = fly("traverse_thrusters", wind=CALM).columns  # calm air: ground speed = airspeed
+    out = (c["t"] > 12) & (c["t"] < 16)
+    back = (c["t"] > 26) & (c["t"] < 30)
+    # 0.4 v^2 + 0.5 v = 5 N forward (2.97 m/s), 4.6 N back (2.82 m/s).
+    assert np.mean(c["v_north"][out]) == pytest.approx(2.965, rel=0.02)
+    assert -np.mean(c["v_north"][back]) == pytest.approx(2.823, rel=0.02)
+    assert np.max(c["tilt_deg"]) < 0.5
+
+
+def test_traverse_by_tilting_pitches_as_the_drag_demands():
+    c = fly("traverse_tilt", wind=CALM).columns
+    out = (c["t"] > 12) & (c["t"] < 16)
+    assert np.mean(c["v_north"][out]) == pytest.approx(2.87, rel=0.02)
+    # Steady: tan(pitch) = drag(2.87 m/s) / (m g) = 4.73 / 44.1, 6.1 degrees (paper: 6).
+    drag = 0.4 * 2.87**2 + 0.5 * 2.87
+    expected = math.degrees(math.atan(drag / (CONFIG.vehicle.mass_kg * GRAVITY)))
+    assert -np.mean(c["pitch_deg"][out]) == pytest.approx(expected, abs=0.3)
+
+
+def test_runs_are_deterministic_per_seed():
+    scenario = dataclasses.replace(load_scenario("traverse_thrusters"), duration_s=6.0)
+
+    def columns(seed):
+        s = dataclasses.replace(scenario, seed=seed)
+        return run_inprocess(s, CONFIG, ReferenceController(CONFIG, s.world)).columns
+
+    a, b, c = columns(5), columns(5), columns(6)
+    assert all(np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f") for k in a)
+    assert not np.array_equal(a["east"], c["east"])  # the gusts differ
+
+
+def test_run_writes_csv_and_json(tmp_path):
+    run = run_inprocess(load_scenario("static_1m"), CONFIG, None)
+    run.to_csv(tmp_path / "log.csv")
+    run.to_json(tmp_path / "summary.json")
+    header, first = (tmp_path / "log.csv").read_text().splitlines()[:2]
+    assert header.startswith("t,north,east,down")
+    assert len(first.split(",")) == len(header.split(","))
+    assert '"min_wall_distance_m": 1.0' in (tmp_path / "summary.json").read_text()
