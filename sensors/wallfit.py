@@ -32,9 +32,11 @@ import numpy as np
 
 # 99.9 % quantiles of chi-square with 1..6 degrees of freedom: the consistency test below.
 _CHI2_999 = (10.83, 13.82, 16.27, 18.47, 20.52, 22.46)
-# Smallest singular value / largest of the design matrix below which the fit is degenerate
-# (e.g. the levelled fit left with two sensors stacked one above the other).
-_MIN_CONDITIONING = 1e-3
+# The beam points must spread at least this far (m, RMS) across the beams in each direction
+# the plane needs (2 for the free fit, 1 for the levelled one). Spread along the beams is range
+# noise, not a baseline: two sensors stacked one above the other leave the levelled fit with
+# no sideways baseline, whatever they read, and its yaw undefined.
+MIN_SPREAD_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -71,12 +73,20 @@ def valid_ranges(distances: np.ndarray) -> np.ndarray:
         return np.isfinite(d) & (d > 0)
 
 
-def _solve(design: np.ndarray) -> np.ndarray | None:
-    """x* of design . x = 1 in least squares (eq. 9), None when degenerate."""
-    x, _, rank, singular = np.linalg.lstsq(design, np.ones(len(design)), rcond=None)
-    if rank < design.shape[1] or singular[-1] < _MIN_CONDITIONING * singular[0]:
+def _solve(design: np.ndarray, directions: np.ndarray) -> np.ndarray | None:
+    """x* of design . x = 1 in least squares (eq. 9), None when degenerate.
+
+    design: the beam points (rows), directions: their beams, in the same frame.
+    """
+    beam = directions.mean(axis=0)
+    beam /= np.linalg.norm(beam)
+    centred = design - design.mean(axis=0)
+    across = centred - np.outer(centred @ beam, beam)
+    spread = np.linalg.svd(across, compute_uv=False) / math.sqrt(len(design))
+    if spread[design.shape[1] - 2] < MIN_SPREAD_M:
         return None
-    return x
+    x, _, rank, _ = np.linalg.lstsq(design, np.ones(len(design)), rcond=None)
+    return x if rank == design.shape[1] else None
 
 
 def _plane(x: np.ndarray, design: np.ndarray, used: np.ndarray, parameters: int) -> PlaneFit:
@@ -101,7 +111,7 @@ def fit_plane_lsq(
     if used.sum() < 3:
         return None
     design = beam_points(positions, directions, distances)[used]
-    x = _solve(design)
+    x = _solve(design, np.asarray(directions, float)[used])
     return None if x is None else _plane(x, design, used, 3)
 
 
@@ -150,7 +160,7 @@ def fit_plane_levelled(
     rotation = levelling_rotation(roll_rad, pitch_rad)
     levelled = beam_points(positions, directions, distances)[used] @ rotation.T
     design = levelled[:, :2]
-    x = _solve(design)
+    x = _solve(design, (np.asarray(directions, float)[used] @ rotation.T)[:, :2])
     if x is None:
         return None
     fit = _plane(np.array([x[0], x[1], 0.0]), design, used, 2)

@@ -11,6 +11,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from sensors.wallfit import (
+    MIN_SPREAD_M,
+    beam_points,
     fit_plane_closed_form,
     fit_plane_levelled,
     fit_plane_lsq,
@@ -97,9 +99,11 @@ def test_levelled_fit_with_roll_and_pitch():
 
 
 def test_levelled_fit_rejects_stacked_sensors():
-    # s1 and s3 are one above the other: no sideways baseline, yaw undefined.
+    # s1 and s3 are one above the other: no sideways baseline, yaw undefined, even when
+    # their ranges differ (that is noise along the beams, not a baseline).
     d = np.array([2.0, math.nan, 2.0, math.nan])
     assert fit_plane_levelled(POSITIONS, FORWARD, d, 0.01, 0.01) is None
+    assert fit_plane_levelled(POSITIONS, FORWARD, d + [0.1, 0, 0, 0], 0.01, 0.01) is None
     with_normal = fit_plane_with_normal(POSITIONS, FORWARD, d, body_normal(0.0))
     assert with_normal.distance_m == pytest.approx(2.0)
 
@@ -180,16 +184,20 @@ def test_levelled_fit_recovers_a_vertical_wall_within_noise(yaw, roll, pitch, di
     seed=st.integers(0, 2**32 - 1),
 )
 def test_free_fit_recovers_any_plane_from_any_geometry(normal, distance, m, seed):
-    # Noise-free ranges from random sensor layouts (spread >= 0.1 m, beams within 25 deg of +x,
-    # the wall >= 1 m away so every range is positive)
-    # define the plane exactly; the fit must give it back to rounding.
+    # Noise-free ranges from random sensor layouts (beams within 25 deg of +x, the wall >= 1 m
+    # away so every range is positive) define the plane exactly; the fit must give it back to
+    # rounding. Layouts whose hit points spread less than twice MIN_SPREAD_M across the beams
+    # are the degenerate ones the fit refuses, so they are not drawn.
     rng = np.random.default_rng(seed)
     n = np.array(normal) / np.linalg.norm(normal)
     positions = rng.uniform(-0.3, 0.3, (m, 3))
     directions = np.array([1.0, 0.0, 0.0]) + rng.uniform(-0.45, 0.45, (m, 3)) * [0, 1, 1]
     directions /= np.linalg.norm(directions, axis=1)[:, None]
-    centred = positions - positions.mean(axis=0)
-    assume(np.linalg.svd(centred[:, 1:], compute_uv=False)[-1] >= 0.1)  # not all in a line
+    points = beam_points(positions, directions, ranges_to(n, distance, positions, directions))
+    beam = directions.mean(axis=0) / np.linalg.norm(directions.mean(axis=0))
+    centred = points - points.mean(axis=0)
+    across = centred - np.outer(centred @ beam, beam)
+    assume(np.linalg.svd(across, compute_uv=False)[1] / math.sqrt(m) >= 2 * MIN_SPREAD_M)
     fit = fit_plane_lsq(positions, directions, ranges_to(n, distance, positions, directions))
     assert fit.distance_m == pytest.approx(distance, abs=1e-9)
     assert fit.normal == pytest.approx(n, abs=1e-9)

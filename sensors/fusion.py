@@ -1,0 +1,305 @@
+"""Fusion of the LIDAR wall distance with the UWB position into one world position.
+
+All fusions work in the wall frame, a rotation of world NED about down that puts the wall's
+normal on the first axis: q = (n . p, along the wall, down). The LIDAR measures only q[0]
+(q[0] = wall offset - wall distance); the UWB measures all three.
+
+- ``KalmanFusion``: a constant-velocity Kalman filter fed at the LIDAR's 100 Hz. Its state is
+  the body origin's position and velocity in the wall frame. Because the LIDAR sees one axis
+  and the UWB noise is isotropic, the 6-state filter splits exactly into three independent
+  2-state filters: the same estimate as the full one for a fraction of the arithmetic. The
+  LIDAR noise comes from the fit's sigma; UWB fixes are gated by their Mahalanobis distance
+  (chi-square, 3 dof), so spikes do not come through; after ``reset_after`` rejections in a
+  row the filter restarts from the UWB (it, not the UWB, was wrong) and counts a reset.
+- ``BlendFusion``: the paper's idea, a weighted mean of the LIDAR and UWB wall coordinates
+  with no memory. ``fuzzy_weight`` is the paper's fuzzy-logic weight (the rule base below);
+  ``lidar`` and ``uwb`` are the single-source baselines (weight 1 and 0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class WallPose:
+    """A vertical wall in world NED: n . p = offset_m on it, n unit, horizontal, pointing from
+    the room into the wall (default: the plane north = 0 with the room south of it)."""
+
+    normal_ned: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    offset_m: float = 0.0
+
+    @property
+    def heading_rad(self) -> float:
+        """Heading (clockwise from north) a vehicle faces when square to the wall."""
+        return math.atan2(self.normal_ned[1], self.normal_ned[0])
+
+    @property
+    def to_wall_frame(self) -> np.ndarray:
+        """Rows: the wall normal, the along-wall axis (normal turned 90 deg right), down."""
+        n, e = self.normal_ned[0], self.normal_ned[1]
+        return np.array([[n, e, 0.0], [-e, n, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class FusedState:
+    """Body-origin position and velocity in world NED (m, m/s), covariance (3x3, m^2)."""
+
+    position_ned: np.ndarray
+    velocity_ned: np.ndarray
+    covariance_ned: np.ndarray
+
+
+class _Axis:
+    """One axis of a constant-velocity Kalman filter: x = (p, v), P = [[a, b], [b, c]]."""
+
+    __slots__ = ("p", "v", "a", "b", "c")
+
+    def __init__(self, p: float, variance: float, velocity_variance: float):
+        self.p, self.v = p, 0.0
+        self.a, self.b, self.c = variance, 0.0, velocity_variance
+
+    def predicted(self, dt: float, q: float) -> tuple[float, float, float, float, float]:
+        """(p, v, a, b, c) after dt s of white acceleration noise of density q (m^2/s^3)."""
+        a = self.a + dt * (2 * self.b + dt * self.c) + q * dt**3 / 3
+        b = self.b + dt * self.c + q * dt**2 / 2
+        return self.p + dt * self.v, self.v, a, b, self.c + q * dt
+
+    def predict(self, dt: float, q: float) -> None:
+        self.p, self.v, self.a, self.b, self.c = self.predicted(dt, q)
+
+    def update(self, z: float, r: float) -> None:
+        s = self.a + r
+        ka, kb = self.a / s, self.b / s
+        y = z - self.p
+        self.p += ka * y
+        self.v += kb * y
+        self.a, self.b, self.c = self.a - ka * self.a, self.b - ka * self.b, self.c - kb * self.b
+
+
+# chi-square 99.9 % quantile, 3 degrees of freedom: the default UWB gate.
+CHI2_3DOF_999 = 16.27
+
+
+class KalmanFusion:
+    """Constant-velocity Kalman filter in the wall frame (see the module docstring)."""
+
+    name = "kalman"
+
+    def __init__(
+        self,
+        wall: WallPose,
+        *,
+        accel_noise: float = 0.1,
+        uwb_sigma_m: float = 0.10,
+        uwb_gate_chi2: float = CHI2_3DOF_999,
+        reset_after: int = 25,
+        velocity_sigma_mps: float = 1.0,
+    ):
+        self.wall = wall
+        self._rotation = wall.to_wall_frame
+        self.q = accel_noise  # white-acceleration density, m^2/s^3
+        self.uwb_variance = uwb_sigma_m**2
+        self.gate = uwb_gate_chi2
+        self.reset_after = reset_after
+        self.velocity_variance = velocity_sigma_mps**2
+        self.axes: list[_Axis | None] = [None, None, None]
+        self.t = -math.inf
+        self.resets = 0
+        self.uwb_rejected = 0
+        self._rejected_in_row = 0
+
+    def _advance(self, t: float) -> None:
+        if t > self.t:
+            dt = t - self.t if math.isfinite(self.t) else 0.0
+            for axis in self.axes:
+                if axis is not None:
+                    axis.predict(dt, self.q)
+            self.t = t
+
+    def _measure(self, k: int, z: float, r: float) -> None:
+        axis = self.axes[k]
+        if axis is None:
+            self.axes[k] = _Axis(z, r, self.velocity_variance)
+        else:
+            axis.update(z, r)
+
+    def on_wall(self, t: float, distance_m: float, variance_m2: float, sigma_m: float) -> None:
+        """A LIDAR wall distance (m, body origin to wall) with its variance (m^2) at t (s);
+        sigma_m (the fit's quality) is already in the variance."""
+        self._advance(t)
+        self._measure(0, self.wall.offset_m - distance_m, variance_m2)
+
+    def on_uwb(self, t: float, position_ned: np.ndarray) -> bool:
+        """A UWB body-origin position (world NED, m) at t (s); False when gated out."""
+        self._advance(t)
+        q = self._rotation @ position_ned
+        axes = self.axes
+        if all(axis is not None for axis in axes):
+            d2 = sum((q[k] - axes[k].p) ** 2 / (axes[k].a + self.uwb_variance) for k in range(3))
+            if d2 > self.gate:
+                self.uwb_rejected += 1
+                self._rejected_in_row += 1
+                if self._rejected_in_row < self.reset_after:
+                    return False
+                self.restart()
+        self._rejected_in_row = 0
+        for k in range(3):
+            self._measure(k, float(q[k]), self.uwb_variance)
+        return True
+
+    def restart(self) -> None:
+        """Forget the state (the next measurements start it again) and count a reset."""
+        self.axes = [None, None, None]
+        self._rejected_in_row = 0
+        self.resets += 1
+
+    def state(self, t: float) -> FusedState | None:
+        """The state predicted to t (s); unknown axes are NaN with infinite variance."""
+        if self.axes[0] is None:
+            return None
+        dt = max(t - self.t, 0.0)
+        p, v, var = np.full(3, math.nan), np.full(3, math.nan), np.full(3, math.inf)
+        for k, axis in enumerate(self.axes):
+            if axis is not None:
+                p[k], v[k], var[k], _, _ = axis.predicted(dt, self.q)
+        return _to_ned(self._rotation, p, v, var)
+
+
+def _to_ned(rotation: np.ndarray, q: np.ndarray, v: np.ndarray, var: np.ndarray) -> FusedState:
+    """Wall frame -> NED; an unknown axis (infinite variance) stays infinite, not NaN."""
+    covariance = np.zeros((3, 3))
+    for k in range(3):
+        outer = np.outer(rotation[k], rotation[k])
+        nonzero = outer != 0
+        covariance[nonzero] += var[k] * outer[nonzero]
+    return FusedState(rotation.T @ q, rotation.T @ v, covariance)
+
+
+def _ramp(x: float, lo: float, hi: float) -> float:
+    """Membership rising linearly from 0 at lo to 1 at hi."""
+    return min(max((x - lo) / (hi - lo), 0.0), 1.0)
+
+
+# The fuzzy rule base: (sigma is small?, distance is near?) -> LIDAR weight (zero-order Sugeno).
+FUZZY_RULES = {(True, True): 0.99, (True, False): 0.6, (False, True): 0.3, (False, False): 0.05}
+SIGMA_SMALL_M = (0.05, 0.12)  # "small" is 1 below 5 cm, 0 above 12 cm
+DISTANCE_NEAR_M = (3.0, 6.0)  # "near" is 1 within 3 m, 0 beyond 6 m (TFMini's +/-6 cm band)
+
+
+def fuzzy_weight(sigma_m: float, distance_m: float) -> float:
+    """The LIDAR's weight for the wall coordinate, from the fit's sigma and the distance (m).
+
+    Memberships are complementary ramps: small(sigma) = 1 - ramp(sigma; 5 cm, 12 cm), near(D)
+    = 1 - ramp(D; 3 m, 6 m); without redundancy (sigma NaN) sigma is half small. Four rules
+    (product AND, weighted mean): small and near -> 0.99 (the fit is good and the UWB is at
+    its worst, biased towards the wall); small and far -> 0.6; large and near -> 0.3 (a bad
+    fit near a wall: an edge, an opening); large and far -> 0.05.
+    """
+    small = 0.5 if math.isnan(sigma_m) else 1.0 - _ramp(sigma_m, *SIGMA_SMALL_M)
+    near = 1.0 - _ramp(distance_m, *DISTANCE_NEAR_M)
+    return sum(
+        weight * (small if s else 1 - small) * (near if n else 1 - near)
+        for (s, n), weight in FUZZY_RULES.items()
+    )
+
+
+class BlendFusion:
+    """A memoryless weighted mean of the latest LIDAR and UWB wall coordinates.
+
+    weight(sigma, distance) -> LIDAR weight in 0..1. Velocity is the smoothed finite
+    difference of successive blended positions (time constant velocity_tau_s).
+    """
+
+    def __init__(
+        self,
+        wall: WallPose,
+        name: str,
+        weight,
+        *,
+        uwb_sigma_m: float = 0.10,
+        stale_s: float = 0.2,
+        velocity_tau_s: float = 0.1,
+    ):
+        self.wall, self.name, self.weight = wall, name, weight
+        self._rotation = wall.to_wall_frame
+        self.uwb_variance = uwb_sigma_m**2
+        self.stale_s = stale_s
+        self.velocity_tau_s = velocity_tau_s
+        self.resets = 0
+        self.uwb_rejected = 0
+        self._lidar: tuple[float, float, float, float] | None = None  # t, D, variance, sigma
+        self._uwb: tuple[float, np.ndarray] | None = None
+        self._last: tuple[float, np.ndarray] | None = None
+        self._velocity = np.zeros(3)
+
+    def on_wall(self, t: float, distance_m: float, variance_m2: float, sigma_m: float) -> None:
+        self._lidar = (t, distance_m, variance_m2, sigma_m)
+        self._track(t)
+
+    def on_uwb(self, t: float, position_ned: np.ndarray) -> bool:
+        self._uwb = (t, self._rotation @ position_ned)
+        self._track(t)
+        return True
+
+    def _blend(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        q, var = np.full(3, math.nan), np.full(3, math.inf)
+        if self._uwb is not None and t - self._uwb[0] <= self.stale_s:
+            q[:], var[:] = self._uwb[1], self.uwb_variance
+        if self._lidar is not None and t - self._lidar[0] <= self.stale_s:
+            _, distance, lidar_var, sigma = self._lidar
+            w = self.weight(sigma, distance)
+            if math.isnan(q[0]) and w > 0:  # no UWB: the LIDAR alone
+                w = 1.0
+            if w > 0:
+                lidar_q = self.wall.offset_m - distance
+                q[0] = lidar_q if w == 1.0 else w * lidar_q + (1 - w) * q[0]
+                var[0] = w * w * lidar_var + (0.0 if w == 1.0 else (1 - w) ** 2 * var[0])
+        return None if math.isnan(q[0]) else (q, var)
+
+    def _track(self, t: float) -> None:
+        blended = self._blend(t)
+        if blended is None:
+            return
+        if self._last is not None and t > self._last[0]:
+            dt = t - self._last[0]
+            alpha = dt / (self.velocity_tau_s + dt)
+            self._velocity += alpha * ((blended[0] - self._last[1]) / dt - self._velocity)
+        self._last = (t, blended[0])
+
+    def state(self, t: float) -> FusedState | None:
+        blended = self._blend(t)
+        if blended is None:
+            return None
+        return _to_ned(self._rotation, blended[0], self._velocity.copy(), blended[1])
+
+
+FUSIONS = ("kalman", "fuzzy", "lidar", "uwb")
+
+
+def make_fusion(
+    name: str,
+    wall: WallPose,
+    *,
+    accel_noise: float,
+    uwb_sigma_m: float,
+    uwb_gate_chi2: float,
+    reset_after: int,
+    stale_s: float,
+) -> KalmanFusion | BlendFusion:
+    """A fusion by name (one of FUSIONS); the Kalman options are ignored by the blends."""
+    if name == "kalman":
+        return KalmanFusion(
+            wall,
+            accel_noise=accel_noise,
+            uwb_sigma_m=uwb_sigma_m,
+            uwb_gate_chi2=uwb_gate_chi2,
+            reset_after=reset_after,
+        )
+    weights = {"fuzzy": fuzzy_weight, "lidar": lambda s, d: 1.0, "uwb": lambda s, d: 0.0}
+    if name not in weights:
+        raise ValueError(f"unknown fusion {name!r}, expected one of {', '.join(FUSIONS)}")
+    return BlendFusion(wall, name, weights[name], uwb_sigma_m=uwb_sigma_m, stale_s=stale_s)

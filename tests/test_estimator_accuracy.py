@@ -1,0 +1,95 @@
+"""The issue's Targets on generated data (fewer samples than bench/estimator.py).
+
+Tolerances are the Targets, which follow from the sensor specs: TFMini +/-6 cm ~ 3 sigma, so a
+4-beam mean has sigma ~1 cm per cycle and a filter over 100 Hz cycles should be well inside
+1 cm; the UWB is ~0.1 m off near the wall, hence "10 times better". The generator's truth is
+the wall distance of the body origin.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.config import load_config
+from sensors.estimator import Estimator, EstimatorSettings, parse_estimator_settings
+from sim import estimator_data
+
+CONFIG = load_config()
+
+
+def run(recording, **settings):
+    estimator = Estimator(CONFIG, EstimatorSettings(**settings))
+    return recording.replay(estimator), estimator
+
+
+@pytest.mark.parametrize("distance", [1.0, 2.0, 3.0])
+def test_static_mae_within_1_cm_and_ten_times_better_than_uwb(distance):
+    recording = estimator_data.static(CONFIG, distance, samples=800, seed=11)
+    nwps = np.mean(recording.wall_errors(run(recording)[0]))
+    uwb = np.mean(recording.wall_errors(run(recording, fusion="uwb")[0]))
+    assert nwps <= 0.01
+    assert nwps <= uwb / 10
+
+
+@pytest.mark.parametrize("speed, yaw_deg", [(0.2, 0), (0.5, 0), (0.2, 20), (0.5, 20)])
+def test_approach_p95_within_3_cm_and_no_sample_beyond_6(speed, yaw_deg):
+    recording = estimator_data.approach(CONFIG, speed, yaw_deg, seed=12)
+    errors = recording.wall_errors(run(recording)[0])
+    assert not np.isnan(errors).any()
+    assert np.percentile(errors, 95) <= 0.03
+    assert errors.max() <= 0.06
+
+
+def test_dead_sensor_and_beam_through_an_opening():
+    recording = estimator_data.faults(CONFIG, seed=13)
+    out, estimator = run(recording)
+    assert np.percentile(recording.wall_errors(out), 95) <= 0.03
+    assert estimator.estimate(recording.t[-1]).lidars_used == (True, False, True, False)
+
+
+def test_stuck_sensor_is_dropped():
+    recording = estimator_data.approach(CONFIG, 0.3, seed=14)
+    stuck_from = np.flatnonzero(recording.has_lidar & (recording.t > 2.0))
+    recording.lidar_m[stuck_from, 0] = recording.lidar_m[stuck_from[0], 0]  # s1 freezes
+    out, estimator = run(recording)
+    assert estimator.counts["lidar_stuck"] > 0
+    assert estimator.estimate(recording.t[-1]).lidars_used[0] is False
+    assert np.percentile(recording.wall_errors(out), 95) <= 0.03
+
+
+def test_relative_yaw_sign_vehicle_turned_right():
+    # Vehicle heading +20 deg (turned right in NED); the wall normal (north) is to its left,
+    # so it must yaw left: relative yaw -20 deg. 1 deg: the bias of per-unit LIDAR offsets.
+    recording = estimator_data.approach(CONFIG, 0.5, 20, seed=15)
+    out, estimator = run(recording)
+    assert out[-1, 2] == pytest.approx(math.radians(-20), abs=math.radians(1))
+    assert estimator.estimate(recording.t[-1]).yaw_rad == pytest.approx(math.radians(20), abs=0.02)
+
+
+def test_health_follows_the_sources():
+    recording = estimator_data.static(CONFIG, 2.0, samples=100, seed=16)
+    _, estimator = run(recording)
+    end = float(recording.t[-1])
+    assert estimator.estimate(end).healthy
+    stale = estimator.estimate(end + 1.0)
+    assert not stale.healthy and stale.reset_counter == 0
+    assert Estimator(CONFIG).estimate(0.0).healthy is False  # nothing heard yet
+
+
+def test_default_config_has_the_default_settings():
+    problems: list[str] = []
+    settings = parse_estimator_settings(CONFIG.extra["estimator"], problems)
+    assert problems == [] and settings == EstimatorSettings()
+
+
+def test_bad_settings_name_the_key():
+    problems: list[str] = []
+    raw = {"fusion": "magic", "sigma_range_m": -1, "wall_normal_ned": [0, 0, 1], "sigmaa": 1}
+    parse_estimator_settings(raw, problems)
+    text = "\n".join(problems)
+    for key in ("[estimator].fusion", "[estimator].sigma_range_m", "[estimator].wall_normal_ned"):
+        assert key in text
+    assert "[estimator].sigmaa: unknown key" in text

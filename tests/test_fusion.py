@@ -1,0 +1,110 @@
+"""The Kalman filter and the fuzzy blend on hand-made measurement streams."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from sensors.fusion import BlendFusion, KalmanFusion, WallPose, fuzzy_weight, make_fusion
+
+WALL = WallPose()  # north = 0
+
+
+def feed_approach(fusion, rng, *, speed=0.4, seconds=4.0, spikes=()):
+    """LIDAR at 100 Hz (sigma 1 cm), UWB at 25 Hz (sigma 10 cm); truth north = -3 + speed t."""
+    for k in range(int(seconds * 100)):
+        t = k / 100
+        north = -3.0 + speed * t
+        fusion.on_wall(t, -north + rng.normal(0, 0.01), 0.01**2, 0.02)
+        if k % 4 == 0:
+            uwb = np.array([north, 0.5, -1.5]) + rng.normal(0, 0.1, 3)
+            if k in spikes:
+                uwb[0] += 1.0
+            fusion.on_uwb(t, uwb)
+    return -3.0 + speed * seconds
+
+
+def test_kalman_tracks_position_and_velocity():
+    fusion = KalmanFusion(WALL)
+    north = feed_approach(fusion, np.random.default_rng(0))
+    state = fusion.state(4.0)
+    # LIDAR 1 cm per sample at 100 Hz: the filtered normal axis is well inside 1 cm; the
+    # along-wall axis has only the UWB (10 cm at 25 Hz): a few cm after 4 s.
+    assert state.position_ned[0] == pytest.approx(north, abs=0.01)
+    velocity_sigma = math.sqrt(fusion.axes[0].c)  # the filter's own steady-state velocity noise
+    assert state.velocity_ned[0] == pytest.approx(0.4, abs=4 * velocity_sigma)
+    assert velocity_sigma < 0.1
+    assert state.position_ned[1] == pytest.approx(0.5, abs=0.1)
+    assert state.covariance_ned[0, 0] < 0.01**2 < state.covariance_ned[1, 1]
+
+
+def test_kalman_gates_uwb_spikes():
+    fusion = KalmanFusion(WALL)
+    feed_approach(fusion, np.random.default_rng(1), spikes=(200, 204, 208))
+    assert fusion.uwb_rejected >= 3
+    assert fusion.resets == 0
+
+
+def test_kalman_restarts_when_every_uwb_fix_disagrees():
+    fusion = KalmanFusion(WALL, reset_after=5)
+    fusion.on_uwb(0.0, np.array([-2.0, 0.0, -1.5]))
+    fusion.on_wall(0.0, 2.0, 1e-4, 0.01)
+    for k in range(1, 7):  # the vehicle was really 3 m further along the wall
+        fusion.on_uwb(k * 0.04, np.array([-2.0, 3.0, -1.5]))
+    assert fusion.resets == 1
+    assert fusion.state(0.3).position_ned[1] == pytest.approx(3.0)
+
+
+def test_wall_pose_is_a_parameter():
+    # A wall facing north-east: n = (cos 45, sin 45, 0), 2 m from the origin along n.
+    n = (math.sqrt(0.5), math.sqrt(0.5), 0.0)
+    wall = WallPose(n, 2.0)
+    assert wall.heading_rad == pytest.approx(math.pi / 4)
+    fusion = KalmanFusion(wall)
+    p = np.array([0.3, -0.1, -1.0])  # n . p = 0.14, so 1.86 m from the wall
+    fusion.on_uwb(0.0, p)
+    for k in range(50):
+        fusion.on_wall(k * 0.01, 2.0 - float(np.dot(n, p)), 1e-4, 0.01)
+    assert fusion.state(0.5).position_ned == pytest.approx(p, abs=1e-3)
+
+
+def test_blends_single_sources():
+    lidar = make_fusion(
+        "lidar", WALL, accel_noise=1, uwb_sigma_m=0.1, uwb_gate_chi2=16, reset_after=5, stale_s=0.2
+    )
+    uwb = make_fusion(
+        "uwb", WALL, accel_noise=1, uwb_sigma_m=0.1, uwb_gate_chi2=16, reset_after=5, stale_s=0.2
+    )
+    for fusion in (lidar, uwb):
+        fusion.on_uwb(0.0, np.array([-1.9, 0.2, -1.5]))
+        fusion.on_wall(0.0, 2.0, 1e-4, 0.01)
+    assert lidar.state(0.0).position_ned == pytest.approx([-2.0, 0.2, -1.5])
+    assert uwb.state(0.0).position_ned == pytest.approx([-1.9, 0.2, -1.5])
+    assert uwb.state(1.0) is None  # both sources stale
+
+
+def test_fuzzy_trusts_a_good_fit_near_the_wall():
+    assert fuzzy_weight(0.02, 1.0) >= 0.95
+    assert fuzzy_weight(0.3, 1.0) < 0.35
+    assert fuzzy_weight(0.02, 10.0) < fuzzy_weight(0.02, 2.0)
+    fusion = BlendFusion(WALL, "fuzzy", fuzzy_weight)
+    fusion.on_uwb(0.0, np.array([-1.8, 0.0, -1.5]))
+    fusion.on_wall(0.0, 2.0, 1e-4, 0.02)
+    assert fusion.state(0.0).position_ned[0] == pytest.approx(-2.0, abs=0.2 * 0.01 + 1e-9)
+
+
+@given(
+    sigma=st.floats(0, 1),
+    more=st.floats(0, 1),
+    distance=st.floats(0.3, 12),
+    farther=st.floats(0, 12),
+)
+def test_fuzzy_weight_is_a_monotone_weight(sigma, more, distance, farther):
+    w = fuzzy_weight(sigma, distance)
+    assert 0.0 <= w <= 1.0
+    assert fuzzy_weight(sigma + more, distance) <= w + 1e-12  # worse fit: less LIDAR
+    assert fuzzy_weight(sigma, distance + farther) <= w + 1e-12  # farther: less LIDAR
