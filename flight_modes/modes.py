@@ -8,7 +8,8 @@ does what `out` says: request or leave OFFBOARD, stream level attitude setpoints
 thrusters otherwise), send `out.statustexts`, log `out.failsafes`.
 
 Rules, in priority order (docs/flight_modes.md has the table):
-1. RC lost or the autopilot link lost -> MANUAL, thrusters zero, leave OFFBOARD.
+1. The companion stopping, RC lost or the autopilot link lost -> MANUAL, thrusters zero,
+   leave OFFBOARD.
 2. The autopilot left OFFBOARD by itself (the pilot or its failsafe took over) -> MANUAL with
    thrusters zero; the companion does not fight it. OFFBOARD not reached within
    offboard_timeout_s -> MANUAL.
@@ -114,6 +115,7 @@ class ModeInputs:
     yaw_rad: float
     contact: bool = False
     deadline_ok: bool = True
+    stopping: bool = False  # the companion is exiting (signal, exception): the last tick
 
 
 @dataclass(frozen=True)
@@ -180,6 +182,7 @@ REASON_TEXT = {
     "offboard_refused": "offboard not entered",
     "estimate_lost": "estimate lost",
     "brake_done": "brake done",
+    "stopping": "companion stopping",
 }
 FAILSAFE_SEVERITY = {"rc_lost": Severity.CRITICAL, "link_lost": Severity.CRITICAL}
 
@@ -206,7 +209,9 @@ def _healthy(config: ModesConfig, mode: Mode, i: ModeInputs) -> bool:
 
 
 def _failsafe(config: ModesConfig, s: ModeState, i: ModeInputs) -> str:
-    """The failsafe that forces MANUAL this tick, "" if none (rules 1-3)."""
+    """The failsafe that forces MANUAL this tick, "" if none (rules 1-2)."""
+    if i.stopping:
+        return "stopping"
     if not i.rc_ok:
         return "rc_lost"
     if not i.link_ok:

@@ -76,7 +76,16 @@ def states() -> list[ModeState]:
 
 
 SWITCHES = (None, *SwitchPosition)
-FLAGS = ("rc_ok", "link_ok", "offboard_active", "pose_ok", "wall_ok", "deadline_ok", "contact")
+FLAGS = (
+    "rc_ok",
+    "link_ok",
+    "offboard_active",
+    "pose_ok",
+    "wall_ok",
+    "deadline_ok",
+    "contact",
+    "stopping",
+)
 
 
 def combinations():
@@ -105,8 +114,10 @@ def check_step(s: ModeState, i: ModeInputs, new: ModeState, out) -> None:
         assert out.reference is not None, why
     else:
         assert out.reference is None, why
-    if not (i.rc_ok and i.link_ok):
+    if not (i.rc_ok and i.link_ok) or i.stopping:
         assert out.mode == Mode.MANUAL and not out.thrusters_enabled, why
+    if i.stopping and s.own_offboard and i.offboard_active:
+        assert out.request == Request.LEAVE_OFFBOARD, why
     # Auto-horizontal is never entered without a healthy wall estimate.
     if out.mode == Mode.AUTO_HORIZONTAL:
         assert i.wall_ok and i.pose_ok, why
@@ -169,7 +180,7 @@ def test_refusal_is_announced_and_keeps_the_previous_mode():
         assert out.mode != Mode.AUTO_HORIZONTAL
         announced = any("AUTO_HORIZONTAL refused" in t.text for t in out.statustexts)
         fresh = s.refused != i.switch and not s.locked and s.mode != Mode.BRAKE
-        if i.rc_ok and i.link_ok and fresh and out.mode == s.mode:
+        if i.rc_ok and i.link_ok and not i.stopping and fresh and out.mode == s.mode:
             assert announced, (s, i)
 
 
@@ -180,7 +191,9 @@ def test_failsafe_to_manual_locks_until_the_switch_is_cycled():
         new, out = step_modes(CFG, s, i)
         if out.mode != Mode.MANUAL:
             continue
-        healthy = replace(i, t=T + 0.02, rc_ok=True, link_ok=True, pose_ok=True, wall_ok=True)
+        healthy = replace(
+            i, t=T + 0.02, rc_ok=True, link_ok=True, pose_ok=True, wall_ok=True, stopping=False
+        )
         again, out2 = step_modes(CFG, new, healthy)
         assert out2.mode == Mode.MANUAL and out2.request != Request.ENTER_OFFBOARD, (s, i)
         cycled, _ = step_modes(CFG, again, replace(healthy, switch=SwitchPosition.MANUAL))
@@ -351,13 +364,16 @@ def test_estimate_freshness():
     assert not estimate_fresh(False, 10.0, 10.0, 0.2)
 
 
+MOSTLY_TRUE = st.sampled_from((True, True, True, True, False))  # failures are the exception
 TICK = st.fixed_dictionaries(
     {
         "switch": st.sampled_from(SWITCHES),
         "sticks": st.sampled_from((FULL, TOWARDS, Sticks())),
         "autopilot": st.sampled_from(("obey", "obey", "obey", "ignore", "flip")),
         "dt": st.sampled_from((0.02, 0.02, 0.3, 3.0)),
-        **{flag: st.booleans() for flag in FLAGS if flag != "offboard_active"},
+        **{flag: MOSTLY_TRUE for flag in ("rc_ok", "link_ok", "pose_ok", "wall_ok", "deadline_ok")},
+        "contact": st.booleans(),
+        "stopping": st.sampled_from((False,) * 19 + (True,)),
     }
 )
 
@@ -380,3 +396,13 @@ def test_invariants_hold_along_random_flights(ticks):
         elif autopilot == "obey" and out.request != Request.NONE:
             offboard = out.request == Request.ENTER_OFFBOARD
         s = new
+
+
+def test_stopping_the_companion_zeroes_thrusters_and_leaves_offboard():
+    f = Flight(switch=SwitchPosition.AUTO_HORIZONTAL, pilot_mode="POSCTL")
+    f.tick()
+    assert f.tick().thrusters_enabled
+    out = f.tick(stopping=True)
+    assert out.mode == Mode.MANUAL and not out.thrusters_enabled
+    assert out.request == Request.LEAVE_OFFBOARD and out.restore_mode == "POSCTL"
+    assert any("stopping" in t.text for t in out.statustexts)
