@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from companion.config import load_config
+from sim.aero import wall_normal_force
 from sim.interfaces import RotorCommand
 from sim.vehicle import GRAVITY, VehicleSim, command_to_force, force_to_command
 from sim.world import outdoor, paper_lab
@@ -80,3 +81,26 @@ def test_tool_contact_records_speed_and_settles_at_force_over_stiffness():
     # Full thrust 5 N against a 2000 N/m tool: 2.5 mm in, at rest (friction holds height).
     assert state.tool_tip_ned[0] == pytest.approx(5.0 / 2000.0, rel=0.1)
     assert state.contact_force_n == pytest.approx(5.0, rel=0.05)
+
+
+def test_rotors_touching_a_side_wall_are_a_stiff_contact():
+    # Full sideways thrust into the lab's east wall (east = 2.5 m): the rotor tips touch.
+    sim = VehicleSim(VEHICLE, paper_lab(), seed=0, initial_position_ned=(-2.0, 1.2, -2))
+    state = fly(sim, 6.0, thrusters=(0, 0, 1, 1))
+    assert state.contact and {c.part for c in sim.contacts} == {"rotors"}
+    # 5 N of thrust plus the wall's attraction at zero gap, on 20 kN/m: ~0.3 mm deep.
+    push = 5.0 + wall_normal_force(0.0, 0.0, HOVER_N, sim.aero)
+    penetration = state.position_ned[1] + sim.aero.rotor_tip_radius_m - 2.5
+    assert penetration == pytest.approx(push / sim.airframe.rotor_stiffness_n_per_m, rel=0.05)
+
+
+def test_differential_thrust_yaw_moment_is_resisted_by_the_yaw_loop():
+    sim = VehicleSim(VEHICLE, outdoor(), seed=0, initial_position_ned=(0, 0, -20))
+    state = fly(sim, 1.0, thrusters=(1, -1, 0, 0))
+    # Net 2.5 - 2.3 = 0.2 N forward for ~1 s (less the 0.05 s lag); drag at these < 0.05 m/s
+    # is < 0.03 N, so the speed is 0.2 / 4.5 * 0.95 within 15 %.
+    assert state.velocity_ned[0] == pytest.approx(0.2 / VEHICLE.mass_kg * 0.95, rel=0.15)
+    state = fly(sim, 4.0, thrusters=(1, -1, 0, 0))
+    # 0.3 m * (2.5 + 2.3) N = 1.44 N m, within the 1.5 N m of rotor yaw torque: held.
+    assert abs(state.attitude_rpy[2]) < math.radians(1)
+    assert abs(state.rates_frd[2]) < math.radians(0.5)
