@@ -1,0 +1,1218 @@
+"""A mock PX4 autopilot speaking MAVLink 2 (pymavlink) on loopback UDP.
+
+Enough of PX4's behaviour that the companion, through real MAVSDK and pymavlink, cannot tell it
+from a PX4 SITL: HEARTBEAT with PX4 custom modes, the requests MAVSDK makes at connection
+(AUTOPILOT_VERSION, HOME_POSITION, message intervals, parameters), COMMAND_LONG/COMMAND_INT
+with acks, PX4's OFFBOARD rules, external vision fused into its own position estimate (with no
+GNSS it has no horizontal position without vision), and its own flight modes flying the vehicle
+by tilting with the main rotors: a cascade position P -> velocity PI -> acceleration -> tilt
+and collective thrust (a RotorCommand for the simulated vehicle).
+
+It is driven by a clock it is given: ``tick(now_s)`` does all that is due at ``now_s``
+(simulated or real time); ``run_realtime(stop)`` is the loop for real time. The vehicle is a
+callback ``vehicle_step(rotor, thruster_commands) -> TruthState`` that advances it by ``dt``.
+Frames: world local NED, body FRD, angles in rad; MAVLink's own units only on the wire.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import select
+import socket
+import struct
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from companion.config import ConfigError, load_config
+from sim.interfaces import RotorCommand, TruthState
+from sim.px4_modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, Px4Mode
+from sim.vehicle import VehicleSim
+from sim.world import paper_lab
+
+G = 9.80665
+SYSID, COMPID = 1, 1
+REF_LAT_DEG, REF_LON_DEG, REF_ALT_M = 43.3336, -8.4115, 0.0  # A Coruna: local origin on Earth
+EARTH_RADIUS_M = 6_371_000.0
+PEER_TIMEOUT_S = 5.0  # keep talking to a peer this long after it last sent something
+VISION_TIMEOUT_S = 0.5  # no vision for longer: horizontal position invalid
+RC_LOSS_S = 0.5  # PX4 COM_RC_LOSS_T
+SETPOINT_GAP_S = 0.5  # a gap longer than this breaks the stream (the 2 Hz minimum)
+OFFBOARD_WARMUP_S = 1.0  # PX4 docs: setpoints must stream for > 1 s before OFFBOARD
+STICK_DEADZONE = 0.1  # PX4 MPC_HOLD_DZ
+HEIGHT_SENSOR_PERIOD_S = 0.02  # barometer / rangefinder at 50 Hz
+BARO_NOISE_M, RANGE_NOISE_M = 0.05, 0.02  # 1-sigma: a good baro indoors, a TFMini-class ranger
+LANDED_HEIGHT_M, AIRBORNE_HEIGHT_M = 0.10, 0.30
+FORCE_ARM_MAGIC = 21196  # ARM_DISARM param2 that skips the checks, as in PX4
+PARAM_INT32, PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32
+
+# PX4 parameter names; ints travel as raw bytes in PARAM_VALUE's float like PX4 does.
+DEFAULT_PARAMS: dict[str, int | float] = {
+    "COM_OF_LOSS_T": 1.0,  # s without setpoints before OFFBOARD falls back
+    "COM_OBL_RC_ACT": 0,  # 0: fall back to Position (Altitude without a position)
+    "COM_DISARM_LAND": 2.0,  # s landed after a flight before auto-disarm
+    "EKF2_EV_CTRL": 3,  # vision: bit 0 horizontal, bit 1 vertical
+    "EKF2_HGT_REF": 3,  # 0 baro, 2 rangefinder, 3 vision (falls back to baro)
+    "EKF2_GPS_CTRL": 0,  # no GNSS indoors
+    "EKF2_EV_DELAY": 0.0,  # ms; accepted, not modelled
+    "EKF2_EVP_NOISE": 0.1,  # m, vision position noise assumed when no covariance comes
+    "MPC_THR_HOVER": 0.5,  # normalised thrust that hovers: thrust 1.0 = weight / this
+    "MPC_TILTMAX_AIR": 20.0,  # deg
+    "MPC_XY_P": 0.95,
+    "MPC_XY_VEL_P_ACC": 1.8,
+    "MPC_XY_VEL_I_ACC": 0.4,
+    "MPC_XY_VEL_MAX": 3.0,
+    "MPC_VEL_MANUAL": 2.0,  # m/s at full stick in Position mode
+    "MPC_Z_P": 1.0,
+    "MPC_Z_VEL_P_ACC": 4.0,
+    "MPC_Z_VEL_I_ACC": 2.0,
+    "MPC_Z_VEL_MAX_UP": 1.5,
+    "MPC_Z_VEL_MAX_DN": 1.0,
+    "MPC_MAN_Y_MAX": 90.0,  # deg/s at full yaw stick
+    "MPC_TKO_SPEED": 1.0,
+    "MPC_LAND_SPEED": 0.7,
+    "MIS_TAKEOFF_ALT": 2.5,
+    "RC_MAP_ROLL": 1,
+    "RC_MAP_PITCH": 2,
+    "RC_MAP_THROTTLE": 3,
+    "RC_MAP_YAW": 4,
+}
+
+# Streams: name -> default rate (Hz). SET_MESSAGE_INTERVAL changes them.
+DEFAULT_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "ATTITUDE": 50.0,
+    "ATTITUDE_QUATERNION": 50.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "ALTITUDE": 10.0,
+    "SYS_STATUS": 1.0,
+    "EXTENDED_SYS_STATE": 1.0,
+    "RC_CHANNELS": 20.0,
+    "HIL_STATE_QUATERNION": 50.0,
+}
+
+CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+)
+FLIGHT_SW_VERSION = (1 << 24) | (16 << 16) | (0 << 8) | 255  # "v1.16.0", release
+
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+DENIED = mavlink.MAV_RESULT_DENIED
+REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+
+# MAVLink frames and type_mask bits used by the setpoint messages.
+FRAME_LOCAL_NED, FRAME_BODY_NED = mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED
+VISION_ESTIMATORS = (
+    mavlink.MAV_ESTIMATOR_TYPE_UNKNOWN,
+    mavlink.MAV_ESTIMATOR_TYPE_VISION,
+    mavlink.MAV_ESTIMATOR_TYPE_VIO,
+    mavlink.MAV_ESTIMATOR_TYPE_MOCAP,
+)
+ODOMETRY_FRAMES = (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_FRD)
+COV_DIAGONAL = (0, 6, 11)  # x, y, z variances in a 21-element upper-triangular covariance
+
+
+def _euler_to_quat(roll: float, pitch: float, yaw: float) -> list[float]:
+    """ZYX Euler angles (rad, body FRD w.r.t. NED) -> quaternion [w, x, y, z]."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+
+
+def _quat_to_euler(q: Sequence[float]) -> tuple[float, float, float]:
+    """Quaternion [w, x, y, z] -> ZYX Euler angles (roll, pitch, yaw) in rad."""
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def _rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Body FRD -> world NED rotation matrix for ZYX Euler angles (rad)."""
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def _heading_to_ned(forward: float, right: float, yaw: float) -> tuple[float, float]:
+    """A horizontal vector in the heading frame (forward, right) -> (north, east)."""
+    return (
+        forward * math.cos(yaw) - right * math.sin(yaw),
+        forward * math.sin(yaw) + right * math.cos(yaw),
+    )
+
+
+def _whole(value: float) -> int:
+    """A MAVLink float parameter that carries an integer; NaN (MAVSDK's "unset") -> 0."""
+    return round(value) if math.isfinite(value) else 0
+
+
+def int_to_param_float(value: int) -> float:
+    """PX4's PARAM_VALUE encoding of an INT32 parameter: its raw bytes read as a float."""
+    return struct.unpack("<f", struct.pack("<i", value))[0]
+
+
+def param_float_to_int(value: float) -> int:
+    """Inverse of int_to_param_float."""
+    return struct.unpack("<i", struct.pack("<f", value))[0]
+
+
+def tilt_and_thrust(
+    accel_ned: np.ndarray, yaw: float, mass_kg: float, max_tilt_rad: float, max_thrust_n: float
+) -> RotorCommand:
+    """The attitude and collective thrust that give the vehicle the acceleration accel_ned.
+
+    accel_ned (m/s^2, world NED) excludes gravity. Vertical acceleration has priority: the
+    horizontal part is cut down to max_tilt_rad; thrust is kept between 10 % of the weight and
+    max_thrust_n. yaw (rad) is passed through.
+    """
+    thrust = mass_kg * (accel_ned - np.array([0.0, 0.0, G]))  # NED, points up (z < 0)
+    thrust[2] = min(thrust[2], -0.1 * mass_kg * G)
+    horizontal = math.hypot(thrust[0], thrust[1])
+    limit = -thrust[2] * math.tan(max_tilt_rad)
+    if horizontal > limit:
+        thrust[:2] *= limit / horizontal
+    magnitude = float(np.linalg.norm(thrust))
+    z_body = -thrust / magnitude  # body z axis (down) in NED
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    zx, zy = cy * z_body[0] + sy * z_body[1], -sy * z_body[0] + cy * z_body[1]
+    roll = math.asin(max(-1.0, min(1.0, -zy)))
+    pitch = math.atan2(zx, z_body[2])
+    return RotorCommand(roll, pitch, yaw, min(magnitude, max_thrust_n))
+
+
+@dataclass
+class Estimator:
+    """The mock's EKF stand-in: an alpha-beta filter per NED axis (world NED, m, m/s).
+
+    Prediction integrates the acceleration it is given (the truth's, as a perfect IMU).
+    Horizontal position exists only while vision arrives; the vertical always has a source.
+    """
+
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    vision_t: float = -math.inf
+    vision_reset_counter: int = -1
+    xy_valid: bool = False
+    z_from_vision: bool = False
+
+    def predict(self, accel_ned: np.ndarray, dt: float) -> None:
+        self.velocity = self.velocity + accel_ned * dt
+        self.position = self.position + self.velocity * dt
+
+    def correct(self, axes: Sequence[int], measured: np.ndarray, alpha: float, dt: float) -> None:
+        """Pull the given axes towards a measurement; dt is the time since the previous one."""
+        # The "IMU" (the truth's acceleration) is perfect, so the velocity needs only a light
+        # trim: beta well below the critically damped alpha^2 / (2 - alpha) keeps noise out.
+        beta = alpha * alpha / 8.0
+        for i in axes:
+            error = measured[i] - self.position[i]
+            self.position[i] += alpha * error
+            self.velocity[i] += beta * error / max(dt, 0.01)
+
+    def fuse_vision(
+        self,
+        t: float,
+        position_ned: np.ndarray,
+        alpha: np.ndarray,
+        reset_counter: int,
+        ev_ctrl: int,
+    ) -> None:
+        """A vision position (world NED, m); alpha per axis from its covariance."""
+        horizontal, vertical = bool(ev_ctrl & 1), bool(ev_ctrl & 2)
+        fresh = t - self.vision_t > VISION_TIMEOUT_S or reset_counter != self.vision_reset_counter
+        axes = [i for i, use in ((0, horizontal), (1, horizontal), (2, vertical)) if use]
+        if fresh:  # first sample, after a timeout or a reset: jump to it
+            self.position[axes] = position_ned[axes]
+        else:
+            for i in axes:
+                self.correct([i], position_ned, float(alpha[i]), t - self.vision_t)
+        self.vision_t, self.vision_reset_counter = t, reset_counter
+        self.xy_valid = self.xy_valid or horizontal
+
+    def expire(self, t: float) -> bool:
+        """Drop the horizontal position when vision stopped; True if it just became invalid."""
+        if self.xy_valid and t - self.vision_t > VISION_TIMEOUT_S:
+            self.xy_valid = False
+            return True
+        return False
+
+    def vision_fresh(self, t: float) -> bool:
+        return t - self.vision_t <= VISION_TIMEOUT_S
+
+
+@dataclass
+class Setpoint:
+    """What a flight mode asks of the cascade, per NED axis: NaN means "not controlled".
+
+    An axis with a position is held there (velocity as feed-forward); with only a velocity it
+    tracks it; with neither it takes the acceleration directly. World NED, m, m/s, m/s^2, rad.
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    yaw: float
+    max_up_mps: float | None = None
+
+
+def _setpoint(pos=(math.nan,) * 3, vel=(math.nan,) * 3, acc=(0.0,) * 3, *, yaw, up=None):
+    return Setpoint(np.array(pos, float), np.array(vel, float), np.array(acc, float), yaw, up)
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """An OFFBOARD SET_ATTITUDE_TARGET: attitude (rad, FRD w.r.t. NED), thrust 0..1."""
+
+    roll: float
+    pitch: float
+    yaw: float
+    thrust: float
+
+
+class _PeerWriter:
+    """A file-like sink for pymavlink: each packed message goes to every live peer."""
+
+    def __init__(self, sock: socket.socket, fixed: tuple[str, int] | None):
+        self.sock = sock
+        self.fixed = fixed
+        self.peers: dict[tuple[str, int], float] = {}
+        self.now = 0.0
+        self.errors = 0
+
+    def write(self, buf: bytes) -> None:
+        targets = {a for a, t in self.peers.items() if self.now - t <= PEER_TIMEOUT_S}
+        if self.fixed:
+            targets.add(self.fixed)
+        for addr in targets:
+            try:
+                self.sock.sendto(buf, addr)
+            except OSError:
+                self.errors += 1
+
+
+class MockPx4:
+    """A PX4-flavoured autopilot on ``udpin:127.0.0.1:listen_port`` (sysid 1, compid 1).
+
+    It sends to every peer heard from in the last 5 s, and to ``127.0.0.1:companion_port``
+    if given (as PX4 sends to 14540 before anyone talks). ``listen_port=0`` picks a free port
+    (``.port``). ``vehicle_step`` advances the vehicle by ``dt`` s; None means no vehicle (a
+    vehicle at rest at the origin, for link tests). ``params`` overrides DEFAULT_PARAMS.
+    ``mass_kg`` turns accelerations into thrust (N): thrust 1.0 is weight / MPC_THR_HOVER.
+
+    Records for tests: ``received`` (message counts by type), ``dropped`` (reasons), ``stalls``,
+    ``actuator_commands`` (last DO_SET_ACTUATOR params 1-4), ``thruster_commands``,
+    ``mode_history`` [(t, mode)], ``statustexts`` [(t, text)], ``acks`` [(t, command, result)].
+    """
+
+    def __init__(
+        self,
+        *,
+        vehicle_step: Callable[[RotorCommand, list[float]], TruthState] | None,
+        listen_port: int,
+        companion_port: int | None = None,
+        params: Mapping[str, float] | None = None,
+        mass_kg: float = 4.5,
+        n_thrusters: int = 4,
+        dt: float = 0.002,
+        seed: int = 0,
+        initial_mode: Px4Mode = Px4Mode.POSCTL,
+        rest_height_m: float = 0.0,
+    ):
+        self.params: dict[str, int | float] = dict(DEFAULT_PARAMS)
+        for name, value in (params or {}).items():
+            if name not in DEFAULT_PARAMS:
+                raise ValueError(f"mock autopilot: unknown parameter {name!r}")
+            kind = int if isinstance(DEFAULT_PARAMS[name], int) else float
+            self.params[name] = kind(value)
+        self._vehicle_step = vehicle_step
+        self.mass_kg, self.dt, self.rest_height_m = mass_kg, dt, rest_height_m
+        self._rng = np.random.default_rng(seed)
+
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind(("127.0.0.1", listen_port))
+        self._sock.setblocking(False)
+        self.port: int = self._sock.getsockname()[1]
+        fixed = ("127.0.0.1", companion_port) if companion_port else None
+        self._writer = _PeerWriter(self._sock, fixed)
+        self._mav = mavlink.MAVLink(self._writer, srcSystem=SYSID, srcComponent=COMPID)
+
+        self.received: Counter[str] = Counter()
+        self.dropped: Counter[str] = Counter()
+        self.mode_history: list[tuple[float, Px4Mode]] = [(0.0, initial_mode)]
+        self.statustexts: list[tuple[float, str]] = []
+        self.acks: list[tuple[float, int, int]] = []
+        self.actuator_commands: tuple[float, ...] = (math.nan,) * 4
+        self.thruster_commands: list[float] = [0.0] * n_thrusters
+        self.stalls = 0  # real-time loop stalls skipped by run_realtime
+
+        self.t = 0.0  # the mock's clock (s): the time of the last vehicle step
+        self.truth = TruthState(
+            0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+            (0.0,) * n_thrusters, (0.0, 0.0, 0.0), False, 0.0, 0.0,
+        )  # fmt: skip
+        self.estimator = Estimator()
+        self.mode = initial_mode
+        self.armed = False
+        self.rotor_command = RotorCommand(0.0, 0.0, 0.0, 0.0)
+        self.home_ned = np.zeros(3)
+        self._range_m = 0.0
+        self._accel = np.zeros(3)  # the truth's acceleration over the last step (NED)
+        self._next_height_t = 0.0
+        self._height_unset = True
+        self._landed_since: float | None = 0.0
+        self._airborne = False
+        self._hold = np.full(3, math.nan)
+        self._yaw_sp = 0.0
+        self._vel_integral = np.zeros(3)
+        self._takeoff_target = np.full(3, math.nan)
+        self._rc: tuple[int, ...] = ()
+        self._rc_t = -math.inf
+        self._offboard_sp: Setpoint | AttitudeSetpoint | None = None
+        self._offboard_yaw_rate = math.nan
+        self._sp_t = -math.inf
+        self._sp_stream_start = math.inf
+        self._stream_period = {n: 1.0 / hz for n, hz in DEFAULT_RATES_HZ.items()}
+        self._next_send = dict.fromkeys(DEFAULT_RATES_HZ, 0.0)
+        self._handlers: dict[str, Callable] = {
+            "COMMAND_LONG": self._on_command_long,
+            "COMMAND_INT": self._on_command_int,
+            "SET_MODE": self._on_set_mode,
+            "PARAM_REQUEST_LIST": self._on_param_request_list,
+            "PARAM_REQUEST_READ": self._on_param_request_read,
+            "PARAM_SET": self._on_param_set,
+            "SET_ATTITUDE_TARGET": self._on_set_attitude_target,
+            "SET_POSITION_TARGET_LOCAL_NED": self._on_set_position_target_local_ned,
+            "VISION_POSITION_ESTIMATE": self._on_vision_position_estimate,
+            "ODOMETRY": self._on_odometry,
+            "RC_CHANNELS_OVERRIDE": self._on_rc_channels_override,
+            "TIMESYNC": self._on_timesync,
+        }
+        self._commands: dict[int, Callable[[tuple[float, ...], float], int]] = {
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm_disarm,
+            mavlink.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
+            mavlink.MAV_CMD_NAV_LAND: self._cmd_land,
+            mavlink.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
+            mavlink.MAV_CMD_DO_SET_ACTUATOR: self._cmd_set_actuator,
+            mavlink.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_capabilities,
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_message_interval,
+            mavlink.MAV_CMD_GET_HOME_POSITION: self._cmd_get_home_position,
+        }
+
+    # ------------------------------------------------------------------ driving
+    def tick(self, now_s: float) -> None:
+        """Do everything due at now_s (s, the mock's clock): receive, fly, send."""
+        self._writer.now = now_s
+        self._receive(now_s)
+        while self.t + self.dt <= now_s + 1e-9:
+            self._step()
+        self._send_streams(now_s)
+
+    def wait(self, timeout_s: float) -> None:
+        """Block until a message arrives or timeout_s (wall time) passes."""
+        select.select([self._sock], [], [], max(0.0, timeout_s))
+
+    def run_realtime(self, stop: threading.Event) -> None:
+        """tick() against the wall clock until stop is set. A stall longer than 0.25 s is
+        skipped rather than caught up, so the vehicle never runs faster than real time."""
+        start = time.monotonic()
+        while not stop.is_set():
+            now = time.monotonic() - start
+            if now - self.t > 0.25:
+                start += now - self.t - self.dt
+                now = self.t + self.dt
+                self.stalls += 1
+            self.tick(now)
+            self.wait(self.t + self.dt - (time.monotonic() - start))
+
+    def set_rc_channels(self, t: float, channels: Sequence[int]) -> None:
+        """The pilot's transmitter at time t: channel values in us (index 0 = channel 1)."""
+        self._rc, self._rc_t = tuple(int(c) for c in channels), t
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def __enter__(self) -> MockPx4:
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ state
+    @property
+    def max_thrust_n(self) -> float:
+        return self.mass_kg * G / float(self.params["MPC_THR_HOVER"])
+
+    @property
+    def landed(self) -> bool:
+        return self._landed_since is not None
+
+    def offboard_ready(self, t: float) -> bool:
+        """PX4's rule: setpoints arriving at > 2 Hz for more than a second."""
+        return t - self._sp_t <= SETPOINT_GAP_S and t - self._sp_stream_start > OFFBOARD_WARMUP_S
+
+    def _set_mode(self, t: float, mode: Px4Mode, why: str = "") -> None:
+        if mode == self.mode:
+            return
+        self.mode = mode
+        self.mode_history.append((t, mode))
+        self._hold[:] = math.nan
+        self._yaw_sp = self.truth.attitude_rpy[2]
+        if mode == Px4Mode.AUTO_TAKEOFF:
+            self._takeoff_target = self.estimator.position.copy()
+            self._takeoff_target[2] -= float(self.params["MIS_TAKEOFF_ALT"])
+        self._statustext(t, f"{why}{': ' if why else ''}mode {mode.name}")
+
+    def _statustext(self, t: float, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        self.statustexts.append((t, text))
+        self._mav.statustext_send(severity, text.encode()[:50])
+
+    def _arm(self, t: float, armed: bool, why: str) -> None:
+        self.armed = armed
+        self._vel_integral[:] = 0.0
+        self._hold[:] = math.nan
+        self._yaw_sp = self.truth.attitude_rpy[2]
+        if armed:
+            self.home_ned = self.estimator.position.copy()
+        self._statustext(t, f"{'Armed' if armed else 'Disarmed'} {why}".strip())
+
+    # ------------------------------------------------------------------ receiving
+    def _receive(self, now: float) -> None:
+        while True:
+            try:
+                data, addr = self._sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self.dropped["socket error"] += 1
+                return
+            self._writer.peers[addr] = now
+            parser = mavlink.MAVLink(None)  # fresh per datagram: a bad one cannot eat the next
+            parser.robust_parsing = True
+            try:
+                messages = parser.parse_buffer(data) or []
+            except mavlink.MAVError:
+                self.dropped["corrupt datagram"] += 1
+                continue
+            if parser.buf_len():
+                self.dropped["truncated packet"] += 1
+            for msg in messages:
+                self._handle(msg, now)
+
+    def _handle(self, msg, now: float) -> None:
+        name = msg.get_type()
+        if name == "BAD_DATA":
+            self.dropped["corrupt bytes"] += 1
+            return
+        if msg.get_srcSystem() == SYSID and msg.get_srcComponent() == COMPID:
+            return  # our own echo
+        self.received[name] += 1
+        handler = self._handlers.get(name)
+        if handler is None:
+            return
+        try:
+            handler(msg, now)
+        except (ValueError, TypeError, OverflowError, IndexError):
+            self.dropped[f"malformed {name}"] += 1
+
+    @staticmethod
+    def _for_us(msg) -> bool:
+        return msg.target_system in (0, SYSID) and getattr(msg, "target_component", 0) in (
+            0,
+            COMPID,
+        )
+
+    def _on_command_long(self, msg, now: float) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6)
+        self._command(msg, params + (msg.param7,), now)
+
+    def _on_command_int(self, msg, now: float) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y))
+        self._command(msg, params + (msg.z,), now)
+
+    def _command(self, msg, params: tuple[float, ...], now: float) -> None:
+        if not self._for_us(msg):
+            return
+        handler = self._commands.get(msg.command)
+        result = handler(params, now) if handler else UNSUPPORTED
+        self.acks.append((now, msg.command, result))
+        self._mav.command_ack_send(
+            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+        )
+
+    def _cmd_arm_disarm(self, p: tuple[float, ...], now: float) -> int:
+        force = _whole(p[1]) == FORCE_ARM_MAGIC
+        if p[0] < 0.5:
+            if not self.armed:
+                return ACCEPTED
+            if not (self.landed or force):
+                self._statustext(now, "Disarming denied: not landed", mavlink.MAV_SEVERITY_WARNING)
+                return DENIED
+            self._arm(now, False, "by command")
+            return ACCEPTED
+        if self.armed:
+            return ACCEPTED
+        problem = self._arming_problem(now)
+        if problem and not force:
+            self._statustext(now, f"Arming denied: {problem}", mavlink.MAV_SEVERITY_CRITICAL)
+            return DENIED
+        self._arm(now, True, "by command")
+        return ACCEPTED
+
+    def _arming_problem(self, now: float) -> str:
+        if self.mode.needs_position and not self.estimator.xy_valid:
+            return "no position estimate"
+        if self.mode == Px4Mode.OFFBOARD and not self.offboard_ready(now):
+            return "no offboard signal"
+        if self.mode == Px4Mode.AUTO_LAND:
+            return "in Land mode"
+        return ""
+
+    def _cmd_takeoff(self, p: tuple[float, ...], now: float) -> int:
+        if not self.armed or not self.estimator.xy_valid:
+            return DENIED
+        self._set_mode(now, Px4Mode.AUTO_TAKEOFF, "Takeoff")
+        if math.isfinite(p[6]):  # param7: altitude AMSL; home is at REF_ALT_M
+            self._takeoff_target[2] = self.home_ned[2] - (p[6] - REF_ALT_M)
+        return ACCEPTED
+
+    def _cmd_land(self, _p: tuple[float, ...], now: float) -> int:
+        if not self.armed:
+            return DENIED
+        self._set_mode(now, Px4Mode.AUTO_LAND, "Land")
+        return ACCEPTED
+
+    def _cmd_set_mode(self, p: tuple[float, ...], now: float) -> int:
+        if not _whole(p[0]) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return DENIED
+        mode = Px4Mode.from_main_sub(_whole(p[1]), _whole(p[2]))
+        return self._request_mode(mode, now)
+
+    def _on_set_mode(self, msg, now: float) -> None:
+        if msg.target_system in (0, SYSID) and msg.base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self._request_mode(Px4Mode.from_custom_mode(msg.custom_mode), now)
+
+    def _request_mode(self, mode: Px4Mode | None, now: float) -> int:
+        if mode is None:
+            return DENIED
+        if mode.needs_position and not self.estimator.xy_valid:
+            self._statustext(now, f"{mode.name} denied: no position", mavlink.MAV_SEVERITY_WARNING)
+            return DENIED
+        if mode == Px4Mode.OFFBOARD and not self.offboard_ready(now):
+            self._statustext(
+                now, "OFFBOARD denied: no setpoint stream", mavlink.MAV_SEVERITY_WARNING
+            )
+            return REJECTED
+        self._set_mode(now, mode, "Commanded")
+        return ACCEPTED
+
+    def _cmd_set_actuator(self, p: tuple[float, ...], _now: float) -> int:
+        values = p[:4]
+        if any(math.isfinite(v) and abs(v) > 1.0 for v in values):
+            self.dropped["DO_SET_ACTUATOR out of -1..1"] += 1
+            return DENIED
+        self.actuator_commands = tuple(values)
+        for i, v in enumerate(values[: len(self.thruster_commands)]):
+            if math.isfinite(v):
+                self.thruster_commands[i] = float(v)
+        return ACCEPTED
+
+    def _cmd_request_message(self, p: tuple[float, ...], now: float) -> int:
+        msg_id = _whole(p[0])
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            self._send_autopilot_version()
+        elif msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+            self._send_home_position(now)
+        elif self._stream_name(msg_id) is not None:
+            self._send_stream(self._stream_name(msg_id), now)
+        else:
+            return UNSUPPORTED
+        return ACCEPTED
+
+    def _cmd_request_capabilities(self, _p: tuple[float, ...], _now: float) -> int:
+        self._send_autopilot_version()
+        return ACCEPTED
+
+    def _cmd_get_home_position(self, _p: tuple[float, ...], now: float) -> int:
+        self._send_home_position(now)
+        return ACCEPTED
+
+    def _cmd_set_message_interval(self, p: tuple[float, ...], now: float) -> int:
+        name = self._stream_name(_whole(p[0]))
+        if name is None:
+            return UNSUPPORTED
+        interval_us = p[1]
+        if interval_us < 0:
+            self._stream_period[name] = math.inf
+        else:
+            default = 1.0 / DEFAULT_RATES_HZ[name]
+            self._stream_period[name] = interval_us * 1e-6 if interval_us > 0 else default
+        self._next_send[name] = now
+        return ACCEPTED
+
+    @staticmethod
+    def _stream_name(msg_id: int) -> str | None:
+        for name in DEFAULT_RATES_HZ:
+            if getattr(mavlink, f"MAVLINK_MSG_ID_{name}") == msg_id:
+                return name
+        return None
+
+    def _on_param_request_list(self, msg, _now: float) -> None:
+        if self._for_us(msg):
+            for index, name in enumerate(self.params):
+                self._send_param(name, index)
+
+    def _on_param_request_read(self, msg, _now: float) -> None:
+        if not self._for_us(msg):
+            return
+        names = list(self.params)
+        if msg.param_index >= 0:
+            name = names[msg.param_index] if msg.param_index < len(names) else None
+        else:
+            name = msg.param_id if msg.param_id in self.params else None
+        if name is None:
+            self.dropped["unknown parameter"] += 1
+            return
+        self._send_param(name, names.index(name))
+
+    def _on_param_set(self, msg, _now: float) -> None:
+        if not self._for_us(msg):
+            return
+        name = msg.param_id
+        if name not in self.params:
+            self.dropped["unknown parameter"] += 1
+            return
+        if msg.param_type == PARAM_REAL32:
+            value: float = msg.param_value
+        else:
+            value = param_float_to_int(msg.param_value)
+        if not math.isfinite(value):
+            self.dropped["parameter not finite"] += 1
+            return
+        self.params[name] = round(value) if isinstance(self.params[name], int) else float(value)
+        self._send_param(name, list(self.params).index(name))
+
+    def _send_param(self, name: str, index: int) -> None:
+        value = self.params[name]
+        if isinstance(value, int):
+            encoded, kind = int_to_param_float(value), PARAM_INT32
+        else:
+            encoded, kind = value, PARAM_REAL32
+        self._mav.param_value_send(name.encode(), encoded, kind, len(self.params), index)
+
+    def _on_set_attitude_target(self, msg, now: float) -> None:
+        if not self._for_us(msg):
+            return
+        mask = msg.type_mask
+        if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE or mask & (
+            mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+        ):
+            self.dropped["SET_ATTITUDE_TARGET without attitude and thrust"] += 1
+            return
+        if not all(math.isfinite(v) for v in (*msg.q, msg.thrust)):
+            self.dropped["SET_ATTITUDE_TARGET not finite"] += 1
+            return
+        roll, pitch, yaw = _quat_to_euler(msg.q)
+        self._accept_setpoint(
+            AttitudeSetpoint(roll, pitch, yaw, min(1.0, max(0.0, msg.thrust))), now
+        )
+
+    def _on_set_position_target_local_ned(self, msg, now: float) -> None:
+        if not self._for_us(msg):
+            return
+        if msg.coordinate_frame not in (FRAME_LOCAL_NED, FRAME_BODY_NED):
+            self.dropped["SET_POSITION_TARGET_LOCAL_NED frame"] += 1
+            return
+        mask = msg.type_mask
+        fields = ((msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz))
+        vectors = [
+            np.array([v if not mask & (1 << (3 * k + i)) else math.nan for i, v in enumerate(f)])
+            for k, f in enumerate(fields)
+        ]
+        if all(np.isnan(v).all() for v in vectors):
+            self.dropped["SET_POSITION_TARGET_LOCAL_NED ignores everything"] += 1
+            return
+        pos, vel, acc = vectors
+        if msg.coordinate_frame == FRAME_BODY_NED:  # relative to the vehicle, heading-aligned
+            yaw = self.truth.attitude_rpy[2]
+            pos[:2] = _heading_to_ned(pos[0], pos[1], yaw)
+            pos = pos + self.estimator.position
+            vel[:2] = _heading_to_ned(vel[0], vel[1], yaw)
+            acc[:2] = _heading_to_ned(acc[0], acc[1], yaw)
+        yaw_sp = math.nan if mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE else msg.yaw
+        self._offboard_yaw_rate = (
+            math.nan if mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE else msg.yaw_rate
+        )
+        self._accept_setpoint(Setpoint(pos, vel, np.nan_to_num(acc), yaw_sp), now)
+
+    def _accept_setpoint(self, sp: Setpoint | AttitudeSetpoint, now: float) -> None:
+        if now - self._sp_t > SETPOINT_GAP_S:
+            self._sp_stream_start = now
+        self._sp_t = now
+        self._offboard_sp = sp
+
+    def _alpha(self, variances: Sequence[float]) -> np.ndarray:
+        """Per-axis vision gain: lower for a larger reported variance (a loose weighting)."""
+        r0 = float(self.params["EKF2_EVP_NOISE"]) ** 2
+        r = np.array([v if math.isfinite(v) and v > 0 else r0 for v in variances])
+        return 0.3 * r0 / (r0 + r)
+
+    def _on_vision_position_estimate(self, msg, now: float) -> None:
+        cov = msg.covariance
+        variances = [cov[i] for i in COV_DIAGONAL] if math.isfinite(cov[0]) else [math.nan] * 3
+        self._fuse_vision(now, (msg.x, msg.y, msg.z), variances, msg.reset_counter)
+
+    def _on_odometry(self, msg, now: float) -> None:
+        if msg.frame_id not in ODOMETRY_FRAMES or msg.estimator_type not in VISION_ESTIMATORS:
+            self.dropped["ODOMETRY frame or estimator type"] += 1
+            return
+        cov = msg.pose_covariance
+        variances = [cov[i] for i in COV_DIAGONAL] if math.isfinite(cov[0]) else [math.nan] * 3
+        self._fuse_vision(now, (msg.x, msg.y, msg.z), variances, msg.reset_counter)
+
+    def _fuse_vision(self, now: float, xyz, variances, reset_counter: int) -> None:
+        if not all(math.isfinite(v) for v in xyz):
+            self.dropped["vision not finite"] += 1
+            return
+        ev_ctrl = int(self.params["EKF2_EV_CTRL"])
+        if int(self.params["EKF2_HGT_REF"]) != 3:
+            ev_ctrl &= ~2  # vision height only when it is the height reference
+        was_valid = self.estimator.xy_valid
+        self.estimator.fuse_vision(
+            now, np.array(xyz), self._alpha(variances), reset_counter, ev_ctrl
+        )
+        if self.estimator.xy_valid and not was_valid:
+            self._statustext(now, "Vision position fused: local position valid")
+
+    def _on_rc_channels_override(self, msg, now: float) -> None:
+        if not self._for_us(msg):
+            return
+        old = list(self._rc) + [0] * (18 - len(self._rc))
+        values = [getattr(msg, f"chan{i}_raw") for i in range(1, 19)]
+        # 0 releases a channel, UINT16_MAX leaves it as it was
+        merged = [old[i] if v == 65535 else v for i, v in enumerate(values)]
+        self.set_rc_channels(now, merged)
+
+    def _on_timesync(self, msg, now: float) -> None:
+        if msg.tc1 == 0:
+            self._mav.timesync_send(int(now * 1e9), msg.ts1)
+
+    # ------------------------------------------------------------------ flying
+    def _step(self) -> None:
+        t = self.t + self.dt
+        self._supervise(t)
+        self.rotor_command = self._control(t)
+        thrusters = (
+            list(self.thruster_commands) if self.armed else [0.0] * len(self.thruster_commands)
+        )
+        before = np.array(self.truth.velocity_ned)
+        if self._vehicle_step is not None:
+            self.truth = self._vehicle_step(self.rotor_command, thrusters)
+        self._accel = (np.array(self.truth.velocity_ned) - before) / self.dt
+        self.estimator.predict(self._accel, self.dt)
+        if t >= self._next_height_t:
+            self._next_height_t = t + HEIGHT_SENSOR_PERIOD_S
+            self._fuse_height(t)
+        self._detect_landing(t)
+        self.t = t
+
+    def _fuse_height(self, t: float) -> None:
+        down = self.truth.position_ned[2]
+        clearance = -down - self.rest_height_m
+        self._range_m = max(0.0, clearance + self._rng.normal(0.0, RANGE_NOISE_M))
+        vision_z = int(self.params["EKF2_HGT_REF"]) == 3 and int(self.params["EKF2_EV_CTRL"]) & 2
+        if vision_z and self.estimator.vision_fresh(t):
+            return  # vision carries the height
+        if int(self.params["EKF2_HGT_REF"]) == 2:
+            measured = -(self._range_m + self.rest_height_m)
+        else:
+            measured = down + self._rng.normal(0.0, BARO_NOISE_M)
+        if self._height_unset:  # the first sample initialises the height, as an EKF does
+            self.estimator.position[2], self._height_unset = measured, False
+        self.estimator.correct([2], np.array([0.0, 0.0, measured]), 0.05, HEIGHT_SENSOR_PERIOD_S)
+
+    def _detect_landing(self, t: float) -> None:
+        on_ground = self._range_m < LANDED_HEIGHT_M and abs(self.estimator.velocity[2]) < 0.3
+        if self._range_m > AIRBORNE_HEIGHT_M:
+            self._airborne = True
+        if not on_ground:
+            self._landed_since = None
+            return
+        if self._landed_since is None:
+            self._landed_since = t
+        landed_for = t - self._landed_since
+        if self.armed and self._airborne and landed_for > float(self.params["COM_DISARM_LAND"]):
+            self._airborne = False
+            self._arm(t, False, "after landing")
+
+    def _supervise(self, t: float) -> None:
+        """PX4's failsafes that the mock models: vision loss, offboard loss, take-off done."""
+        if self.estimator.expire(t):
+            self._statustext(t, "Vision lost: no position estimate", mavlink.MAV_SEVERITY_WARNING)
+        has_position = self.estimator.xy_valid
+        if not self.armed:
+            return  # PX4 only refuses to arm; failsafes act in flight
+        if self.mode == Px4Mode.OFFBOARD:
+            lost = t - self._sp_t > float(self.params["COM_OF_LOSS_T"])
+            needs = isinstance(self._offboard_sp, Setpoint)
+            if lost or (needs and not has_position):
+                fallback = Px4Mode.POSCTL if has_position else Px4Mode.ALTCTL
+                reason = "Offboard signal lost" if lost else "No position for offboard"
+                self._set_mode(t, fallback, reason)
+        elif self.mode == Px4Mode.POSCTL and not has_position:
+            self._set_mode(t, Px4Mode.ALTCTL, "Position lost")
+        elif self.mode in (Px4Mode.AUTO_TAKEOFF, Px4Mode.AUTO_LOITER) and not has_position:
+            self._set_mode(t, Px4Mode.AUTO_LAND, "Position lost")
+        elif self.mode == Px4Mode.AUTO_TAKEOFF and self._takeoff_reached():
+            self._set_mode(t, Px4Mode.AUTO_LOITER, "Takeoff done")
+            self._hold = self._takeoff_target.copy()
+
+    def _takeoff_reached(self) -> bool:
+        return abs(self.estimator.position[2] - self._takeoff_target[2]) < 0.1
+
+    def _sticks(self, t: float) -> tuple[float, float, float, float]:
+        """(roll, pitch, yaw) in -1..1 and throttle in 0..1; centred without a live RC."""
+        if t - self._rc_t > RC_LOSS_S or not self._rc:
+            return 0.0, 0.0, 0.0, 0.5
+
+        def channel(param: str) -> float:
+            i = int(self.params[param]) - 1
+            value = self._rc[i] if 0 <= i < len(self._rc) else 0
+            return value if 0 < value < 65535 else 1500  # 0 / UINT16_MAX: no value
+
+        def centred(value: float) -> float:
+            return max(-1.0, min(1.0, (value - 1500) / 500))
+
+        throttle = max(0.0, min(1.0, (channel("RC_MAP_THROTTLE") - 1000) / 1000))
+        return (
+            centred(channel("RC_MAP_ROLL")),
+            centred(channel("RC_MAP_PITCH")),
+            centred(channel("RC_MAP_YAW")),
+            throttle,
+        )
+
+    @staticmethod
+    def _deadzone(stick: float) -> float:
+        if abs(stick) <= STICK_DEADZONE:
+            return 0.0
+        return math.copysign((abs(stick) - STICK_DEADZONE) / (1 - STICK_DEADZONE), stick)
+
+    def _control(self, t: float) -> RotorCommand:
+        yaw = self.truth.attitude_rpy[2]
+        if not self.armed:
+            return RotorCommand(0.0, 0.0, yaw, 0.0)
+        roll_s, pitch_s, yaw_s, throttle = self._sticks(t)
+        self._yaw_sp += math.radians(float(self.params["MPC_MAN_Y_MAX"])) * yaw_s * self.dt
+        tilt = math.radians(float(self.params["MPC_TILTMAX_AIR"]))
+        if self.mode.is_manual:
+            hover = float(self.params["MPC_THR_HOVER"])  # mid stick hovers (PX4's thrust curve)
+            frac = (
+                2 * throttle * hover if throttle < 0.5 else hover + (2 * throttle - 1) * (1 - hover)
+            )
+            return RotorCommand(
+                roll_s * tilt, -pitch_s * tilt, self._yaw_sp, frac * self.max_thrust_n
+            )
+        if self.mode == Px4Mode.OFFBOARD:
+            return self._offboard(t)
+        climb = self._deadzone(2 * throttle - 1)
+        if self.landed and climb <= 0 and self.mode in (Px4Mode.ALTCTL, Px4Mode.POSCTL):
+            return self._idle()
+        if self.mode == Px4Mode.AUTO_LAND and self.landed:
+            return self._idle()
+        return self._cascade(self._mode_setpoint(roll_s, pitch_s, climb, tilt))
+
+    def _idle(self) -> RotorCommand:
+        """On the ground and not asked to climb: spin at idle, forget the holds."""
+        self._vel_integral[:] = 0.0
+        self._hold[:] = math.nan
+        return RotorCommand(0.0, 0.0, self._yaw_sp, 0.1 * self.mass_kg * G)
+
+    def _mode_setpoint(self, roll_s: float, pitch_s: float, climb: float, tilt: float) -> Setpoint:
+        p = self.estimator.position
+        if self.mode == Px4Mode.AUTO_TAKEOFF:
+            up = float(self.params["MPC_TKO_SPEED"])
+            return _setpoint(self._takeoff_target, yaw=self._yaw_sp, up=up)
+        if self.mode == Px4Mode.AUTO_LOITER:
+            self._hold = np.where(np.isnan(self._hold), p, self._hold)
+            return _setpoint(self._hold, yaw=self._yaw_sp)
+        if self.mode == Px4Mode.AUTO_LAND:
+            if self.estimator.xy_valid:
+                self._hold[:2] = np.where(np.isnan(self._hold[:2]), p[:2], self._hold[:2])
+            land = float(self.params["MPC_LAND_SPEED"])
+            return _setpoint(
+                (self._hold[0], self._hold[1], math.nan), (0, 0, land), yaw=self._yaw_sp
+            )
+        # Altitude and Position modes: the throttle stick climbs, centred it holds altitude
+        pos, vel, acc = np.full(3, math.nan), np.full(3, math.nan), np.zeros(3)
+        if climb:
+            self._hold[2] = math.nan
+            vel[2] = -climb * float(
+                self.params["MPC_Z_VEL_MAX_UP" if climb > 0 else "MPC_Z_VEL_MAX_DN"]
+            )
+        else:
+            self._hold[2] = p[2] if math.isnan(self._hold[2]) else self._hold[2]
+            pos[2] = self._hold[2]
+        forward, right = self._deadzone(pitch_s), self._deadzone(roll_s)
+        if self.mode == Px4Mode.ALTCTL:  # sticks tilt the vehicle, nothing holds it
+            acc[:2] = _heading_to_ned(
+                G * math.tan(forward * tilt), G * math.tan(right * tilt), self._yaw_sp
+            )
+        elif forward or right:
+            self._hold[:2] = math.nan
+            vmax = float(self.params["MPC_VEL_MANUAL"])
+            vel[:2] = _heading_to_ned(forward * vmax, right * vmax, self._yaw_sp)
+        else:
+            self._hold[:2] = np.where(np.isnan(self._hold[:2]), p[:2], self._hold[:2])
+            pos[:2] = self._hold[:2]
+        return Setpoint(pos, vel, acc, self._yaw_sp)
+
+    def _offboard(self, t: float) -> RotorCommand:
+        sp = self._offboard_sp
+        if isinstance(sp, AttitudeSetpoint):
+            return RotorCommand(sp.roll, sp.pitch, sp.yaw, sp.thrust * self.max_thrust_n)
+        if math.isfinite(self._offboard_yaw_rate):
+            self._yaw_sp += self._offboard_yaw_rate * self.dt
+        elif math.isfinite(sp.yaw):
+            self._yaw_sp = sp.yaw
+        return self._cascade(Setpoint(sp.position, sp.velocity, sp.acceleration, self._yaw_sp))
+
+    def _cascade(self, sp: Setpoint) -> RotorCommand:
+        """Position P -> velocity PI -> acceleration -> tilt and thrust (world NED)."""
+        prm = self.params
+        p, v = self.estimator.position, self.estimator.velocity
+        kp = np.array([prm["MPC_XY_P"], prm["MPC_XY_P"], prm["MPC_Z_P"]], float)
+        kv = np.array(
+            [prm["MPC_XY_VEL_P_ACC"], prm["MPC_XY_VEL_P_ACC"], prm["MPC_Z_VEL_P_ACC"]], float
+        )
+        ki = np.array(
+            [prm["MPC_XY_VEL_I_ACC"], prm["MPC_XY_VEL_I_ACC"], prm["MPC_Z_VEL_I_ACC"]], float
+        )
+        held = np.isfinite(sp.position)
+        vel_sp = np.where(
+            held,
+            kp * (np.where(held, sp.position, 0) - p) + np.nan_to_num(sp.velocity),
+            sp.velocity,
+        )
+        speed = math.hypot(np.nan_to_num(vel_sp[0]), np.nan_to_num(vel_sp[1]))
+        vmax = float(prm["MPC_XY_VEL_MAX"])
+        if speed > vmax:
+            vel_sp[:2] *= vmax / speed
+        up = sp.max_up_mps if sp.max_up_mps is not None else float(prm["MPC_Z_VEL_MAX_UP"])
+        vel_sp[2] = min(max(vel_sp[2], -up), float(prm["MPC_Z_VEL_MAX_DN"]))
+        active = np.isfinite(vel_sp)
+        error = np.where(active, vel_sp - v, 0.0)
+        self._vel_integral = np.where(
+            active, np.clip(self._vel_integral + ki * error * self.dt, -3, 3), 0.0
+        )
+        accel = sp.acceleration + np.where(active, kv * error + self._vel_integral, 0.0)
+        tilt = math.radians(float(prm["MPC_TILTMAX_AIR"]))
+        return tilt_and_thrust(accel, sp.yaw, self.mass_kg, tilt, self.max_thrust_n)
+
+    # ------------------------------------------------------------------ sending
+    def _send_streams(self, now: float) -> None:
+        for name, period in self._stream_period.items():
+            if now >= self._next_send[name]:
+                due = self._next_send[name] + period
+                self._next_send[name] = due if due > now else now + period
+                self._send_stream(name, now)
+
+    def _send_stream(self, name: str, now: float) -> None:
+        getattr(self, f"_send_{name.lower()}")(now)
+
+    def _base_mode(self) -> int:
+        mode = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.armed:
+            mode |= MAV_MODE_FLAG_SAFETY_ARMED
+        if self.mode.is_manual or self.mode in (Px4Mode.ALTCTL, Px4Mode.POSCTL):
+            mode |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        else:
+            mode |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+        return mode
+
+    def _send_heartbeat(self, _now: float) -> None:
+        state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        self._mav.heartbeat_send(
+            mavlink.MAV_TYPE_OCTOROTOR,
+            mavlink.MAV_AUTOPILOT_PX4,
+            self._base_mode(),
+            self.mode.custom_mode,
+            state,
+        )
+
+    def _send_attitude(self, now: float) -> None:
+        roll, pitch, yaw = self.truth.attitude_rpy
+        self._mav.attitude_send(int(now * 1e3), roll, pitch, yaw, *self.truth.rates_frd)
+
+    def _send_attitude_quaternion(self, now: float) -> None:
+        q = _euler_to_quat(*self.truth.attitude_rpy)
+        self._mav.attitude_quaternion_send(int(now * 1e3), *q, *self.truth.rates_frd)
+
+    def _send_local_position_ned(self, now: float) -> None:
+        if self.estimator.xy_valid:
+            p, v = self.estimator.position, self.estimator.velocity
+            self._mav.local_position_ned_send(int(now * 1e3), *map(float, p), *map(float, v))
+
+    def _send_altitude(self, now: float) -> None:
+        z = float(self.estimator.position[2])
+        self._mav.altitude_send(
+            int(now * 1e6),
+            REF_ALT_M - z,
+            REF_ALT_M - z,
+            -z,
+            self.home_ned[2] - z,
+            math.nan,
+            self._range_m,
+        )
+
+    def _send_sys_status(self, _now: float) -> None:
+        sensors = (
+            mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+        )
+        if self.estimator.xy_valid:
+            sensors |= mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+        self._mav.sys_status_send(sensors, sensors, sensors, 200, 12400, -1, -1, 0, 0, 0, 0, 0, 0)
+
+    def _send_extended_sys_state(self, _now: float) -> None:
+        if not self.armed or self.landed:
+            state = mavlink.MAV_LANDED_STATE_ON_GROUND
+        elif self.mode == Px4Mode.AUTO_TAKEOFF:
+            state = mavlink.MAV_LANDED_STATE_TAKEOFF
+        elif self.mode == Px4Mode.AUTO_LAND:
+            state = mavlink.MAV_LANDED_STATE_LANDING
+        else:
+            state = mavlink.MAV_LANDED_STATE_IN_AIR
+        self._mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, state)
+
+    def _send_rc_channels(self, now: float) -> None:
+        if now - self._rc_t > RC_LOSS_S or not self._rc:
+            return  # PX4 streams RC_CHANNELS only while a receiver delivers
+        channels = [c if c else 65535 for c in self._rc[:18]]
+        channels += [65535] * (18 - len(channels))
+        self._mav.rc_channels_send(int(now * 1e3), len(self._rc[:18]), *channels, 255)
+
+    def _send_hil_state_quaternion(self, now: float) -> None:
+        """The truth, as PX4's SIH publishes it (lat/lon from a flat Earth at REF_LAT/LON)."""
+        truth = self.truth
+        n, e, d = truth.position_ned
+        lat = REF_LAT_DEG + math.degrees(n / EARTH_RADIUS_M)
+        lon = REF_LON_DEG + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(REF_LAT_DEG))))
+        rotation = _rotation(*truth.attitude_rpy)
+        specific = rotation.T @ (self._accel - np.array([0.0, 0.0, G])) / G * 1000  # mG, FRD
+        vel_cm = [int(max(-32767, min(32767, v * 100))) for v in truth.velocity_ned]
+        self._mav.hil_state_quaternion_send(
+            int(now * 1e6),
+            _euler_to_quat(*truth.attitude_rpy),
+            *truth.rates_frd,
+            int(lat * 1e7),
+            int(lon * 1e7),
+            int((REF_ALT_M - d) * 1000),
+            *vel_cm,
+            0,
+            0,
+            *[int(max(-32767, min(32767, a))) for a in specific],
+        )
+
+    def _send_autopilot_version(self) -> None:
+        self._mav.autopilot_version_send(
+            CAPABILITIES,
+            FLIGHT_SW_VERSION,
+            0,
+            0,
+            0,
+            [0] * 8,
+            [0] * 8,
+            [0] * 8,
+            0,
+            0,
+            0x4E575053,
+            [0] * 18,
+        )
+
+    def _send_home_position(self, now: float) -> None:
+        n, e, d = (float(x) for x in self.home_ned)
+        lat = REF_LAT_DEG + math.degrees(n / EARTH_RADIUS_M)
+        lon = REF_LON_DEG + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(REF_LAT_DEG))))
+        self._mav.home_position_send(
+            int(lat * 1e7), int(lon * 1e7), int((REF_ALT_M - d) * 1000), n, e, d,
+            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(now * 1e6),
+        )  # fmt: skip
+
+
+def for_vehicle(
+    vehicle: VehicleSim, *, listen_port: int, companion_port: int | None = None, **kwargs
+) -> MockPx4:
+    """A MockPx4 flying a VehicleSim: mass, thruster count, dt and rest height from it."""
+    return MockPx4(
+        vehicle_step=vehicle.step,
+        listen_port=listen_port,
+        companion_port=companion_port,
+        mass_kg=vehicle.mass,
+        n_thrusters=len(vehicle.vehicle.thrusters),
+        dt=vehicle.dt,
+        rest_height_m=vehicle.airframe.rest_height_m,
+        **kwargs,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m sim.mock_autopilot",
+        description="Run the mock PX4 autopilot on loopback UDP, flying the simulated vehicle "
+        "in the paper's lab (real time, Ctrl-C to stop).",
+    )
+    parser.add_argument("--port", type=int, default=14580, help="UDP port it listens on")
+    parser.add_argument(
+        "--companion-port", type=int, default=None, help="UDP port it also sends to"
+    )
+    parser.add_argument("--config", default=None, help="vehicle configuration (TOML)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    config = load_config(args.config)
+    vehicle = VehicleSim(config.vehicle, paper_lab(), seed=args.seed)
+    mock = for_vehicle(
+        vehicle, listen_port=args.port, companion_port=args.companion_port, seed=args.seed
+    )
+    print(f"mock PX4 on udp 127.0.0.1:{mock.port}: connect with udpout://127.0.0.1:{mock.port}")
+    try:
+        mock.run_realtime(threading.Event())
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        mock.close()
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except ConfigError as e:
+        print(f"mock autopilot: {e}", file=sys.stderr)
+        sys.exit(2)
