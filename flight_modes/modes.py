@@ -14,8 +14,8 @@ Rules, in priority order (docs/flight_modes.md has the table):
    thrusters zero; the companion does not fight it. OFFBOARD not reached within
    offboard_timeout_s -> MANUAL.
 3. BRAKE lasts brake_time_s (or until the switch reads MANUAL), then MANUAL.
-4. A horizontal mode whose estimate became unhealthy -> BRAKE (zero-velocity hold if the pose
-   estimate still gives velocity, thrusters zero otherwise).
+4. A horizontal mode whose estimate became unhealthy -> BRAKE (zero-velocity hold if the
+   estimate still gives a velocity, thrusters zero otherwise).
 5. Otherwise the switch decides; entering a mode whose estimate is unhealthy is refused
    (once per switch movement) and the previous mode stays.
 After a failsafe (1-4) ends in MANUAL, the horizontal modes stay locked until the switch has
@@ -29,6 +29,7 @@ from dataclasses import dataclass, replace
 from enum import IntEnum, StrEnum
 
 from flight_modes.rc import Sticks, SwitchPosition
+from sensors.estimate import NwpsEstimate
 
 
 class Mode(StrEnum):
@@ -93,12 +94,13 @@ class ModesConfig:
 class ModeInputs:
     """Everything observed at time t (s, companion clock).
 
-    pose_ok: the fused NWPS pose/velocity is healthy and fresh (NwpsEstimate.healthy and
-    age within its limit). wall_ok: the wall plane estimate is healthy and fresh.
-    wall_distance_m is D of the wall plane (body frame, n pointing to the wall);
-    wall_yaw_rad is the relative yaw, positive when the vehicle must yaw right (NED) to face
-    the wall squarely; yaw_rad is the vehicle's yaw (NED). pilot_mode is the autopilot's last
-    mode before OFFBOARD, restored on leaving.
+    pose_ok: the fused NWPS estimate is healthy and fresh (what Manual-horizontal needs);
+    wall_ok: so is its wall (Auto-horizontal); velocity_ok: a fresh velocity is left, healthy
+    or not (what Brake needs to hold); estimate_fields() derives all three.
+    wall_distance_m is D of the wall plane (body frame, n pointing to the wall); wall_yaw_rad
+    is the relative yaw, positive when the vehicle must yaw right (NED) to face the wall
+    squarely; yaw_rad is the vehicle's yaw (NED). pilot_mode is the autopilot's last mode
+    before OFFBOARD, restored on leaving.
     """
 
     t: float
@@ -110,6 +112,7 @@ class ModeInputs:
     pilot_mode: str
     pose_ok: bool
     wall_ok: bool
+    velocity_ok: bool
     wall_distance_m: float
     wall_yaw_rad: float
     yaw_rad: float
@@ -187,9 +190,23 @@ REASON_TEXT = {
 FAILSAFE_SEVERITY = {"rc_lost": Severity.CRITICAL, "link_lost": Severity.CRITICAL}
 
 
-def estimate_fresh(healthy: bool, t_estimate: float, now: float, max_age_s: float) -> bool:
-    """How the shell turns an estimate's healthy flag and timestamp (s) into pose_ok/wall_ok."""
-    return healthy and now - t_estimate <= max_age_s
+def estimate_fields(est: NwpsEstimate | None, now: float, max_age_s: float) -> dict:
+    """The ModeInputs fields that come from the latest estimate (None: none yet).
+
+    Stale (older than max_age_s) counts as absent. velocity_ok needs only a fresh, finite
+    velocity; pose_ok also needs est.healthy; wall_ok also needs a finite wall.
+    """
+    fresh = est is not None and now - est.t <= max_age_s
+    velocity_ok = fresh and all(math.isfinite(v) for v in est.velocity_ned)
+    pose_ok = velocity_ok and est.healthy
+    wall = (est.wall_distance_m, est.wall_yaw_rad) if est is not None else (math.nan, math.nan)
+    return {
+        "pose_ok": pose_ok,
+        "wall_ok": pose_ok and all(math.isfinite(w) for w in wall),
+        "velocity_ok": velocity_ok,
+        "wall_distance_m": wall[0],
+        "wall_yaw_rad": wall[1],
+    }
 
 
 def wrap_angle(a: float) -> float:
@@ -352,7 +369,7 @@ def _output(
         and i.link_ok
         and i.offboard_active
         and s.offboard_confirmed
-        and (s.mode in HORIZONTAL or (s.mode == Mode.BRAKE and i.pose_ok))
+        and (s.mode in HORIZONTAL or (s.mode == Mode.BRAKE and i.velocity_ok))
     )
     yaw = s.yaw_target_rad if math.isfinite(s.yaw_target_rad) else i.yaw_rad
     return ModeOutput(

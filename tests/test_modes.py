@@ -18,11 +18,12 @@ from flight_modes.modes import (
     ModesConfig,
     ModeState,
     Request,
-    estimate_fresh,
+    estimate_fields,
     step_modes,
 )
 from flight_modes.rc import Sticks, SwitchPosition
 from flight_modes.settings import parse_flight_modes
+from sensors.estimate import NwpsEstimate
 
 CFG = ModesConfig()
 T = 100.0
@@ -41,6 +42,7 @@ def inputs(**kw) -> ModeInputs:
         pilot_mode="POSCTL",
         pose_ok=True,
         wall_ok=True,
+        velocity_ok=True,
         wall_distance_m=1.2,
         wall_yaw_rad=0.1,
         yaw_rad=0.3,
@@ -82,6 +84,7 @@ FLAGS = (
     "offboard_active",
     "pose_ok",
     "wall_ok",
+    "velocity_ok",
     "deadline_ok",
     "contact",
     "stopping",
@@ -138,6 +141,9 @@ def check_step(s: ModeState, i: ModeInputs, new: ModeState, out) -> None:
     # The pilot took over (OFFBOARD left after we had it): never asked back in.
     if s.mode != Mode.MANUAL and s.offboard_confirmed and not i.offboard_active:
         assert out.mode == Mode.MANUAL and out.request == Request.NONE, why
+    # Brake holds still, and only with a velocity to hold on.
+    if out.mode == Mode.BRAKE and out.thrusters_enabled:
+        assert i.velocity_ok and out.reference.velocity_mps == (0.0, 0.0), why
     # A hold never puts the tool tip inside the clearance unless contact is asked for.
     ref = out.reference
     if ref is not None and ref.kind == "hold":
@@ -244,10 +250,10 @@ def test_a_flight_through_every_mode_and_the_estimate_failsafe():
     t_brake = f.i.t
     assert out.mode == Mode.BRAKE and "estimate_lost" in out.failsafes
     assert out.thrusters_enabled and out.reference.velocity_mps == (0.0, 0.0)
-    out = f.tick(pose_ok=False)
+    out = f.tick(pose_ok=False, velocity_ok=False)
     assert out.mode == Mode.BRAKE and not out.thrusters_enabled  # no velocity: nothing to hold
     while out.mode == Mode.BRAKE:
-        out = f.tick(pose_ok=True)
+        out = f.tick(pose_ok=True, velocity_ok=True)
     assert f.i.t - t_brake == pytest.approx(CFG.brake_time_s, abs=0.021)  # within one tick
     assert out.request == Request.LEAVE_OFFBOARD and out.restore_mode == "ALTCTL"
     out = f.tick(wall_ok=True)
@@ -358,10 +364,35 @@ def test_configuration_errors_name_the_key():
         assert key in text, text
 
 
-def test_estimate_freshness():
-    assert estimate_fresh(True, 10.0, 10.2, 0.2)
-    assert not estimate_fresh(True, 10.0, 10.21, 0.2)
-    assert not estimate_fresh(False, 10.0, 10.0, 0.2)
+def estimate(t=10.0, healthy=True, velocity=(0.1, 0.0, 0.0), wall=(1.2, 0.1)):
+    return NwpsEstimate(
+        t=t,
+        wall_distance_m=wall[0],
+        wall_yaw_rad=wall[1],
+        sigma_m=0.01,
+        position_ned=(-1.2, 0.0, -1.5),
+        velocity_ned=velocity,
+        covariance_ned=((0.01, 0, 0), (0, 0.01, 0), (0, 0, 0.01)),
+        yaw_rad=0.0,
+        healthy=healthy,
+        reset_counter=0,
+        lidars_used=(True,) * 4,
+        source="kalman",
+    )
+
+
+def test_estimate_fields_grade_the_estimate():
+    def grade(est, now=10.1):
+        f = estimate_fields(est, now, 0.2)
+        return f["pose_ok"], f["wall_ok"], f["velocity_ok"]
+
+    assert grade(estimate()) == (True, True, True)
+    assert grade(estimate(), now=10.21) == (False, False, False)  # stale
+    assert grade(None) == (False, False, False)
+    assert grade(estimate(healthy=False)) == (False, False, True)  # Brake can still hold
+    assert grade(estimate(wall=(math.nan, math.nan))) == (True, False, True)
+    assert grade(estimate(velocity=(math.nan,) * 3)) == (False, False, False)
+    assert estimate_fields(estimate(), 10.1, 0.2)["wall_distance_m"] == 1.2
 
 
 MOSTLY_TRUE = st.sampled_from((True, True, True, True, False))  # failures are the exception
@@ -371,7 +402,10 @@ TICK = st.fixed_dictionaries(
         "sticks": st.sampled_from((FULL, TOWARDS, Sticks())),
         "autopilot": st.sampled_from(("obey", "obey", "obey", "ignore", "flip")),
         "dt": st.sampled_from((0.02, 0.02, 0.3, 3.0)),
-        **{flag: MOSTLY_TRUE for flag in ("rc_ok", "link_ok", "pose_ok", "wall_ok", "deadline_ok")},
+        **{
+            flag: MOSTLY_TRUE
+            for flag in ("rc_ok", "link_ok", "pose_ok", "wall_ok", "velocity_ok", "deadline_ok")
+        },
         "contact": st.booleans(),
         "stopping": st.sampled_from((False,) * 19 + (True,)),
     }
