@@ -10,8 +10,9 @@ import pytest
 
 from companion.config import ConfigError, load_config
 from sim.aero import CALM
-from sim.inprocess import ReferenceController, run_inprocess
+from sim.inprocess import IDLE, ReferenceController, run_inprocess
 from sim.pilot import ChannelMap, RcScript, from_channels
+from sim.plots import plot_run
 from sim.scenario import load_scenario, scenario_names
 from sim.vehicle import GRAVITY
 
@@ -196,3 +197,18 @@ def test_run_writes_csv_and_json(tmp_path):
     assert header.startswith("t,north,east,down")
     assert len(first.split(",")) == len(header.split(","))
     assert '"min_wall_distance_m": 1.0' in (tmp_path / "summary.json").read_text()
+
+
+def test_plots_of_a_run_with_an_estimate(tmp_path):
+    scenario = load_scenario("conveyor_square_0.5")
+
+    def estimator_only(truth, rc_channels, t):
+        distance = -truth.position_ned[0] + 0.05  # a stand-in estimate 5 cm long
+        return IDLE, (0.0,) * 4, {"est_uwb_distance_m": distance}
+
+    run = run_inprocess(scenario, CONFIG, estimator_only)
+    error = run.columns["est_uwb_distance_m"] - run.columns["wall_distance_m"]
+    assert np.allclose(error, 0.05)
+    paths = plot_run(run, tmp_path)
+    assert {p.name for p in paths} == {"distance.png", "tilt.png", "thrusters.png", "modes.png"}
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in paths)
