@@ -12,12 +12,13 @@ import sys
 
 from companion.config import ConfigError
 
-# name -> (module, one-line help)
+# name -> ("module" or "module:function" taking argv, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "check-config": (
         "companion.check_config",
         "validate a configuration file, listing every problem",
     ),
+    "replay": ("companion.replay", "run the NWPS estimator over a recorded or generated log"),
 }
 
 
@@ -41,9 +42,10 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         print(f"nwps: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return 2
-    module = importlib.import_module(COMMANDS[name][0])
+    module_name, _, function = COMMANDS[name][0].partition(":")
+    entry = getattr(importlib.import_module(module_name), function or "main")
     try:
-        return int(module.main(rest) or 0)
+        return int(entry(rest) or 0)
     except (ConfigError, UsageError) as e:
         print(f"nwps {name}: {e}", file=sys.stderr)
         return 2

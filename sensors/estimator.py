@@ -42,6 +42,7 @@ class EstimatorSettings:
     fit: str = "levelled"  # "levelled" (vertical-wall prior) | "free" (the paper's 3-D fit)
     sigma_range_m: float = 0.025  # TFMini: +/-6 cm ~ 3 sigma = 2 cm, plus whole-cm steps, bias
     outlier_gate_m: float = 0.25
+    max_incidence_deg: float = 60.0  # beyond it a TFMini gets no return: such a fit is wrong
     stuck_cycles: int = 20
     yaw_time_constant_s: float = 0.5
     accel_noise: float = 0.1  # m^2/s^3: white-acceleration density of the Kalman filter
@@ -67,6 +68,7 @@ def parse_estimator_settings(raw: dict, problems: list[str]) -> EstimatorSetting
         fit=s.string("fit", d.fit, choices=FITS),
         sigma_range_m=s.number("sigma_range_m", d.sigma_range_m, positive=True),
         outlier_gate_m=s.number("outlier_gate_m", d.outlier_gate_m, positive=True),
+        max_incidence_deg=s.number("max_incidence_deg", d.max_incidence_deg, min=1.0, max=89.0),
         stuck_cycles=s.integer("stuck_cycles", d.stuck_cycles, min=2),
         yaw_time_constant_s=s.number("yaw_time_constant_s", d.yaw_time_constant_s, min=0.0),
         accel_noise=s.number("accel_noise", d.accel_noise, positive=True),
@@ -117,6 +119,7 @@ class Estimator:
         m = len(self.positions)
         self._pending: dict[int, LidarSample] = {}
         self._heard = np.full(m, -math.inf)  # last sample of each sensor, valid or not
+        self._first_t = math.nan  # the first LIDAR sample: until stale, all sensors are alive
         self._previous = np.full(m, math.nan)  # last valid range, for the stuck test
         self._unchanged = np.zeros(m, int)
         self._attitude: AttitudeSample | None = None
@@ -131,6 +134,8 @@ class Estimator:
     # --- inputs -----------------------------------------------------------------------
 
     def on_attitude(self, sample: AttitudeSample) -> None:
+        if self._attitude is None:  # keep the heading learnt so far (against a yaw of 0)
+            self._heading_offset = _wrap(self._heading_offset - sample.yaw_rad)
         self._attitude = sample
 
     def on_uwb(self, fix: UwbFix) -> None:
@@ -148,7 +153,11 @@ class Estimator:
             self._fit_cycle()
         self._pending[sample.index] = sample
         self._heard[sample.index] = sample.t
+        if math.isnan(self._first_t):
+            self._first_t = sample.t
         alive = self._heard >= sample.t - self.settings.lidar_stale_s
+        if sample.t - self._first_t <= self.settings.lidar_stale_s:
+            alive[:] = True
         if all(i in self._pending for i in np.flatnonzero(alive)):
             self._fit_cycle()
 
@@ -190,10 +199,8 @@ class Estimator:
         state = self.fusion.state(t)
         if state is None:
             return None
-        n = np.asarray(self.wall.normal_ned, float)
-        distance = self.wall.offset_m - float(n @ state.position_ned)
-        ranges = (distance - self.positions @ normal) / (self.directions @ normal)
-        return ranges, math.sqrt(float(n @ state.covariance_ned @ n))
+        ranges = (state.wall_distance_m - self.positions @ normal) / (self.directions @ normal)
+        return ranges, math.sqrt(state.wall_distance_var_m2)
 
     def _gate(self, d: np.ndarray, predicted: tuple[np.ndarray, float] | None) -> None:
         """Drop the one beam farthest from its prediction if beyond the gate (widened by the
@@ -219,10 +226,27 @@ class Estimator:
         else:
             fit_fn = partial(wallfit.fit_plane_lsq, self.positions, self.directions)
         fit = fit_fn(d)
-        if fit is not None and not wallfit.is_consistent(fit, self.settings.sigma_range_m):
+        if fit is not None and not self._believable(fit):
             expected = None if predicted is None else predicted[0]
-            fit = wallfit.reject_one(fit_fn, d, self.settings.sigma_range_m, expected)
+            fit = wallfit.reject_one(fit_fn, d, self._believable, expected)
         return fit
+
+    def _believable(self, fit: wallfit.PlaneFit) -> bool:
+        s = self.settings
+        return wallfit.is_consistent(fit, s.sigma_range_m) and wallfit.faces_beams(
+            fit, self.directions, math.radians(s.max_incidence_deg)
+        )
+
+    def _agreeing(self, d: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        """Beams whose own wall offset (n . p_i, n known) is within the gate of the median:
+        with the normal known, each beam measures D alone, and the median outvotes one bad."""
+        offsets = wallfit.beam_points(self.positions, self.directions, d) @ normal
+        valid = np.isfinite(offsets)
+        if not valid.any():
+            return valid
+        median = float(np.median(offsets[valid]))
+        with np.errstate(invalid="ignore"):
+            return valid & (np.abs(offsets - median) <= self.settings.outlier_gate_m)
 
     def _update_yaw(self, t: float, fit_yaw: float) -> None:
         autopilot = 0.0 if self._attitude is None else self._attitude.yaw_rad
@@ -250,8 +274,8 @@ class Estimator:
             self._update_yaw(t, wallfit.relative_yaw(fit.normal, roll, pitch))
         roll, pitch, yaw = self._attitude_angles()
         if self.settings.fit == "levelled":
-            mask = np.array(fit.used) if fit is not None else np.isfinite(d)
             normal = self._body_normal(roll, pitch, yaw)
+            mask = np.array(fit.used) if fit is not None else self._agreeing(d, normal)
             fit = wallfit.fit_plane_with_normal(
                 self.positions, self.directions, np.where(mask, d, math.nan), normal
             )
@@ -309,7 +333,7 @@ class Estimator:
             position = tuple(float(x) for x in state.position_ned)
             velocity = tuple(float(x) for x in state.velocity_ned)
             covariance = tuple(tuple(float(x) for x in row) for row in state.covariance_ned)
-            distance = self.wall.offset_m - float(np.dot(self.wall.normal_ned, state.position_ned))
+            distance = state.wall_distance_m
         heading = math.nan
         if self._attitude is not None or math.isfinite(self._yaw_t):
             heading = _wrap(self._attitude_angles()[2])

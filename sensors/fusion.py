@@ -46,11 +46,15 @@ class WallPose:
 
 @dataclass(frozen=True)
 class FusedState:
-    """Body-origin position and velocity in world NED (m, m/s), covariance (3x3, m^2)."""
+    """Body-origin position and velocity in world NED (m, m/s), covariance (3x3, m^2), and the
+    wall distance (m) with its variance (m^2), known even when the along-wall and down axes
+    are not (NaN)."""
 
     position_ned: np.ndarray
     velocity_ned: np.ndarray
     covariance_ned: np.ndarray
+    wall_distance_m: float
+    wall_distance_var_m2: float
 
 
 class _Axis:
@@ -166,17 +170,20 @@ class KalmanFusion:
         for k, axis in enumerate(self.axes):
             if axis is not None:
                 p[k], v[k], var[k], _, _ = axis.predicted(dt, self.q)
-        return _to_ned(self._rotation, p, v, var)
+        return _to_ned(self.wall, self._rotation, p, v, var)
 
 
-def _to_ned(rotation: np.ndarray, q: np.ndarray, v: np.ndarray, var: np.ndarray) -> FusedState:
+def _to_ned(
+    wall: WallPose, rotation: np.ndarray, q: np.ndarray, v: np.ndarray, var: np.ndarray
+) -> FusedState:
     """Wall frame -> NED; an unknown axis (infinite variance) stays infinite, not NaN."""
     covariance = np.zeros((3, 3))
     for k in range(3):
         outer = np.outer(rotation[k], rotation[k])
         nonzero = outer != 0
         covariance[nonzero] += var[k] * outer[nonzero]
-    return FusedState(rotation.T @ q, rotation.T @ v, covariance)
+    distance = wall.offset_m - float(q[0])
+    return FusedState(rotation.T @ q, rotation.T @ v, covariance, distance, float(var[0]))
 
 
 def _ramp(x: float, lo: float, hi: float) -> float:
@@ -274,7 +281,7 @@ class BlendFusion:
         blended = self._blend(t)
         if blended is None:
             return None
-        return _to_ned(self._rotation, blended[0], self._velocity.copy(), blended[1])
+        return _to_ned(self.wall, self._rotation, blended[0], self._velocity.copy(), blended[1])
 
 
 FUSIONS = ("kalman", "fuzzy", "lidar", "uwb")

@@ -216,19 +216,28 @@ def is_consistent(fit: PlaneFit, sigma_range_m: float) -> bool:
     return (fit.sigma_m / sigma_range_m) ** 2 <= limit
 
 
+def faces_beams(fit: PlaneFit, directions: np.ndarray, max_incidence_rad: float) -> bool:
+    """Whether every used beam (directions (m, 3), body FRD) meets the plane within
+    max_incidence_rad of square on: a single-point LIDAR gets no return at grazing incidence,
+    so a fit claiming one is wrong (e.g. a beam through an opening taken for the wall)."""
+    cosines = np.asarray(directions, float)[np.array(fit.used)] @ fit.normal
+    return bool(np.all(cosines >= math.cos(max_incidence_rad)))
+
+
 Fit = Callable[[np.ndarray], "PlaneFit | None"]
 
 
 def reject_one(
     fit: Fit,
     distances: np.ndarray,
-    sigma_range_m: float,
+    accept: Callable[[PlaneFit], bool],
     predicted_m: np.ndarray | None = None,
 ) -> PlaneFit | None:
     """The fit without the one sensor that disagrees with the others (leave-one-out).
 
-    fit maps ranges (m,) to a PlaneFit (the geometry bound, e.g. with functools.partial). A
-    sensor is a candidate when the fit without it is consistent. With the paper's rectangle
+    fit maps ranges (m,) to a PlaneFit (the geometry bound, e.g. with functools.partial);
+    accept says whether a fit is believable (e.g. is_consistent with the range noise). A
+    sensor is a candidate when the fit without it is accepted. With the paper's rectangle
     several candidates always remain (the two sensors of a column are interchangeable); then
     predicted_m (ranges expected from the estimator's history) picks the one farthest from its
     prediction. None when no candidate, or several and no prediction.
@@ -239,7 +248,7 @@ def reject_one(
         without = d.copy()
         without[i] = math.nan
         result = fit(without)
-        if result is not None and is_consistent(result, sigma_range_m):
+        if result is not None and accept(result):
             candidates.append((i, result))
     if len(candidates) == 1:
         return candidates[0][1]

@@ -13,10 +13,12 @@ from hypothesis import strategies as st
 from sensors.wallfit import (
     MIN_SPREAD_M,
     beam_points,
+    faces_beams,
     fit_plane_closed_form,
     fit_plane_levelled,
     fit_plane_lsq,
     fit_plane_with_normal,
+    is_consistent,
     levelling_rotation,
     reject_one,
     relative_yaw,
@@ -136,10 +138,21 @@ def test_reject_one_opening_needs_the_prediction_to_break_the_tie():
     d[1] += 3.0  # s2 looks through an opening
     levelled = partial(fit_plane_levelled, POSITIONS, FORWARD, roll_rad=0.0, pitch_rad=0.0)
     # Without s2 or without s4 the left column has one point: both fits are consistent.
-    assert reject_one(levelled, d, 0.02) is None
-    fit = reject_one(levelled, d, 0.02, predicted_m=truth)
+    consistent = partial(is_consistent, sigma_range_m=0.02)
+    assert reject_one(levelled, d, consistent) is None
+    fit = reject_one(levelled, d, consistent, predicted_m=truth)
     assert fit.used == (True, False, True, True)
     assert fit.distance_m == pytest.approx(2.0, abs=1e-9)
+
+
+def test_a_wall_the_beams_could_not_see_is_refused():
+    # s2 through an opening reads 3 m long: with s4 dead the levelled fit through s1, s2, s3
+    # is exact but yawed ~82 deg, where no beam would get a return.
+    d = np.array([2.0, 5.0, 2.0, math.nan])
+    fit = fit_plane_levelled(POSITIONS, FORWARD, d, 0, 0)
+    assert not faces_beams(fit, FORWARD, math.radians(60))
+    good = fit_plane_levelled(POSITIONS, FORWARD, ranges_to(body_normal(0.5), 2.0), 0, 0)
+    assert faces_beams(good, FORWARD, math.radians(60))
 
 
 def test_reject_one_unique_with_five_sensors():
@@ -148,7 +161,8 @@ def test_reject_one_unique_with_five_sensors():
     normal = np.array([math.cos(0.2), math.sin(0.2), 0.0])
     d = ranges_to(normal, 1.2, positions, forward)
     d[0] += 1.0  # a beam through an opening
-    fit = reject_one(partial(fit_plane_lsq, positions, forward), d, 0.02)
+    consistent = partial(is_consistent, sigma_range_m=0.02)
+    fit = reject_one(partial(fit_plane_lsq, positions, forward), d, consistent)
     assert fit.used == (False, True, True, True, True)
     assert fit.distance_m == pytest.approx(1.2, abs=1e-9)
 

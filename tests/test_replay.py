@@ -1,0 +1,102 @@
+"""`nwps replay`: the CSV round trip and every kind of bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from companion import cli
+from companion.config import load_config
+from companion.replay import INPUT_COLUMNS
+from sensors.estimator import OUTPUT_COLUMNS, Estimator
+from sim import estimator_data
+
+CONFIG = load_config()
+HEADER = ",".join(INPUT_COLUMNS)
+
+
+def replay(tmp_path, text: str, *extra: str) -> tuple[int, str]:
+    src, out = tmp_path / "in.csv", tmp_path / "out.csv"
+    src.write_text(text)
+    return cli.main(["replay", str(src), "--out", str(out), *extra]), str(out)
+
+
+def test_round_trip_equals_the_estimator_in_memory(tmp_path, capsys):
+    recording = estimator_data.approach(CONFIG, 0.5, 20, seed=21)
+    src = tmp_path / "in.csv"
+    recording.write_csv(src)
+    out = tmp_path / "out.csv"
+    assert cli.main(["replay", str(src), "--out", str(out)]) == 0
+    lines = out.read_text().splitlines()
+    assert lines[0] == ",".join(OUTPUT_COLUMNS)
+    table = np.genfromtxt(out, delimiter=",", skip_header=1)
+    assert len(table) == len(recording.t)
+    expected = recording.replay(Estimator(CONFIG))
+    np.testing.assert_allclose(table, expected, atol=1e-6)  # the file keeps 6 decimals
+    assert np.percentile(recording.wall_errors(table), 95) <= 0.03
+    assert "rows/s" in capsys.readouterr().err
+
+
+def test_fusion_option(tmp_path, capsys):
+    recording = estimator_data.static(CONFIG, 2.0, samples=50, seed=22)
+    src = tmp_path / "in.csv"
+    recording.write_csv(src)
+    assert (
+        cli.main(["replay", str(src), "--out", str(tmp_path / "o.csv"), "--fusion", "fuzzy"]) == 0
+    )
+    assert "fuzzy" in capsys.readouterr().err
+
+
+def test_missing_column_is_named(tmp_path, capsys):
+    code, _ = replay(tmp_path, HEADER.replace(",uwb_e_m", "") + "\n")
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert "missing column(s) uwb_e_m" in err and len(err.splitlines()) == 1
+
+
+def test_non_numeric_cell_is_named(tmp_path, capsys):
+    rows = [HEADER, "0.0,2.0,2.0,2.0,2.0,,,,,,", "0.01,2.0,two,2.0,2.0,,,,,,"]
+    code, _ = replay(tmp_path, "\n".join(rows) + "\n")
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert "row 3, column lidar2_m: 'two' is not a number" in err
+
+
+def test_bad_ranges_are_invalid_samples_not_errors(tmp_path, capsys):
+    rows = [HEADER] + [
+        f"{k / 100},2.0,{bad},2.0,2.0,,,,0,0,0" for k, bad in enumerate(["nan", "inf", "-1", "0"])
+    ]
+    code, out = replay(tmp_path, "\n".join(rows) + "\n")
+    assert code == 0
+    assert "4 lidar invalid" in capsys.readouterr().err
+    table = np.genfromtxt(out, delimiter=",", skip_header=1)
+    assert table[-1, 1] == pytest.approx(2.0, abs=1e-6)
+
+
+def test_partial_uwb_fix_and_backwards_time(tmp_path, capsys):
+    code, _ = replay(tmp_path, f"{HEADER}\n0.0,,,,,-2.0,,-1.5,,,\n")
+    assert code == 2 and "uwb_e_m empty" in capsys.readouterr().err
+    code, _ = replay(tmp_path, f"{HEADER}\n0.1,2,2,2,2,,,,,,\n0.05,2,2,2,2,,,,,,\n")
+    assert code == 2 and "row 3, column t" in capsys.readouterr().err
+
+
+def test_unreadable_input(tmp_path, capsys):
+    assert cli.main(["replay", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "o")]) == 2
+    assert "cannot read" in capsys.readouterr().err
+
+
+CELLS = st.sampled_from(["", "", "1.5", "2", "-1", "nan", "inf", "1e999", "x", " ", "0"])
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(rows=st.lists(st.lists(CELLS, min_size=10, max_size=12), max_size=6))
+def test_any_cells_end_in_output_or_one_line(tmp_path, capfd, rows):
+    text = HEADER + "\n" + "\n".join(f"{k * 0.01}," + ",".join(r) for k, r in enumerate(rows))
+    code, _ = replay(tmp_path, text + "\n")
+    err = capfd.readouterr().err.strip()
+    assert code in (0, 2)
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
