@@ -41,6 +41,27 @@ GRAVITY = 9.80665
 
 
 @dataclass(frozen=True)
+class ContactLaw:
+    """A spring-damper normal force (pushing only) with Coulomb friction along the surface."""
+
+    stiffness_n_per_m: float
+    damping_n_s_per_m: float
+    friction: float
+
+    def force(self, depth_m: float, n: np.ndarray, velocity: np.ndarray, slip_mps: float):
+        """(force on the vehicle, normal force in N) for a probe depth_m into a surface with
+        outward normal n (pointing into the solid), moving at velocity (world NED)."""
+        into = float(velocity @ n)
+        normal = max(self.stiffness_n_per_m * depth_m + self.damping_n_s_per_m * into, 0.0)
+        slip = velocity - into * n
+        speed = float(np.linalg.norm(slip))
+        friction = np.zeros(3)
+        if speed > 1e-9:  # tanh: smooth through zero slip, so no stick-slip chatter at 500 Hz
+            friction = -self.friction * normal * math.tanh(speed / slip_mps) / speed * slip
+        return -normal * n + friction, normal
+
+
+@dataclass(frozen=True)
 class Airframe:
     """What config.Vehicle does not say about the X930; orders of magnitude in the comments.
 
@@ -66,16 +87,10 @@ class Airframe:
     gear_feet_m: tuple[tuple[float, float, float], ...] = tuple(
         (x, y, 0.30) for x in (0.2, -0.2) for y in (0.2, -0.2)
     )
-    gear_stiffness_n_per_m: float = 10000.0
-    gear_damping_n_s_per_m: float = 200.0
-    gear_friction: float = 0.8
-    tool_stiffness_n_per_m: float = 2000.0
-    tool_damping_n_s_per_m: float = 40.0
-    tool_friction: float = 0.3
-    rotor_stiffness_n_per_m: float = 20000.0
-    rotor_damping_n_s_per_m: float = 300.0
-    rotor_friction: float = 0.5
-    friction_slip_mps: float = 0.05  # Coulomb friction regularised below this slip speed
+    gear_contact: ContactLaw = ContactLaw(10000.0, 200.0, 0.8)  # 4 feet, on the floor
+    tool_contact: ContactLaw = ContactLaw(2000.0, 40.0, 0.3)  # a probe with a rubber tip
+    rotor_contact: ContactLaw = ContactLaw(20000.0, 300.0, 0.5)  # prop guards on the frame
+    slip_mps: float = 0.05  # Coulomb friction regularised below this slip speed
 
     @property
     def rest_height_m(self) -> float:
@@ -201,6 +216,7 @@ class VehicleSim:
         self._offsets = np.array([pl.offset for pl in world.planes])
         self._thruster_pos = np.array([t.position_m for t in vehicle.thrusters]).reshape(-1, 3)
         self._thruster_axis = np.array([t.axis for t in vehicle.thrusters]).reshape(-1, 3)
+        self._thruster_moments = np.cross(self._thruster_pos, self._thruster_axis)
         self._gear = np.array(airframe.gear_feet_m)
         self._tool = np.array(vehicle.tool_tip_m)
         self.state = self._truth()
@@ -218,6 +234,15 @@ class VehicleSim:
                 f"expected {len(self.thruster_forces)} thruster commands, got "
                 f"{len(thruster_commands)}"
             )
+        values = (
+            rotor.roll_rad,
+            rotor.pitch_rad,
+            rotor.yaw_rad,
+            rotor.thrust_n,
+            *thruster_commands,
+        )
+        if not all(math.isfinite(x) for x in values):
+            raise ValueError(f"non-finite command: {rotor}, thrusters {tuple(thruster_commands)}")
         dt = self.dt
         wind = self.wind.step(self.t, dt)
         self._update_actuators(rotor, thruster_commands)
@@ -227,12 +252,8 @@ class VehicleSim:
         thrust = self.thrust_n * self._ground_effect(rotor_centre)
         aero_f, aero_m = wall_effects(self.world.planes, self.p, up, thrust, self.aero)
 
-        body_f = (self._thruster_axis * self.thruster_forces[:, None]).sum(axis=0)
-        body_m = sum(
-            (_cross(r, a * f) for r, a, f in zip(self._thruster_pos, self._thruster_axis,
-                                                  self.thruster_forces, strict=True)),
-            np.zeros(3),
-        )  # fmt: skip
+        body_f = self._thruster_axis.T @ self.thruster_forces
+        body_m = self._thruster_moments.T @ self.thruster_forces  # r x axis, per newton
         body_f = body_f + np.array([0.0, 0.0, -thrust]) + self._drag(wind)
         contact_f, contact_m = self._contacts()
 
@@ -304,86 +325,44 @@ class VehicleSim:
 
     # --- contacts ---------------------------------------------------------------------
 
-    def _probes(self) -> list[tuple[str, np.ndarray, float, float, float]]:
-        """(part, world point, stiffness, damping, friction) for every contact probe."""
+    def _probes(self) -> list[tuple[str, np.ndarray, ContactLaw, int | None]]:
+        """(part, world point, contact law, the one plane it applies to or None for all)."""
         af, rot = self.airframe, self.rot
-        probes = [
-            (
-                "tool",
-                self.p + rot @ self._tool,
-                af.tool_stiffness_n_per_m,
-                af.tool_damping_n_s_per_m,
-                af.tool_friction,
-            )
-        ]
-        for foot in self._gear:
-            probes.append(
-                (
-                    "gear",
-                    self.p + rot @ foot,
-                    af.gear_stiffness_n_per_m,
-                    af.gear_damping_n_s_per_m,
-                    af.gear_friction,
-                )
-            )
-        return probes
-
-    def _rotor_disc_points(self) -> list[tuple[int, np.ndarray]]:
-        """For each non-horizontal plane, the point of the rotor-tip disc nearest to it."""
-        z_body = self.rot[:, 2]
-        points = []
-        for i, n in enumerate(self._normals):
+        probes = [("tool", self.p + rot @ self._tool, af.tool_contact, None)]
+        probes += [("gear", self.p + rot @ foot, af.gear_contact, None) for foot in self._gear]
+        z_body = rot[:, 2]
+        for i, n in enumerate(self._normals):  # the rotor-tip disc's point nearest each wall
             in_disc = n - (n @ z_body) * z_body
-            norm = np.linalg.norm(in_disc)
+            norm = float(np.linalg.norm(in_disc))
             if norm > 0.5:
-                points.append((i, self.p + self.aero.rotor_tip_radius_m * in_disc / norm))
-        return points
+                point = self.p + self.aero.rotor_tip_radius_m * in_disc / norm
+                probes.append(("rotors", point, af.rotor_contact, i))
+        return probes
 
     def _contacts(self) -> tuple[np.ndarray, np.ndarray]:
         """Total contact force and moment about the centre of mass, world NED."""
-        af = self.airframe
         force, moment = np.zeros(3), np.zeros(3)
-        contacts = []
-        tool_speed = None
-        candidates = [(part, pt, k, c, mu, None) for part, pt, k, c, mu in self._probes()]
-        candidates += [
-            ("rotors", pt, af.rotor_stiffness_n_per_m, af.rotor_damping_n_s_per_m,
-             af.rotor_friction, i)
-            for i, pt in self._rotor_disc_points()
-        ]  # fmt: skip
-        for part, point, k, c, mu, only in candidates:
+        contacts, approach = [], None
+        for part, point, law, only in self._probes():
             depths = point @ self._normals.T - self._offsets
             for i in np.flatnonzero(depths > 0):
-                if only is not None and i != only:
-                    continue
-                plane = self.world.planes[i]
-                n = self._normals[i]
-                if not plane.solid_at(point - depths[i] * n):
+                plane, n = self.world.planes[i], self._normals[i]
+                if (only is not None and i != only) or not plane.solid_at(point - depths[i] * n):
                     continue
                 velocity = self.v + self.rot @ _cross(self.w, self.rot.T @ (point - self.p))
-                into = float(velocity @ n)
-                normal = max(k * depths[i] + c * into, 0.0)
-                slip = velocity - into * n
-                slip_speed = float(np.linalg.norm(slip))
-                friction = np.zeros(3)
-                if slip_speed > 1e-9:
-                    scale = math.tanh(slip_speed / af.friction_slip_mps) / slip_speed
-                    friction = -mu * normal * scale * slip
-                f = -normal * n + friction
+                f, normal = law.force(float(depths[i]), n, velocity, self.airframe.slip_mps)
                 force += f
                 moment += _cross(point - self.p, f)
-                contacts.append(Contact(part, plane.name, float(normal)))
-                if part == "tool":
-                    tool_speed = into
-        self._record_tool_contact(tool_speed)
-        self.contacts = tuple(contacts)
-        return force, moment
-
-    def _record_tool_contact(self, approach_speed: float | None) -> None:
-        if approach_speed is None:
+                contacts.append(Contact(part, plane.name, normal))
+                if part != "gear" and approach is None:
+                    approach = float(velocity @ n)
+        # The approach speed of the first touch, kept while any wall contact lasts.
+        if approach is None:
             self._contact_speed = 0.0
         elif self._contact_speed == 0.0:
-            self._contact_speed = max(approach_speed, 1e-6)
+            self._contact_speed = max(approach, 1e-6)
+        self.contacts = tuple(contacts)
+        return force, moment
 
     def _truth(self) -> TruthState:
         wall_contacts = [c for c in self.contacts if c.part != "gear"]

@@ -91,7 +91,7 @@ def test_rotors_touching_a_side_wall_are_a_stiff_contact():
     # 5 N of thrust plus the wall's attraction at zero gap, on 20 kN/m: ~0.3 mm deep.
     push = 5.0 + wall_normal_force(0.0, 0.0, HOVER_N, sim.aero)
     penetration = state.position_ned[1] + sim.aero.rotor_tip_radius_m - 2.5
-    assert penetration == pytest.approx(push / sim.airframe.rotor_stiffness_n_per_m, rel=0.05)
+    assert penetration == pytest.approx(push / sim.airframe.rotor_contact.stiffness_n_per_m, rel=0.05)
 
 
 def test_differential_thrust_yaw_moment_is_resisted_by_the_yaw_loop():
