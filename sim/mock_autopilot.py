@@ -281,8 +281,15 @@ class Setpoint:
     max_up_mps: float | None = None
 
 
-def _setpoint(pos=(math.nan,) * 3, vel=(math.nan,) * 3, acc=(0.0,) * 3, *, yaw, up=None):
-    return Setpoint(np.array(pos, float), np.array(vel, float), np.array(acc, float), yaw, up)
+def _setpoint(
+    pos: Sequence[float] = (math.nan,) * 3,
+    vel: Sequence[float] = (math.nan,) * 3,
+    *,
+    yaw: float,
+    up: float | None = None,
+) -> Setpoint:
+    """A position and/or velocity setpoint with no acceleration feed-forward (world NED)."""
+    return Setpoint(np.array(pos, float), np.array(vel, float), np.zeros(3), yaw, up)
 
 
 @dataclass(frozen=True)
@@ -543,10 +550,8 @@ class MockPx4:
 
     @staticmethod
     def _for_us(msg) -> bool:
-        return msg.target_system in (0, SYSID) and getattr(msg, "target_component", 0) in (
-            0,
-            COMPID,
-        )
+        component = getattr(msg, "target_component", 0)  # SET_MODE has none
+        return msg.target_system in (0, SYSID) and component in (0, COMPID)
 
     def _on_command_long(self, msg, now: float) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6)
@@ -568,7 +573,9 @@ class MockPx4:
 
     def _cmd_arm_disarm(self, p: tuple[float, ...], now: float) -> int:
         force = _whole(p[1]) == FORCE_ARM_MAGIC
-        if p[0] < 0.5:
+        if _whole(p[0]) not in (0, 1):
+            return DENIED
+        if _whole(p[0]) == 0:
             if not self.armed:
                 return ACCEPTED
             if not (self.landed or force):
@@ -598,8 +605,8 @@ class MockPx4:
         if not self.armed or not self.estimator.xy_valid:
             return DENIED
         self._set_mode(now, Px4Mode.AUTO_TAKEOFF, "Takeoff")
-        if math.isfinite(p[6]):  # param7: altitude AMSL; home is at REF_ALT_M
-            self._takeoff_target[2] = self.home_ned[2] - (p[6] - REF_ALT_M)
+        if math.isfinite(p[6]):  # param7: altitude AMSL; local down 0 is REF_ALT_M
+            self._takeoff_target[2] = REF_ALT_M - p[6]
         return ACCEPTED
 
     def _cmd_land(self, _p: tuple[float, ...], now: float) -> int:
@@ -729,10 +736,11 @@ class MockPx4:
     def _on_set_attitude_target(self, msg, now: float) -> None:
         if not self._for_us(msg):
             return
-        mask = msg.type_mask
-        if mask & mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE or mask & (
-            mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
-        ):
+        needed = (
+            mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+            | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+        )
+        if msg.type_mask & needed:
             self.dropped["SET_ATTITUDE_TARGET without attitude and thrust"] += 1
             return
         if not all(math.isfinite(v) for v in (*msg.q, msg.thrust)):
@@ -924,11 +932,13 @@ class MockPx4:
         return math.copysign((abs(stick) - STICK_DEADZONE) / (1 - STICK_DEADZONE), stick)
 
     def _control(self, t: float) -> RotorCommand:
-        yaw = self.truth.attitude_rpy[2]
         if not self.armed:
-            return RotorCommand(0.0, 0.0, yaw, 0.0)
+            return RotorCommand(0.0, 0.0, self.truth.attitude_rpy[2], 0.0)
+        if self.mode == Px4Mode.OFFBOARD:
+            return self._offboard()
         roll_s, pitch_s, yaw_s, throttle = self._sticks(t)
-        self._yaw_sp += math.radians(float(self.params["MPC_MAN_Y_MAX"])) * yaw_s * self.dt
+        if not self.mode.is_auto:  # the pilot has the sticks
+            self._yaw_sp += math.radians(float(self.params["MPC_MAN_Y_MAX"])) * yaw_s * self.dt
         tilt = math.radians(float(self.params["MPC_TILTMAX_AIR"]))
         if self.mode.is_manual:
             hover = float(self.params["MPC_THR_HOVER"])  # mid stick hovers (PX4's thrust curve)
@@ -938,8 +948,6 @@ class MockPx4:
             return RotorCommand(
                 roll_s * tilt, -pitch_s * tilt, self._yaw_sp, frac * self.max_thrust_n
             )
-        if self.mode == Px4Mode.OFFBOARD:
-            return self._offboard(t)
         climb = self._deadzone(2 * throttle - 1)
         if self.landed and climb <= 0 and self.mode in (Px4Mode.ALTCTL, Px4Mode.POSCTL):
             return self._idle()
@@ -992,7 +1000,7 @@ class MockPx4:
             pos[:2] = self._hold[:2]
         return Setpoint(pos, vel, acc, self._yaw_sp)
 
-    def _offboard(self, t: float) -> RotorCommand:
+    def _offboard(self) -> RotorCommand:
         sp = self._offboard_sp
         if isinstance(sp, AttitudeSetpoint):
             return RotorCommand(sp.roll, sp.pitch, sp.yaw, sp.thrust * self.max_thrust_n)

@@ -39,6 +39,11 @@ class Px4Mode(Enum):
         return self in (Px4Mode.MANUAL, Px4Mode.STABILIZED)
 
     @property
+    def is_auto(self) -> bool:
+        """PX4's AUTO main mode: the autopilot flies, the sticks are ignored."""
+        return self.value[0] == 4
+
+    @property
     def needs_position(self) -> bool:
         """PX4 refuses these modes (and arming in them) without a horizontal position."""
         return self in (Px4Mode.POSCTL, Px4Mode.AUTO_TAKEOFF, Px4Mode.AUTO_LOITER)

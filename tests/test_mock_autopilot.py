@@ -517,3 +517,25 @@ def test_real_mavsdk_connects_arms_and_starts_offboard_on_vision(vehicle):
 
 async def _is(value_coroutine, expected) -> bool:
     return await value_coroutine == expected
+
+
+def test_odometry_rc_override_and_command_int(link_only):
+    c = link_only.client
+    unknown = [math.nan] + [0.0] * 20
+    odometry = (0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0, 0, 0, unknown, unknown, 0)
+    gps, frd = mavlink.MAV_ESTIMATOR_TYPE_GPS, mavlink.MAV_FRAME_LOCAL_FRD
+    c.mav.odometry_send(0, frd, mavlink.MAV_FRAME_BODY_FRD, 1.0, 2.0, -1.0, *odometry[3:], gps)
+    link_only.run(0.1)
+    assert not link_only.mock.estimator.xy_valid  # PX4 takes only vision-like odometry
+    vision = mavlink.MAV_ESTIMATOR_TYPE_VISION
+    c.mav.odometry_send(0, frd, mavlink.MAV_FRAME_BODY_FRD, 1.0, 2.0, -1.0, *odometry[3:], vision)
+    c.mav.rc_channels_override_send(1, 1, 1750, 1500, 1000, 1500, *[65535] * 14)
+    c.mav.command_int_send(1, 1, 0, mavlink.MAV_CMD_DO_SET_MODE, 0, 0, 1, 2, 0, 0, 0, 0, 0.0)
+    link_only.run(0.2)
+    assert link_only.mock.estimator.xy_valid
+    assert link_only.mock.estimator.position[:2] == pytest.approx([1.0, 2.0])
+    assert link_only.mock.dropped["ODOMETRY frame or estimator type"] == 1
+    rc = c.of("RC_CHANNELS")[-1]
+    assert (rc.chan1_raw, rc.chan3_raw) == (1750, 1000)
+    assert c.ack(mavlink.MAV_CMD_DO_SET_MODE) == mavlink.MAV_RESULT_ACCEPTED
+    assert link_only.mock.mode == Px4Mode.ALTCTL
