@@ -39,7 +39,7 @@ class RcConfig:
     trims_us: tuple[float, float, float, float] = (1500.0, 1500.0, 1500.0, 1500.0)  # AXES order
     min_us: float = 1000.0
     max_us: float = 2000.0
-    reversed_axes: tuple[str, ...] = ("pitch",)  # pitch forward reads low on most transmitters
+    reversed_axes: tuple[str, ...] = ()  # real transmitters often need ("pitch",): docs
     deadband: float = 0.05  # fraction of full deflection
     expo: float = 0.3  # 0 = linear, 1 = cubic
     switch_low_us: float = 1300.0  # below: MANUAL
