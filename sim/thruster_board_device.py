@@ -3,8 +3,8 @@
 The companion opens `board.path` with pyserial like any UART. A thread reads the frames,
 applies valid COMMAND frames (companion.thruster_board.Board), answers each with a STATUS
 frame and runs the board's watchdog, which zeroes the thrusters when frames stop. The current
-commands are in `board.commands` (and passed to `on_commands` whenever they change), for the
-simulated vehicle to turn into forces.
+commands are in `board.commands` (and passed to `on_commands`, on the board's thread,
+whenever they change), for the simulated vehicle to turn into forces.
 
     with SimulatedThrusterBoard(watchdog_s=0.2) as board:
         port = serial.Serial(board.path, 115200)

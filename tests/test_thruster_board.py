@@ -137,31 +137,65 @@ def test_board_watchdog_and_arming():
     assert resumed.state == BoardState.ARMED and resumed.ack_seq == 3
 
 
+def wait_for(condition, seconds=3.0):
+    """Poll generously: the machine is shared, so no timing is asserted, only the outcome."""
+    deadline = time.monotonic() + seconds
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return condition()
+
+
+RUN = (0.5, -0.25, 0.0, 1.0)
+CORRUPT = b"\xa5\x5a\x01\x01\x09" + bytes(13)  # a whole COMMAND frame with a wrong CRC
+
+
 def test_board_on_a_pty_applies_commands_replies_and_stops_when_frames_stop():
     changes = []
     with SimulatedThrusterBoard(watchdog_s=0.2, on_commands=changes.append) as board:
         port = serial.Serial(board.path, 115200, timeout=0.05)
         try:
-            replies = FrameParser()
-            statuses = []
             for seq in range(10):  # 50 Hz for 0.2 s, like the control loop
-                port.write(encode_command(seq, (0.5, -0.25, 0.0, 1.0), armed=True))
+                port.write(encode_command(seq, RUN, armed=True))
                 time.sleep(0.02)
-                statuses += replies.feed(port.read(port.in_waiting or 1))
-            assert board.commands == (0.5, -0.25, 0.0, 1.0)
-            port.write(b"\xa5\x5a\x01\x01\x09garbage!!")  # a corrupt frame: counted, ignored
-            # Stop writing; wait far longer than the watchdog (no tight timing asserted).
-            deadline = time.monotonic() + 3.0
-            while board.commands != (0.0,) * 4 and time.monotonic() < deadline:
-                time.sleep(0.05)
-            assert board.commands == (0.0,) * 4
+            port.write(CORRUPT)
+            # Stop writing: the watchdog must zero the thrusters (generous wait, no timing).
+            assert wait_for(lambda: board.commands == (0.0,) * 4)
             assert board.board.state == BoardState.WATCHDOG
-            statuses += replies.feed(port.read(port.in_waiting or 1))
+            assert wait_for(lambda: board.parser.counts["crc"] == 1)
+            replies = FrameParser().feed(port.read(4096))
         finally:
             port.close()
-    assert statuses and all(isinstance(s, StatusFrame) for s in statuses)
-    assert statuses[-1].ack_seq == 9 and statuses[-1].state == BoardState.ARMED
-    assert changes[0] == (0.5, -0.25, 0.0, 1.0) and changes[-1] == (0.0,) * 4
+    assert changes[0] == RUN and changes[-1] == (0.0,) * 4
+    assert replies and all(isinstance(r, StatusFrame) for r in replies)
+    assert replies[-1].ack_seq == 9 and replies[-1].state == BoardState.ARMED
+
+
+class ManualClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_board_on_a_pty_holds_while_frames_flow_by_its_own_clock():
+    """With the board's clock in the test's hands, 'frames keep flowing' is exact."""
+    clock = ManualClock()
+    with SimulatedThrusterBoard(watchdog_s=0.2, clock=clock) as board:
+        port = serial.Serial(board.path, 115200, timeout=0.05)
+        try:
+            for seq in range(1, 21):  # 2 s of board time at 10 Hz: never 0.2 s without a frame
+                port.write(encode_command(seq, RUN, armed=True))
+                assert wait_for(lambda s=seq: board.board.ack_seq == s)
+                assert board.commands == RUN
+                clock.t += 0.1
+            clock.t += 0.15  # 0.25 s since the last frame
+            assert wait_for(lambda: board.commands == (0.0,) * 4)
+            assert board.board.watchdog_trips == 1
+            port.write(encode_command(99, RUN, armed=False))
+            assert wait_for(lambda: board.board.state == BoardState.DISARMED)
+        finally:
+            port.close()
 
 
 def test_encode_command_needs_four_values():
