@@ -539,3 +539,18 @@ def test_odometry_rc_override_and_command_int(link_only):
     assert (rc.chan1_raw, rc.chan3_raw) == (1750, 1000)
     assert c.ack(mavlink.MAV_CMD_DO_SET_MODE) == mavlink.MAV_RESULT_ACCEPTED
     assert link_only.mock.mode == Px4Mode.ALTCTL
+
+
+def test_companion_port_is_talked_to_before_it_speaks():
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))  # like MAVSDK on udpin://0.0.0.0:14540
+    listener.settimeout(2.0)
+    with MockPx4(
+        vehicle_step=None, listen_port=0, companion_port=listener.getsockname()[1]
+    ) as mock:
+        mock.tick(0.01)
+        data = listener.recv(65535)
+    listener.close()
+    messages = mavlink.MAVLink(None).parse_buffer(data)
+    assert messages[0].get_type() == "HEARTBEAT"
+    assert messages[0].autopilot == mavlink.MAV_AUTOPILOT_PX4
