@@ -125,3 +125,18 @@ def test_rc_lost():
     dead = frame(t=10.0, roll=0, pitch=0, throttle=0, yaw=0, mode=0)
     assert rc_lost(CFG, dead, 10.0)
     assert not rc_lost(CFG, frame(t=10.0, roll=0, pitch=0, throttle=0, yaw=0), 10.0)
+
+
+@given(
+    st.lists(st.integers(0, 65535), min_size=0, max_size=18),
+    st.integers(0, 18),
+    st.floats(0.0, 10.0),
+)
+def test_any_rc_channels_message_decodes_without_error(channels, chancount, now):
+    f = RcFrame(0.0, tuple(channels), chancount)
+    sticks = decode_sticks(CFG, f)
+    for value in (sticks.roll, sticks.pitch, sticks.throttle, sticks.yaw):
+        assert value is None or -1.0 <= value <= 1.0
+    assert isinstance(rc_lost(CFG, f, now), bool)
+    d = debouncer(CFG).update(0.0, channel_us(f, CFG.mode_channel))
+    assert d.position is None or d.position in SwitchPosition
