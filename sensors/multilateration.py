@@ -6,13 +6,16 @@ anchor subsets (RANSAC made exhaustive, which is cheap for the 4-8 anchors of a 
 The full set is tried first; if a residual exceeds the gate (3 range sigmas), subsets with
 one, then two anchors left out are solved, keeping at least one redundant range so that a
 subset can be checked at all. The candidate agreeing with the most anchors wins; the final
-fix is re-solved on the anchors it agrees with.
+fix is re-solved on the anchors it agrees with. Each least-squares problem starts from the
+prior, the fit of all ranges and a closed form, because with 4-5 anchors and decimetre noise
+it can have two minima that both fit within the noise.
 
-Ties (two subsets that each explain all but one range) are a property of the anchor layout,
-not of the solver: with 5 anchors a wrong subset can fit about as well as the right one. They
-are broken by the nearest candidate to ``initial_ned`` when given (pass the previous fix),
-otherwise by preferring candidates whose rejected ranges are long (multipath only lengthens a
-path), then by the smaller residual (the maximum-likelihood choice).
+Ties (two subsets, or two minima, that each explain the ranges) are a property of the anchor
+layout, not of the solver: with 5 anchors a wrong subset can fit about as well as the right
+one. Both kinds are broken by the nearest candidate to ``initial_ned`` when given (pass the
+previous fix); without it, subsets by preferring those whose rejected ranges are long
+(multipath only lengthens a path), then, like minima, by the smaller residual (the
+maximum-likelihood choice).
 
 Pure functions; positions and anchors in world NED (m).
 """
@@ -92,8 +95,14 @@ def multilaterate(
     if everything is not None:
         starts.append(everything.p)
 
+    # the same subset comes up more than once
+    solved = {np.ones(len(r), dtype=bool).tobytes(): everything}
+
     def solve(mask: np.ndarray) -> _Solution | None:
-        return _solve(a[mask], r[mask], starts, known_down_m, gate, reference)
+        key = mask.tobytes()
+        if key not in solved:
+            solved[key] = _solve(a[mask], r[mask], starts, known_down_m, gate, reference)
+        return solved[key]
 
     best = _best_candidate(len(r), dims, solve, a, r, gate, reference)
     if best is None:
@@ -178,14 +187,23 @@ def _solve(a, r, starts, known_down_m, gate, reference) -> _Solution | None:
 
 
 def _gauss_newton(p: np.ndarray, a, r, free: int) -> np.ndarray | None:
+    cost = _cost(p, a, r)
     for _ in range(MAX_ITERATIONS):
-        step, *_ = np.linalg.lstsq(_jacobian(p, a)[:, :free], _residuals(p, a, r), rcond=None)
-        # Full or half step, whichever fits better: with large residuals and a weak subset the
-        # plain Gauss-Newton step overshoots and oscillates around the minimum.
-        full, half = p.copy(), p.copy()
-        full[:free] += step
-        half[:free] += 0.5 * step
-        p = full if _cost(full, a, r) <= _cost(half, a, r) else half
+        jacobian = _jacobian(p, a)[:, :free]
+        try:
+            step = np.linalg.solve(jacobian.T @ jacobian, jacobian.T @ _residuals(p, a, r))
+        except np.linalg.LinAlgError:  # singular: degenerate geometry
+            return None
+        # With large residuals on a weak subset the full step can overshoot and oscillate
+        # around the minimum; halve it until the fit improves.
+        for _ in range(4):
+            trial = p.copy()
+            trial[:free] += step
+            trial_cost = _cost(trial, a, r)
+            if trial_cost <= cost:
+                break
+            step = 0.5 * step
+        p, cost = trial, trial_cost
         if np.linalg.norm(step) < STEP_TOLERANCE_M:
             return p
     return None  # did not converge: no trustworthy minimum
@@ -204,10 +222,11 @@ def _jacobian(p: np.ndarray, a: np.ndarray) -> np.ndarray:
 
 
 def _gdop(jacobian: np.ndarray) -> float:
-    normal = jacobian.T @ jacobian
-    if np.linalg.cond(normal) > 1e12:
+    try:
+        gdop = float(np.sqrt(np.trace(np.linalg.inv(jacobian.T @ jacobian))))
+    except np.linalg.LinAlgError:
         return math.inf
-    return float(np.sqrt(np.trace(np.linalg.inv(normal))))
+    return gdop if math.isfinite(gdop) else math.inf
 
 
 def _start(a: np.ndarray, r: np.ndarray, known_down_m: float | None) -> np.ndarray | None:
