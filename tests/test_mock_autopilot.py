@@ -15,7 +15,7 @@ import threading
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -260,6 +260,36 @@ def test_vision_creates_the_local_position_and_its_loss_removes_it(rig):
     sim.run(1.0)  # vision stops: invalid after 0.5 s
     assert len(c.of("LOCAL_POSITION_NED")) - count <= 16
     assert not sim.mock.estimator.xy_valid
+
+
+@given(
+    st.lists(st.floats(-50, 50), min_size=3, max_size=3),
+    st.floats(0.0, 1.0),
+    st.integers(0, 3),
+)
+def test_estimator_converges_to_a_steady_vision_position(target, variance, ev_ctrl):
+    est = Estimator()
+    alpha = 0.3 * 0.01 / (0.01 + np.full(3, variance))
+    for k in range(100):  # 3 s at 33 Hz, at rest
+        est.fuse_vision(k * 0.03, np.array(target), alpha, 0, ev_ctrl)
+    used = [i for i, on in ((0, ev_ctrl & 1), (1, ev_ctrl & 1), (2, ev_ctrl & 2)) if on]
+    assert np.allclose(est.position[used], np.array(target)[used], atol=1e-3)
+    assert est.xy_valid == bool(ev_ctrl & 1)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.binary(min_size=1, max_size=300), min_size=1, max_size=4))
+def test_any_bytes_are_dropped_without_breaking_the_link(datagrams):
+    with MockPx4(vehicle_step=None, listen_port=0) as mock:
+        client = Client(mock.port)
+        sim = SimTime(mock, client)
+        for data in datagrams:
+            client.write(data)
+            sim.run(TICK_S)
+        client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        sim.run(TICK_S)
+        client.close()
+    assert client.ack(mavlink.MAV_CMD_REQUEST_MESSAGE) == mavlink.MAV_RESULT_ACCEPTED
 
 
 def test_vision_covariance_weights_the_correction():
