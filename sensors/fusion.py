@@ -170,20 +170,28 @@ class KalmanFusion:
         for k, axis in enumerate(self.axes):
             if axis is not None:
                 p[k], v[k], var[k], _, _ = axis.predicted(dt, self.q)
-        return _to_ned(self.wall, self._rotation, p, v, var)
+        return _to_ned(self.wall, p, v, var)
 
 
-def _to_ned(
-    wall: WallPose, rotation: np.ndarray, q: np.ndarray, v: np.ndarray, var: np.ndarray
-) -> FusedState:
-    """Wall frame -> NED; an unknown axis (infinite variance) stays infinite, not NaN."""
-    covariance = np.zeros((3, 3))
-    for k in range(3):
-        outer = np.outer(rotation[k], rotation[k])
-        nonzero = outer != 0
-        covariance[nonzero] += var[k] * outer[nonzero]
-    distance = wall.offset_m - float(q[0])
-    return FusedState(rotation.T @ q, rotation.T @ v, covariance, distance, float(var[0]))
+def _to_ned(wall: WallPose, q: np.ndarray, v: np.ndarray, var: np.ndarray) -> FusedState:
+    """Wall frame -> NED. An unknown axis (NaN, infinite variance) spoils only the NED axes it
+    maps to: with the wall north = 0, an unknown along-wall axis leaves north known."""
+    n, e = wall.normal_ned[0], wall.normal_ned[1]
+
+    def scaled(weight: float, value: float) -> float:
+        return 0.0 if weight == 0 else weight * value
+
+    def horizontal(x: np.ndarray) -> tuple[float, float]:
+        return scaled(n, x[0]) - scaled(e, x[1]), scaled(e, x[0]) + scaled(n, x[1])
+
+    # R^T diag(var) R for R a rotation about down: the horizontal block mixes the two axes.
+    nn = scaled(n * n, var[0]) + scaled(e * e, var[1])
+    ee = scaled(e * e, var[0]) + scaled(n * n, var[1])
+    ne = scaled(n * e, var[0]) - scaled(n * e, var[1])
+    covariance = np.array([[nn, ne, 0.0], [ne, ee, 0.0], [0.0, 0.0, var[2]]])
+    position = np.array([*horizontal(q), q[2]])
+    velocity = np.array([*horizontal(v), v[2]])
+    return FusedState(position, velocity, covariance, wall.offset_m - float(q[0]), float(var[0]))
 
 
 def _ramp(x: float, lo: float, hi: float) -> float:
@@ -281,7 +289,7 @@ class BlendFusion:
         blended = self._blend(t)
         if blended is None:
             return None
-        return _to_ned(self.wall, self._rotation, blended[0], self._velocity.copy(), blended[1])
+        return _to_ned(self.wall, blended[0], self._velocity.copy(), blended[1])
 
 
 FUSIONS = ("kalman", "fuzzy", "lidar", "uwb")

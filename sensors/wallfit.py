@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -74,19 +75,22 @@ def valid_ranges(distances: np.ndarray) -> np.ndarray:
 
 
 def _solve(design: np.ndarray, directions: np.ndarray) -> np.ndarray | None:
-    """x* of design . x = 1 in least squares (eq. 9), None when degenerate.
+    """x* = (A^T A)^-1 A^T b with b = 1 (eq. 9), None when degenerate.
 
-    design: the beam points (rows), directions: their beams, in the same frame.
+    design: the beam points A (rows), directions: their beams, in the same frame.
     """
-    beam = directions.mean(axis=0)
-    beam /= np.linalg.norm(beam)
+    beam = directions.sum(axis=0)
+    beam /= math.sqrt(beam @ beam)
     centred = design - design.mean(axis=0)
     across = centred - np.outer(centred @ beam, beam)
-    spread = np.linalg.svd(across, compute_uv=False) / math.sqrt(len(design))
-    if spread[design.shape[1] - 2] < MIN_SPREAD_M:
+    # Eigenvalues of the across-beam scatter, ascending: the beam direction gives one ~0.
+    spread = np.linalg.eigvalsh(across.T @ across / len(design))
+    if spread[1] < MIN_SPREAD_M**2:
         return None
-    x, _, rank, _ = np.linalg.lstsq(design, np.ones(len(design)), rcond=None)
-    return x if rank == design.shape[1] else None
+    try:
+        return np.linalg.solve(design.T @ design, design.sum(axis=0))
+    except np.linalg.LinAlgError:  # the plane passes through the origin
+        return None
 
 
 def _plane(x: np.ndarray, design: np.ndarray, used: np.ndarray, parameters: int) -> PlaneFit:
@@ -129,8 +133,12 @@ def fit_plane_closed_form(
     return _plane(x, design, np.ones(4, bool), 3)
 
 
+@lru_cache(maxsize=8)  # a LIDAR cycle asks for the same attitude several times
 def levelling_rotation(roll_rad: float, pitch_rad: float) -> np.ndarray:
-    """R such that v_levelled = R @ v_body: undoes roll then pitch (ZYX Euler, yaw kept)."""
+    """R such that v_levelled = R @ v_body: undoes roll then pitch (ZYX Euler, yaw kept).
+
+    The returned array is shared (cached) and read-only.
+    """
     cr, sr, cp, sp = (
         math.cos(roll_rad),
         math.sin(roll_rad),
@@ -139,7 +147,9 @@ def levelling_rotation(roll_rad: float, pitch_rad: float) -> np.ndarray:
     )
     pitch = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     roll = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    return pitch @ roll
+    rotation = pitch @ roll
+    rotation.flags.writeable = False
+    return rotation
 
 
 def fit_plane_levelled(

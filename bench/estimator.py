@@ -1,0 +1,209 @@
+"""`nwps bench estimator [--json FILE] [--png FILE] [--quick]`: the issue's estimator Targets.
+
+On generated data (sim/estimator_data.py, truth beside it):
+- static, 1 to 3 m in 0.5 m steps, 5000 samples each: wall-distance MAE of the default
+  estimator, of the paper's free 3-D fit, of the fuzzy blend and of the UWB alone;
+- approach at 0.2 to 0.5 m/s, square and at 20 deg: p95 and max error;
+- faults (s4 dead, s2 through an opening): p95 and max;
+- CPU time of one LIDAR cycle (4 samples, fit, filter update) and of a UWB update, in us;
+- replay throughput (parse, estimate, write) in rows/s.
+CPU time is process time, so other jobs on the machine slow it less than wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from companion import replay
+from companion.config import load_config
+from sensors.estimator import Estimator, EstimatorSettings
+from sensors.readings import LidarSample, UwbFix
+from sim import estimator_data
+
+VARIANTS = {
+    "nwps": EstimatorSettings(),  # the default: Kalman filter, levelled fit
+    "free_3d": EstimatorSettings(fit="free"),  # the paper's fit, same filter
+    "fuzzy": EstimatorSettings(fusion="fuzzy"),  # the paper's fusion, levelled fit
+    "uwb": EstimatorSettings(fusion="uwb"),
+}
+SPEEDS = (0.2, 0.3, 0.4, 0.5)
+TARGETS = {"static_mae_m": 0.01, "static_uwb_ratio": 0.1, "p95_m": 0.03, "max_m": 0.06}
+
+
+def _log(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def _errors(config, recording, settings) -> np.ndarray:
+    return recording.wall_errors(recording.replay(Estimator(config, settings)))
+
+
+def static_results(config, samples: int, seed: int) -> list[dict]:
+    results = []
+    for k, distance in enumerate((1.0, 1.5, 2.0, 2.5, 3.0)):
+        _log(f"static {distance} m ({samples} samples)")
+        recording = estimator_data.static(config, distance, samples, seed=seed + k)
+        row = {"distance_m": distance}
+        for name, settings in VARIANTS.items():
+            row[f"{name}_mae_m"] = float(np.mean(_errors(config, recording, settings)))
+        row["ratio_to_uwb"] = row["nwps_mae_m"] / row["uwb_mae_m"]
+        results.append(row)
+    return results
+
+
+def dynamic_results(config, recordings: list, seed: int) -> list[dict]:
+    results = []
+    for recording in recordings:
+        _log(recording.name)
+        row = {"test": recording.name}
+        for name in ("nwps", "free_3d", "fuzzy", "uwb"):
+            errors = _errors(config, recording, VARIANTS[name])
+            row[f"{name}_p95_m"] = float(np.percentile(errors, 95))
+            row[f"{name}_max_m"] = float(np.max(errors))
+        results.append(row)
+    return results
+
+
+def cpu_cost(config, recording) -> dict:
+    """Process time per LIDAR cycle and per UWB fix, fed one by one as the companion does."""
+    estimator = Estimator(config)
+    recording.replay(estimator)  # warm the filter up
+    lidar_rows = np.flatnonzero(recording.has_lidar)
+    samples = [
+        [LidarSample(recording.t[k] + 100.0, i, float(r), 100, True) for i, r in enumerate(row)]
+        for k, row in zip(lidar_rows, recording.lidar_m[lidar_rows], strict=True)
+    ]
+    start = time.process_time()
+    for cycle in samples:
+        for sample in cycle:
+            estimator.on_lidar(sample)
+    lidar_us = (time.process_time() - start) / len(samples) * 1e6
+    fixes = [UwbFix(100.0 + 0.01 * k, (-2.0, 0.0, -1.65)) for k in range(2000)]
+    start = time.process_time()
+    for fix in fixes:
+        estimator.on_uwb(fix)
+    uwb_us = (time.process_time() - start) / len(fixes) * 1e6
+    start = time.process_time()
+    for k in range(2000):
+        estimator.estimate(102.0 + k * 1e-3)
+    estimate_us = (time.process_time() - start) / 2000 * 1e6
+    return {"lidar_cycle_us": lidar_us, "uwb_fix_us": uwb_us, "estimate_us": estimate_us}
+
+
+def replay_rate(recording) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        src, out = Path(tmp) / "in.csv", Path(tmp) / "out.csv"
+        recording.write_csv(src)
+        start = time.process_time()
+        replay.main([str(src), "--out", str(out)])
+        return len(recording.t) / (time.process_time() - start)
+
+
+def _table(results: dict) -> str:
+    lines = ["static: wall-distance MAE (cm)", "  D (m)   nwps  free-3D  fuzzy    uwb  nwps/uwb"]
+    for r in results["static"]:
+        cm = [100 * r[f"{n}_mae_m"] for n in ("nwps", "free_3d", "fuzzy", "uwb")]
+        lines.append(
+            f"  {r['distance_m']:4.1f}  {cm[0]:5.2f}  {cm[1]:7.2f}  {cm[2]:5.2f}  {cm[3]:5.2f}"
+            f"  {r['ratio_to_uwb']:8.3f}"
+        )
+    lines.append("dynamic: p95 / max error (cm)")
+    lines.append(f"  {'test':40s}  {'nwps':>11s}  {'free-3D':>11s}  {'fuzzy':>11s}  {'uwb':>11s}")
+    for r in results["dynamic"]:
+        cells = [
+            f"{100 * r[f'{n}_p95_m']:5.2f}/{100 * r[f'{n}_max_m']:5.2f}"
+            for n in ("nwps", "free_3d", "fuzzy", "uwb")
+        ]
+        lines.append(f"  {r['test']:40s}  " + "  ".join(cells))
+    c = results["cpu"]
+    lines.append(
+        f"cpu: LIDAR cycle {c['lidar_cycle_us']:.0f} us, UWB fix {c['uwb_fix_us']:.0f} us, "
+        f"estimate() {c['estimate_us']:.0f} us; replay {results['replay_rows_per_s']:,.0f} rows/s"
+    )
+    return "\n".join(lines)
+
+
+def _verdict(results: dict) -> dict:
+    static = results["static"]
+    dynamic = [r for r in results["dynamic"] if r["test"].startswith("approach")]
+    faults = [r for r in results["dynamic"] if r["test"].startswith("faults")]
+    return {
+        "static_mae_le_1cm": all(r["nwps_mae_m"] <= TARGETS["static_mae_m"] for r in static),
+        "static_le_uwb_over_10": all(
+            r["ratio_to_uwb"] <= TARGETS["static_uwb_ratio"] for r in static
+        ),
+        "approach_p95_le_3cm": all(r["nwps_p95_m"] <= TARGETS["p95_m"] for r in dynamic),
+        "approach_max_le_6cm": all(r["nwps_max_m"] <= TARGETS["max_m"] for r in dynamic),
+        "faults_p95_le_3cm": all(r["nwps_p95_m"] <= TARGETS["p95_m"] for r in faults),
+        "update_under_100us": results["cpu"]["lidar_cycle_us"] < 100,
+        "replay_ge_100k_rows_per_s": results["replay_rows_per_s"] >= 100_000,
+    }
+
+
+def _plot(config, path: str, seed: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    recording = estimator_data.approach(config, 0.5, 0, seed=seed)
+    rows = recording.has_lidar
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(recording.t[rows], recording.truth_distance_m[rows], "k", label="truth")
+    for name in ("uwb", "nwps"):
+        out = recording.replay(Estimator(config, VARIANTS[name]))
+        ax.plot(recording.t[rows], out[rows, 1], label=name, lw=0.8)
+    ax.set(xlabel="t (s)", ylabel="wall distance (m)", title=recording.name)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="nwps bench estimator", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument("--json", metavar="FILE", help="write the results as JSON")
+    parser.add_argument("--png", metavar="FILE", help="plot the 0.5 m/s approach")
+    parser.add_argument("--config", metavar="FILE")
+    parser.add_argument("--quick", action="store_true", help="500 static samples, one speed")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+
+    config = load_config(args.config)
+    samples, speeds = (500, (0.5,)) if args.quick else (5000, SPEEDS)
+    recordings = [
+        estimator_data.approach(config, v, yaw, seed=args.seed + 100 + k)
+        for k, (yaw, v) in enumerate((yaw, v) for yaw in (0, 20) for v in speeds)
+    ]
+    recordings.append(estimator_data.faults(config, seed=args.seed + 200))
+    results = {
+        "static": static_results(config, samples, args.seed),
+        "dynamic": dynamic_results(config, recordings, args.seed),
+        "cpu": cpu_cost(config, recordings[-2]),
+        "replay_rows_per_s": replay_rate(recordings[-2]),
+        "targets": TARGETS,
+        "command": "nwps bench estimator " + " ".join(argv),
+    }
+    results["verdict"] = _verdict(results)
+    print(_table(results))
+    print(
+        "targets: "
+        + ", ".join(f"{k} {'ok' if v else 'MISSED'}" for k, v in results["verdict"].items())
+    )
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+    if args.png:
+        _plot(config, args.png, args.seed)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
