@@ -34,7 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from companion.config import ConfigError, load_config
 from sim.interfaces import RotorCommand, TruthState
 from sim.px4_modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, Px4Mode
-from sim.vehicle import VehicleSim
+from sim.vehicle import X930, VehicleSim
 from sim.world import paper_lab
 
 G = 9.80665
@@ -331,6 +331,9 @@ class MockPx4:
     (``.port``). ``vehicle_step`` advances the vehicle by ``dt`` s; None means no vehicle (a
     vehicle at rest at the origin, for link tests). ``params`` overrides DEFAULT_PARAMS.
     ``mass_kg`` turns accelerations into thrust (N): thrust 1.0 is weight / MPC_THR_HOVER.
+    ``rest_height_m`` is the height of the body origin above the floor (down = 0) when standing
+    on the gear: the rangefinder and the land detector measure from there.
+    ``for_vehicle(vehicle_sim, ...)`` takes mass, thruster count, dt and rest height from it.
 
     Records for tests: ``received`` (message counts by type), ``dropped`` (reasons), ``stalls``,
     ``actuator_commands`` (last DO_SET_ACTUATOR params 1-4), ``thruster_commands``,
@@ -349,7 +352,7 @@ class MockPx4:
         dt: float = 0.002,
         seed: int = 0,
         initial_mode: Px4Mode = Px4Mode.POSCTL,
-        rest_height_m: float = 0.0,
+        rest_height_m: float = X930.rest_height_m,
     ):
         self.params: dict[str, int | float] = dict(DEFAULT_PARAMS)
         for name, value in (params or {}).items():
