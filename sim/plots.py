@@ -1,12 +1,17 @@
-"""PNG plots of a run: distance to the wall, tilt, thruster forces, modes and sticks.
+"""PNG plots of a run: distance to the wall, tilt, thruster forces, modes.
 
-Figures are drawn on Agg canvases directly (no pyplot, no global backend switch), so this
-works headless and from any thread. Estimates logged by a controller as
-``est_<source>_distance_m`` are drawn against the truth.
+Two sources, the same four figures: an in-process ``RunResult`` (``plot_run``), and a SITL
+run directory (``plot_sitl``: the simulator's truth.csv and, if present, the companion's
+companion/ticks.csv, aligned on the monotonic clock both carry). Figures are drawn on Agg
+canvases directly (no pyplot, no global backend switch), so this works headless and from
+any thread. Estimates logged in process as ``est_<source>_distance_m`` are drawn against
+the truth.
 """
 
 from __future__ import annotations
 
+import csv
+import math
 from pathlib import Path
 
 import numpy as np
@@ -14,75 +19,108 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from sim.inprocess import RunResult
-from sim.pilot import MODES
+
+Series = tuple[str, np.ndarray, np.ndarray]  # label, t, values
 
 
 def plot_run(result: RunResult, out_dir: str | Path) -> list[Path]:
-    """Write distance.png (if the world has a wall), tilt.png, thrusters.png, modes.png."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    c = result.columns
-    drawn = []
+    """distance.png (if the world has a wall), tilt.png, thrusters.png, modes.png."""
+    c, t = result.columns, result.columns["t"]
+    distance = []
     if not np.all(np.isnan(c["wall_distance_m"])):
-        drawn.append(_save(_distance(c), out / "distance.png", result.scenario))
-    drawn.append(_save(_tilt(c), out / "tilt.png", result.scenario))
-    drawn.append(_save(_thrusters(c), out / "thrusters.png", result.scenario))
-    drawn.append(_save(_modes(c), out / "modes.png", result.scenario))
+        distance = [("truth (body origin)", t, c["wall_distance_m"])]
+        distance.append(("truth (tool tip)", t, c["tool_gap_m"]))
+        for name in sorted(k for k in c if k.startswith("est_") and k.endswith("_distance_m")):
+            distance.append((name[4:-11].upper(), t, c[name]))
+        if "sp_wall_distance_m" in c:
+            distance.append(("setpoint", t, c["sp_wall_distance_m"]))
+    return _draw(
+        Path(out_dir),
+        result.scenario,
+        distance=distance,
+        tilt=[(a, t, c[f"{a}_deg"]) for a in ("roll", "pitch", "tilt")],
+        thrusters=[(k[6:-2], t, c[k]) for k in c if k.startswith("force_")],
+        modes=[("pilot's switch", t, c["mode"])],
+    )
+
+
+def plot_sitl(run_dir: str | Path) -> list[Path]:
+    """The same figures from a SITL run directory; missing columns are left out."""
+    run_dir = Path(run_dir)
+    truth = _read_csv(run_dir / "truth.csv")
+    ticks_path = run_dir / "companion" / "ticks.csv"
+    ticks = _read_csv(ticks_path) if ticks_path.exists() else {}
+    t0 = truth["t_mono"][0] if len(truth.get("t_mono", ())) else 0.0
+    tt = truth.get("t_mono", np.array([])) - t0
+    tc = ticks["t"] - t0 if "t" in ticks else np.array([])
+
+    def pick(columns, t, names):
+        return [(label, t, columns[key]) for label, key in names if key in columns]
+
+    distance = pick(truth, tt, [("truth", "wall_distance_m"), ("UWB", "uwb_wall_distance_m")])
+    distance += pick(ticks, tc, [("NWPS", "wall_distance_m"), ("reference", "ref_distance_m")])
+    distance += pick(truth, tt, [("tool tip (truth)", "tool_clearance_m")])
+    tilt = [
+        (label, tt, np.degrees(truth[k])) for label, k in (("roll", "roll"), ("pitch", "pitch"))
+    ]
+    return _draw(
+        run_dir,
+        run_dir.name,
+        distance=distance,
+        tilt=tilt,
+        thrusters=pick(truth, tt, [(f"thruster {i}", f"f{i}") for i in range(1, 5)]),
+        modes=pick(truth, tt, [("autopilot", "mode")]) + pick(ticks, tc, [("companion", "mode")]),
+    )
+
+
+def _read_csv(path: Path) -> dict[str, np.ndarray]:
+    """Columns of a CSV log: float arrays where every cell parses (empty = NaN), else str."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    header, body = (rows[0], rows[1:]) if rows else ([], [])
+    columns = {}
+    for i, name in enumerate(header):
+        cells = [row[i] if i < len(row) else "" for row in body]
+        try:
+            columns[name] = np.array([float(c) if c else math.nan for c in cells])
+        except ValueError:
+            columns[name] = np.array(cells)
+    return columns
+
+
+def _draw(out: Path, title: str, **figures: list[Series]) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    labels = {
+        "distance": "distance to the wall (m)",
+        "tilt": "angle (deg)",
+        "thrusters": "thruster force (N)",
+        "modes": "mode",
+    }
+    drawn = []
+    for name, series in figures.items():
+        if not series:
+            continue
+        figure = Figure(figsize=(9, 4), layout="constrained")
+        axes = figure.add_subplot()
+        axes.set(xlabel="time (s)", ylabel=labels[name], title=title)
+        axes.grid(True, alpha=0.3)
+        (_modes if name == "modes" else _lines)(axes, series)
+        path = out / f"{name}.png"
+        FigureCanvasAgg(figure).print_png(str(path))
+        drawn.append(path)
     return drawn
 
 
-def _axes(ylabel: str):
-    figure = Figure(figsize=(9, 4), layout="constrained")
-    axes = figure.add_subplot()
-    axes.set_xlabel("time (s)")
-    axes.set_ylabel(ylabel)
-    axes.grid(True, alpha=0.3)
-    return figure, axes
-
-
-def _save(figure: Figure, path: Path, title: str) -> Path:
-    figure.suptitle(title)
-    FigureCanvasAgg(figure).print_png(str(path))
-    return path
-
-
-def _distance(c) -> Figure:
-    figure, axes = _axes("distance to the wall (m)")
-    t = c["t"]
-    axes.plot(t, c["wall_distance_m"], "k", lw=2, label="truth (body origin)")
-    axes.plot(t, c["tool_gap_m"], "0.6", lw=1, label="truth (tool tip)")
-    for name in sorted(k for k in c if k.startswith("est_") and k.endswith("_distance_m")):
-        axes.plot(t, c[name], lw=1, label=name[4:-11].upper() or name)
-    if "sp_wall_distance_m" in c:
-        axes.plot(t, c["sp_wall_distance_m"], "--", lw=1, label="setpoint")
+def _lines(axes, series: list[Series]) -> None:
+    for i, (label, t, values) in enumerate(series):
+        axes.plot(t, values, lw=2 if i == 0 else 1, label=label)
     axes.legend(loc="best")
-    return figure
 
 
-def _tilt(c) -> Figure:
-    figure, axes = _axes("angle (deg)")
-    for name in ("roll_deg", "pitch_deg", "tilt_deg"):
-        axes.plot(c["t"], c[name], lw=1, label=name[:-4])
+def _modes(axes, series: list[Series]) -> None:
+    """Each source's mode names as a step line on one categorical axis."""
+    names = list(dict.fromkeys(str(m) for _, _, values in series for m in values))
+    for label, t, values in series:
+        axes.step(t, [names.index(str(m)) for m in values], where="post", lw=2, label=label)
+    axes.set_yticks(range(len(names)), names)
     axes.legend(loc="best")
-    return figure
-
-
-def _thrusters(c) -> Figure:
-    figure, axes = _axes("thruster force (N)")
-    for name in (k for k in c if k.startswith("force_")):
-        axes.plot(c["t"], c[name], lw=1, label=name[6:-2])
-    axes.legend(loc="best")
-    return figure
-
-
-def _modes(c) -> Figure:
-    figure, axes = _axes("stick (-1..1)")
-    for name in (k for k in c if k.startswith("stick_")):
-        axes.plot(c["t"], c[name], lw=1, label=name[6:])
-    modes = axes.twinx()
-    modes.step(c["t"], [MODES.index(m) for m in c["mode"]], "k", where="post", lw=2)
-    modes.set_yticks(range(len(MODES)), MODES)
-    modes.set_ylim(-0.5, len(MODES) - 0.5)
-    modes.set_ylabel("mode switch (black)")
-    axes.legend(loc="upper left")
-    return figure

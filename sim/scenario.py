@@ -84,6 +84,22 @@ class Conveyor:
         )
 
 
+GCS_COMMANDS = ("arm", "disarm", "takeoff", "land")
+
+
+@dataclass(frozen=True)
+class GcsAction:
+    """A ground-station command at t (s), sent to the autopilot in a SITL run.
+
+    run_inprocess has no autopilot and ignores them: its reference controller takes off and
+    lands with the pilot's throttle.
+    """
+
+    t: float
+    command: str  # one of GCS_COMMANDS
+    altitude_m: float = math.nan  # takeoff: the height to climb to
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -97,6 +113,7 @@ class Scenario:
     initial_yaw_rad: float
     pilot: RcScript | None  # a flight ...
     conveyor: Conveyor | None  # ... or a forced trajectory
+    actions: tuple[GcsAction, ...] = ()
 
     def conveyor_truth(self, t: float, tool_tip_m: Vec3) -> TruthState:
         if self.conveyor is None:
@@ -196,6 +213,7 @@ def _parse(data: dict, source: str, name: str, config: Config) -> Scenario:
         problems.append("needs exactly one of [pilot] (a flight) or [conveyor] (a forced run)")
     pilot = _pilot(root.table("pilot")) if root.has("pilot") else None
     conveyor = _conveyor(root.table("conveyor")) if root.has("conveyor") else None
+    actions = _actions(root.tables("actions"))
     if conveyor is not None and all(p.name != "wall" for p in world.planes):
         problems.append("[conveyor]: needs a world with a wall (kind = 'paper_lab')")
     root.finish()
@@ -213,7 +231,23 @@ def _parse(data: dict, source: str, name: str, config: Config) -> Scenario:
         initial_yaw_rad=yaw,
         pilot=pilot,
         conveyor=conveyor,
+        actions=actions,
     )
+
+
+def _actions(sections: list[Section]) -> tuple[GcsAction, ...]:
+    actions: list[GcsAction] = []
+    for a in sections:
+        t = a.number("t", min=0.0)
+        if actions and t < actions[-1].t:
+            a._fail("t", f"must not be earlier than the action before ({actions[-1].t} s)")
+        command = a.string("command", choices=GCS_COMMANDS)
+        altitude = math.nan
+        if command == "takeoff":
+            altitude = a.number("altitude_m", positive=True)
+        a.finish()
+        actions.append(GcsAction(t, command, altitude))
+    return tuple(actions)
 
 
 def _world(s: Section, config: Config) -> World:

@@ -12,7 +12,7 @@ from companion.config import ConfigError, load_config
 from sim.aero import CALM
 from sim.inprocess import IDLE, ReferenceController, run_inprocess
 from sim.pilot import ChannelMap, RcScript, from_channels
-from sim.plots import plot_run
+from sim.plots import plot_run, plot_sitl
 from sim.scenario import load_scenario, scenario_names
 from sim.vehicle import GRAVITY
 
@@ -24,6 +24,7 @@ def test_every_scenario_loads(name):
     scenario = load_scenario(name)
     assert scenario.name == name
     assert (scenario.pilot is None) != (scenario.conveyor is None)
+    assert [a.t for a in scenario.actions] == sorted(a.t for a in scenario.actions)
 
 
 def test_the_paper_scenarios_are_all_there():
@@ -61,6 +62,8 @@ PILOT = "[pilot]\n[[pilot.keyframes]]\nt = 0.0\nthrottle = 0.5\n"
             "[conveyor].end_distance_m: missing",
         ),
         ("duration_s = 5\n[initial]\nposition_ned_m = [1, 2]\n" + PILOT, "position_ned_m"),
+        ("duration_s = 5\n[[actions]]\nt = 1\ncommand = 'takeoff'\n" + PILOT, "altitude_m: miss"),
+        ("duration_s = 5\n[[actions]]\nt = 1\ncommand = 'flip'\n" + PILOT, "[actions[0]].command"),
     ],
 )
 def test_bad_scenario_files_name_the_key(tmp_path, text, named):
@@ -210,5 +213,20 @@ def test_plots_of_a_run_with_an_estimate(tmp_path):
     error = run.columns["est_uwb_distance_m"] - run.columns["wall_distance_m"]
     assert np.allclose(error, 0.05)
     paths = plot_run(run, tmp_path)
+    assert {p.name for p in paths} == {"distance.png", "tilt.png", "thrusters.png", "modes.png"}
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in paths)
+
+
+def test_plots_of_a_sitl_run_directory(tmp_path):
+    # The two logs of a SITL run (sim/sitl.py truth.csv, the companion's ticks.csv), in short.
+    truth = ["t_mono,t,roll,pitch,wall_distance_m,uwb_wall_distance_m,f1,f2,f3,f4,mode"]
+    truth += [f"{100 + i * 0.02},{i * 0.02},0.01,-0.02,{2 - i * 0.01},,0.1,0.1,0,0,POSCTL"
+              for i in range(50)]  # fmt: skip
+    (tmp_path / "truth.csv").write_text("\n".join(truth) + "\n")
+    (tmp_path / "companion").mkdir()
+    ticks = ["t,mode,wall_distance_m,ref_distance_m"]
+    ticks += [f"{100 + i * 0.05},auto_horizontal,{2 - i * 0.025},1.0" for i in range(20)]
+    (tmp_path / "companion" / "ticks.csv").write_text("\n".join(ticks) + "\n")
+    paths = plot_sitl(tmp_path)
     assert {p.name for p in paths} == {"distance.png", "tilt.png", "thrusters.png", "modes.png"}
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in paths)
