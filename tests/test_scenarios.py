@@ -7,11 +7,21 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from companion.config import ConfigError, load_config
 from sim.aero import CALM
 from sim.inprocess import IDLE, ReferenceController, run_inprocess
-from sim.pilot import ChannelMap, RcScript, from_channels
+from sim.pilot import (
+    DEFAULT_CHANNELS,
+    MODES,
+    ChannelMap,
+    PilotInputs,
+    RcScript,
+    from_channels,
+    to_channels,
+)
 from sim.plots import plot_run, plot_sitl
 from sim.scenario import load_scenario, scenario_names
 from sim.vehicle import GRAVITY
@@ -230,3 +240,24 @@ def test_plots_of_a_sitl_run_directory(tmp_path):
     paths = plot_sitl(tmp_path)
     assert {p.name for p in paths} == {"distance.png", "tilt.png", "thrusters.png", "modes.png"}
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in paths)
+
+
+sticks = st.floats(-1.0, 1.0, allow_nan=False)
+
+
+@given(
+    mode=st.sampled_from(MODES),
+    roll=sticks,
+    pitch=sticks,
+    yaw=sticks,
+    throttle=st.floats(0.0, 1.0, allow_nan=False),
+)
+def test_channels_round_trip_to_the_microsecond(mode, roll, pitch, yaw, throttle):
+    inputs = PilotInputs(mode, roll, pitch, throttle, yaw)
+    channels = to_channels(inputs, DEFAULT_CHANNELS)
+    assert all(1000 <= us <= 2000 for us in channels[:5]) and set(channels[5:]) == {65535}
+    back = from_channels(channels, DEFAULT_CHANNELS)
+    assert back.mode_switch == mode
+    # One microsecond is 1/500 of a stick's half travel, 1/1000 of the throttle's.
+    assert (back.roll, back.pitch, back.yaw) == pytest.approx((roll, pitch, yaw), abs=1 / 1000)
+    assert back.throttle == pytest.approx(throttle, abs=1 / 2000)

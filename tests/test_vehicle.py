@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from companion.config import load_config
 from sim.aero import wall_normal_force
@@ -49,12 +51,13 @@ def test_terminal_speed_with_full_x_thrust(command, force):
     assert max(abs(a) for a in state.attitude_rpy) < math.radians(0.1)
 
 
-def test_thruster_curve_is_weaker_in_reverse_and_invertible():
+@given(st.floats(0.01, 1.0))
+def test_thruster_curve_is_weaker_in_reverse_and_invertible(u):
     thruster = VEHICLE.thrusters[0]
-    for u in (0.2, 0.5, 1.0):
-        assert -command_to_force(-u, thruster) < command_to_force(u, thruster)
-        for s in (u, -u):
-            assert force_to_command(command_to_force(s, thruster), thruster) == pytest.approx(s)
+    assert -command_to_force(-u, thruster) < command_to_force(u, thruster)
+    assert command_to_force(u, thruster) <= thruster.max_forward_n
+    for s in (u, -u):
+        assert force_to_command(command_to_force(s, thruster), thruster) == pytest.approx(s)
 
 
 def test_thruster_step_reaches_63_percent_at_its_time_constant():
@@ -91,7 +94,9 @@ def test_rotors_touching_a_side_wall_are_a_stiff_contact():
     # 5 N of thrust plus the wall's attraction at zero gap, on 20 kN/m: ~0.3 mm deep.
     push = 5.0 + wall_normal_force(0.0, 0.0, HOVER_N, sim.aero)
     penetration = state.position_ned[1] + sim.aero.rotor_tip_radius_m - 2.5
-    assert penetration == pytest.approx(push / sim.airframe.rotor_contact.stiffness_n_per_m, rel=0.05)
+    assert penetration == pytest.approx(
+        push / sim.airframe.rotor_contact.stiffness_n_per_m, rel=0.05
+    )
 
 
 def test_differential_thrust_yaw_moment_is_resisted_by_the_yaw_loop():
