@@ -1,0 +1,87 @@
+"""A small horizontal plant near a wall for the MPC benchmark and tests.
+
+Deliberately not the MPC's model: its mass and drag may be scaled, it has an unmodelled wall
+attraction growing near the wall, a step gust, thrusters that are rate-limited then lag, may
+be stuck at zero, and a stiff wall the tool can touch. Frames as in mpc.model (wall frame,
+relative yaw held constant by the autopilot); integrated with 1 ms RK4-free Euler substeps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mpc.controller import MpcState
+from mpc.model import S, ThrusterModel, rotation
+
+
+@dataclass(frozen=True)
+class PlantVariation:
+    """How the plant differs from the model. Forces in N, wall frame."""
+
+    mass_scale: float = 1.0
+    drag_scale: float = 1.0
+    wall_attraction_n: float = 0.0  # towards the wall at tool contact, e-folding 0.3 m
+    gust_n: tuple[float, float] = (0.0, 0.0)
+    gust_start_s: float = math.inf
+    stuck_thrusters: tuple[int, ...] = ()  # always produce zero force
+    wall_stiffness_n_per_m: float = 2000.0
+
+
+@dataclass
+class WallPlant:
+    model: ThrusterModel
+    variation: PlantVariation = field(default_factory=PlantVariation)
+    distance_m: float = 2.5
+    along_m: float = 0.0
+    relative_yaw_rad: float = 0.0
+    t: float = 0.0
+
+    def __post_init__(self):
+        self.rates = np.zeros(2)  # d_rate, y_rate
+        self.forces = np.zeros(self.model.n_thrusters)
+
+    def tool_gap_m(self) -> float:
+        """Tool tip to wall along the normal (negative: pressed into it)."""
+        return self.distance_m - self.model.tool_reach(self.relative_yaw_rad)
+
+    def state(self) -> MpcState:
+        return MpcState(
+            distance_m=self.distance_m,
+            along_m=self.along_m,
+            distance_rate_mps=float(self.rates[0]),
+            along_rate_mps=float(self.rates[1]),
+            relative_yaw_rad=self.relative_yaw_rad,
+            thruster_forces_n=tuple(float(f) for f in self.forces),
+        )
+
+    def advance(self, commands, duration_s: float, substep_s: float = 0.001) -> None:
+        """Apply the thruster commands (N) for duration_s."""
+        model, v = self.model, self.variation
+        commands = np.array(commands, dtype=float)
+        commands[list(v.stuck_thrusters)] = 0.0
+        tau = np.maximum(model.time_constant_s, substep_s)
+        r = rotation(self.relative_yaw_rad)
+        for _ in range(max(1, round(duration_s / substep_s))):
+            target = self.forces + (commands - self.forces) * substep_s / tau
+            limit = model.max_rate_n_per_s * substep_s
+            self.forces += np.clip(target - self.forces, -limit, limit)
+            v_body = r.T @ (S @ self.rates)
+            drag = v.drag_scale * model.drag_body(v_body)
+            force_w = r @ (model.allocation @ self.forces + drag) + self._external()
+            self.rates = self.rates + substep_s * (S @ force_w) / (v.mass_scale * model.mass_kg)
+            self.distance_m += substep_s * self.rates[0]
+            self.along_m += substep_s * self.rates[1]
+            self.t += substep_s
+
+    def _external(self) -> np.ndarray:
+        """Wall-frame forces the model does not know: attraction, gust, wall reaction."""
+        v, gap = self.variation, self.tool_gap_m()
+        force = np.array([v.wall_attraction_n * math.exp(-max(gap, 0.0) / 0.3), 0.0])
+        if self.t >= v.gust_start_s:
+            force += np.array(v.gust_n)
+        if gap < 0:  # the wall pushes back on the tool, with some damping
+            force[0] -= v.wall_stiffness_n_per_m * -gap + 20.0 * max(-self.rates[0], 0.0)
+        return force

@@ -1,0 +1,268 @@
+"""ThrusterMpc: state and reference in, four thruster forces out, once per control tick.
+
+Frames: the wall frame of mpc.model (d = distance from the body origin to the wall along its
+normal, y = position along the wall, relative yaw psi of the body w.r.t. the wall frame).
+
+Per tick: update the disturbance observer (offset-free tracking), clip the reference to what
+is feasible, solve the QP (mpc.qp), and fall back to a saturated PD allocation (mpc.fallback)
+if the solver fails or is late. The controller keeps only plain numbers between ticks (the
+disturbance estimate, the previous command, the failed thrusters): no clock, no I/O.
+
+The one exception to "no clock": the solve is timed with time.perf_counter, reported as
+``solve_time_s`` and compared with ``deadline_s``. A late solution is discarded for the PD
+command, because the shell sends whatever step() returns and a stale plan is worse than a
+fresh simple one. Set a generous deadline to make runs reproducible bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.config import Config
+from mpc.fallback import allocate, pd_forces
+from mpc.model import S, ThrusterModel, rotation
+from mpc.qp import QpProblem, QpSolution, ThrusterQp
+from mpc.settings import MpcSettings, load_settings
+
+MODES = ("hold", "velocity")
+FRAMES = ("wall", "body")
+
+
+@dataclass(frozen=True)
+class MpcState:
+    """The measured horizontal state (wall frame, SI) and the thrusters' current forces."""
+
+    distance_m: float  # d, body origin to the wall along its normal
+    along_m: float  # y, along the wall (right when facing it)
+    distance_rate_mps: float  # dd/dt (negative when approaching)
+    along_rate_mps: float  # dy/dt
+    relative_yaw_rad: float  # psi, body w.r.t. the wall frame (0 = facing it squarely)
+    thruster_forces_n: tuple[float, ...]  # actual (or modelled) force of each, config order
+
+    def finite(self) -> bool:
+        values = (self.distance_m, self.along_m, self.distance_rate_mps, self.along_rate_mps)
+        return all(
+            math.isfinite(v) for v in (*values, self.relative_yaw_rad, *self.thruster_forces_n)
+        )
+
+
+@dataclass(frozen=True)
+class MpcReference:
+    """What the flight mode asks for.
+
+    mode "hold": keep ``distance_m`` from the wall and move along it at ``along_speed_mps``.
+    mode "velocity": follow ``velocity_mps`` (stick command) given in ``frame`` "wall"
+    (d_rate, y_rate) or "body" (FRD x, y). ``contact`` selects the contact sub-mode: the tool
+    may touch the wall at a bounded approach speed instead of keeping the clearance.
+    """
+
+    mode: str = "hold"
+    distance_m: float = 1.0
+    along_speed_mps: float = 0.0
+    velocity_mps: tuple[float, float] = (0.0, 0.0)
+    frame: str = "wall"
+    contact: bool = False
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"MpcReference.mode: expected one of {MODES}, got {self.mode!r}")
+        if self.frame not in FRAMES:
+            raise ValueError(f"MpcReference.frame: expected one of {FRAMES}, got {self.frame!r}")
+        numbers = (self.distance_m, self.along_speed_mps, *self.velocity_mps)
+        if len(self.velocity_mps) != 2 or not all(math.isfinite(v) for v in numbers):
+            raise ValueError(f"MpcReference: expected finite numbers, got {self!r}")
+
+
+@dataclass(frozen=True)
+class MpcCommand:
+    """One tick's output. Forces in N per thruster (config order, + along its axis).
+
+    predicted_states: (N + 1, 4) d, y, d_rate, y_rate at 0, dt, 2 dt, ... (wall frame);
+    predicted_forces: (N, m) the planned commands (empty when the fallback acted).
+    """
+
+    forces_n: tuple[float, ...]
+    status: str
+    solve_time_s: float
+    fallback_used: bool
+    failed_thrusters: tuple[int, ...]
+    reference_clipped: bool
+    disturbance_n: tuple[float, float]  # estimated input disturbance, wall frame
+    predicted_dt_s: float
+    predicted_states: np.ndarray = field(compare=False, repr=False)
+    predicted_forces: np.ndarray = field(compare=False, repr=False)
+
+
+class DisturbanceObserver:
+    """Input-disturbance force (N, wall frame) from the velocity prediction error.
+
+    Predicts the next tick's rates with the full nonlinear model and the measured thruster
+    forces; a fraction ``gain`` of the surprise, read as a force, is added to the estimate
+    each tick (a Luenberger observer with time constant about tick / gain).
+    """
+
+    def __init__(self, model: ThrusterModel, tick_s: float, gain: float):
+        self.model, self.tick_s, self.gain = model, tick_s, gain
+        self.limit = float(np.sum(model.max_forward_n))  # no wind beats all thrusters
+        self.estimate = np.zeros(2)
+        self._last: tuple[np.ndarray, np.ndarray, float] | None = None
+
+    def update(self, rates: np.ndarray, forces: np.ndarray, psi: float) -> np.ndarray:
+        if self._last is not None:
+            last_rates, last_forces, last_psi = self._last
+            mean_forces = 0.5 * (last_forces + forces)
+            accel = self.model.acceleration(last_rates, mean_forces, last_psi, self.estimate)
+            surprise = rates - (last_rates + self.tick_s * accel)
+            self.estimate += self.gain * self.model.mass_kg * (S @ surprise) / self.tick_s
+            norm = float(np.hypot(*self.estimate))
+            if norm > self.limit:
+                self.estimate *= self.limit / norm
+        self._last = (rates, forces, psi)
+        return self.estimate.copy()
+
+
+class ThrusterMpc:
+    """The horizontal controller. ``qp`` may be replaced by anything with the same ``solve``
+    (the do-mpc baseline in bench/, a failing stub in tests)."""
+
+    def __init__(self, model: ThrusterModel, settings: MpcSettings, qp=None):
+        self.model, self.settings = model, settings
+        self.qp = qp if qp is not None else ThrusterQp(model, settings)
+        self.observer = DisturbanceObserver(model, settings.tick_s, settings.observer_gain)
+        self.failed = np.zeros(model.n_thrusters, dtype=bool)
+        self.previous = np.zeros(model.n_thrusters)
+        self.ticks = 0
+        self.fallback_count = 0
+
+    @classmethod
+    def from_config(cls, config: Config, settings: MpcSettings | None = None) -> ThrusterMpc:
+        """From the vehicle section and (unless given) the [mpc] section of a configuration."""
+        settings = settings if settings is not None else load_settings(config)
+        return cls(ThrusterModel.from_vehicle(config.vehicle), settings)
+
+    def set_thruster_failed(self, index: int, failed: bool = True) -> None:
+        """Bound thruster ``index`` (config order) to zero force; the others take over."""
+        if not 0 <= index < self.model.n_thrusters:
+            raise ValueError(
+                f"thruster index: expected 0..{self.model.n_thrusters - 1}, got {index}"
+            )
+        self.failed[index] = failed
+
+    def step(self, state: MpcState, reference: MpcReference) -> MpcCommand:
+        m = self.model.n_thrusters
+        if len(state.thruster_forces_n) != m:
+            raise ValueError(
+                f"MpcState.thruster_forces_n: expected {m} values, got {state.thruster_forces_n!r}"
+            )
+        self.ticks += 1
+        if not state.finite():
+            return self._command(
+                np.zeros(m), "fallback: invalid state, thrusters off", 0.0, None, False, np.zeros(2)
+            )
+        psi = state.relative_yaw_rad
+        rates = np.array([state.distance_rate_mps, state.along_rate_mps])
+        forces = np.array(state.thruster_forces_n, dtype=float)
+        disturbance = self.observer.update(rates, forces, psi)
+        problem, clipped = self._problem(state, reference, rates, forces, disturbance)
+
+        start = time.perf_counter()
+        try:
+            solution: QpSolution | None = self.qp.solve(problem)
+        except RuntimeError as e:  # a CasADi plugin may raise instead of reporting
+            solution, error = None, str(e).splitlines()[0]
+        solve_time = time.perf_counter() - start
+
+        if solution is not None and solution.success and solve_time <= self.settings.deadline_s:
+            return self._command(
+                solution.u[0], "solved", solve_time, solution, clipped, disturbance
+            )
+        if solution is None:
+            why = f"solver raised ({error})"
+        elif not solution.success:
+            why = f"solver failed ({solution.status})"
+        else:
+            why = f"deadline missed ({solve_time * 1e3:.2f} ms)"
+        pd = pd_forces(
+            self.model,
+            distance_error=problem.d_ref - state.distance_m if reference.mode == "hold" else None,
+            rates=rates,
+            rate_ref=problem.rate_ref,
+            psi=psi,
+            disturbance_w=disturbance,
+            kp=self.settings.fallback_kp_per_s2,
+            kd=self.settings.fallback_kd_per_s,
+            previous=self.previous,
+            max_step_n=self.model.max_rate_n_per_s * self.settings.tick_s,
+            failed=self.failed,
+        )
+        return self._command(pd, f"fallback: {why}", solve_time, None, clipped, disturbance)
+
+    def _problem(self, state, reference, rates, forces, disturbance) -> tuple[QpProblem, bool]:
+        s, model, psi = self.settings, self.model, state.relative_yaw_rad
+        reach = model.tool_reach(psi)
+        boundary = reach if reference.contact else reach + s.clearance_m
+        if reference.mode == "hold":
+            d_ref = max(reference.distance_m, boundary)
+            wanted = np.array([0.0, reference.along_speed_mps])
+            tracking = np.array([s.weight_distance, s.weight_velocity, s.weight_velocity])
+        else:
+            d_ref = boundary  # unused: the distance weight is zero
+            wanted = np.array(reference.velocity_mps, dtype=float)
+            if reference.frame == "body":
+                wanted = S @ (rotation(psi) @ wanted)
+            tracking = np.array([0.0, s.weight_velocity, s.weight_velocity])
+        speed = float(np.hypot(*wanted))
+        rate_ref = wanted * min(1.0, s.max_speed_mps / speed) if speed > 0 else wanted
+        clipped = (
+            reference.mode == "hold" and d_ref != reference.distance_m
+        ) or speed > s.max_speed_mps
+        r = rotation(psi)
+        hold_force_w = -(r @ model.drag_body(r.T @ (S @ rate_ref))) - disturbance
+        u_ss = np.clip(
+            allocate(model, hold_force_w, psi, self.failed),
+            -model.max_reverse_n,
+            model.max_forward_n,
+        )
+        problem = QpProblem(
+            x0=np.concatenate([[state.distance_m, state.along_m], rates, forces]),
+            u_prev=np.where(self.failed, 0.0, self.previous),
+            psi=psi,
+            v_lin_body=r.T @ (S @ rates),
+            disturbance=disturbance,
+            d_ref=d_ref,
+            rate_ref=rate_ref,
+            tracking=tracking,
+            u_ss=u_ss,
+            u_lower=np.where(self.failed, 0.0, -model.max_reverse_n),
+            u_upper=np.where(self.failed, 0.0, model.max_forward_n),
+            d_min=boundary,
+            brake_boundary=boundary,
+            brake_floor=s.contact_speed_mps if reference.contact else 0.0,
+        )
+        return problem, clipped
+
+    def _command(self, forces, status, solve_time, solution, clipped, disturbance) -> MpcCommand:
+        forces = np.where(self.failed, 0.0, forces)
+        fallback = solution is None
+        self.fallback_count += fallback
+        self.previous = forces
+        if fallback:
+            states, planned = np.empty((0, 4)), np.empty((0, self.model.n_thrusters))
+        else:
+            states, planned = solution.x[:, :4].copy(), solution.u.copy()
+        return MpcCommand(
+            forces_n=tuple(float(f) for f in forces),
+            status=status,
+            solve_time_s=solve_time,
+            fallback_used=fallback,
+            failed_thrusters=tuple(int(i) for i in np.flatnonzero(self.failed)),
+            reference_clipped=clipped,
+            disturbance_n=(float(disturbance[0]), float(disturbance[1])),
+            predicted_dt_s=self.settings.stage_dt_s,
+            predicted_states=states,
+            predicted_forces=planned,
+        )

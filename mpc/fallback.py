@@ -1,0 +1,65 @@
+"""The fallback that never fails: a PD law on the wall-frame state, allocated and saturated.
+
+Used for a tick when the QP solver fails or misses its deadline. The allocation keeps the
+yaw moment at zero; saturation scales the whole force vector (and then the change from the
+previous command) rather than clipping thrusters one by one, so the direction and the zero
+moment survive it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mpc.model import S, ThrusterModel, rotation
+
+
+def allocate(
+    model: ThrusterModel, force_w: np.ndarray, psi: float, failed: np.ndarray
+) -> np.ndarray:
+    """Thruster forces (N, unbounded) with zero yaw moment whose net force is the closest to
+    force_w (N, wall frame): least squares in the null space of the moment row."""
+    body = rotation(psi).T @ force_w
+    working = ~failed
+    arm = model.moment_arm[working]
+    null = np.linalg.svd(arm[None, :])[2][1:].T if np.any(arm) else np.eye(len(arm))
+    forces = np.zeros(model.n_thrusters)
+    z = np.linalg.lstsq(model.allocation[:, working] @ null, body, rcond=None)[0]
+    forces[working] = null @ z
+    return forces
+
+
+def saturate(
+    model: ThrusterModel, forces: np.ndarray, previous: np.ndarray, max_step_n: np.ndarray
+) -> np.ndarray:
+    """Scale forces into the thrust bounds, then the change from previous into max_step_n."""
+    bound = np.where(forces >= 0, model.max_forward_n, model.max_reverse_n)
+    scale = min(1.0, float(np.min(bound / np.maximum(np.abs(forces), 1e-12))))
+    change = forces * scale - previous
+    step = min(1.0, float(np.min(max_step_n / np.maximum(np.abs(change), 1e-12))))
+    return previous + step * change
+
+
+def pd_forces(
+    model: ThrusterModel,
+    *,
+    distance_error: float | None,
+    rates: np.ndarray,
+    rate_ref: np.ndarray,
+    psi: float,
+    disturbance_w: np.ndarray,
+    kp: float,
+    kd: float,
+    previous: np.ndarray,
+    max_step_n: np.ndarray,
+    failed: np.ndarray,
+) -> np.ndarray:
+    """Saturated PD forces. Rates (d_rate, y_rate) in m/s; distance_error = d_ref - d (m),
+    None in velocity mode; disturbance_w (N, wall frame) is cancelled, drag compensated."""
+    acceleration = kd * (rate_ref - rates)
+    if distance_error is not None:
+        acceleration[0] += kp * distance_error
+    r = rotation(psi)
+    drag_w = r @ model.drag_body(r.T @ (S @ rates))
+    force_w = model.mass_kg * (S @ acceleration) - drag_w - disturbance_w
+    previous = np.where(failed, 0.0, previous)
+    return saturate(model, allocate(model, force_w, psi, failed), previous, max_step_n)
