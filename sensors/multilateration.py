@@ -32,6 +32,10 @@ from sensors.readings import UwbFix, UwbRanges
 
 MAX_GDOP = 20.0  # beyond this the geometry cannot give a useful fix
 MAX_ITERATIONS = 30
+# A fit whose squared residuals still sum to this many times the gate^2 per range after
+# HOPELESS_AFTER iterations cannot end within the gate: give up early (spikes cost time).
+HOPELESS_COST = 100.0
+HOPELESS_AFTER = 4
 STEP_TOLERANCE_M = 1e-5
 GATE_SIGMAS = 3.0
 MAX_LEFT_OUT = 2
@@ -172,7 +176,7 @@ def _solve(a, r, starts, known_down_m, gate, reference) -> _Solution | None:
         p = np.array(start, dtype=float)
         if known_down_m is not None:
             p[2] = known_down_m
-        p = _gauss_newton(p, a, r, free)
+        p = _gauss_newton(p, a, r, free, HOPELESS_COST * len(r) * gate**2)
         if p is None:
             continue
         gdop = _gdop(_jacobian(p, a)[:, :free])
@@ -186,9 +190,11 @@ def _solve(a, r, starts, known_down_m, gate, reference) -> _Solution | None:
     return min(fitting, key=lambda m: float(np.sum(m.residuals**2)))
 
 
-def _gauss_newton(p: np.ndarray, a, r, free: int) -> np.ndarray | None:
+def _gauss_newton(p: np.ndarray, a, r, free: int, hopeless_cost: float) -> np.ndarray | None:
     cost = _cost(p, a, r)
-    for _ in range(MAX_ITERATIONS):
+    for iteration in range(MAX_ITERATIONS):
+        if iteration == HOPELESS_AFTER and cost > hopeless_cost:
+            return None
         jacobian = _jacobian(p, a)[:, :free]
         try:
             step = np.linalg.solve(jacobian.T @ jacobian, jacobian.T @ _residuals(p, a, r))
