@@ -316,7 +316,7 @@ class VehicleSim:
             ]
         )
         rate_error = rate_sp - self.w
-        limit = np.array(af.max_torque_n_m) / self._inertia / af.rate_gain_per_s
+        limit = np.array(af.max_torque_n_m) / self._inertia  # anti-windup: full authority
         self.rate_integral = np.clip(
             self.rate_integral + af.rate_integral_per_s2 * rate_error * self.dt, -limit, limit
         )

@@ -105,7 +105,9 @@ def test_differential_thrust_yaw_moment_is_resisted_by_the_yaw_loop():
     # Net 2.5 - 2.3 = 0.2 N forward for ~1 s (less the 0.05 s lag); drag at these < 0.05 m/s
     # is < 0.03 N, so the speed is 0.2 / 4.5 * 0.95 within 15 %.
     assert state.velocity_ned[0] == pytest.approx(0.2 / VEHICLE.mass_kg * 0.95, rel=0.15)
-    state = fly(sim, 4.0, thrusters=(1, -1, 0, 0))
-    # 0.3 m * (2.5 + 2.3) N = 1.44 N m, within the 1.5 N m of rotor yaw torque: held.
-    assert abs(state.attitude_rpy[2]) < math.radians(1)
-    assert abs(state.rates_frd[2]) < math.radians(0.5)
+    peak = max(abs(fly(sim, 0.002, thrusters=(1, -1, 0, 0)).attitude_rpy[2]) for _ in range(2000))
+    # 0.3 m * (2.5 + 2.3) N = 1.44 N m, within the 1.5 N m of rotor yaw torque: the P rate
+    # loop alone would leave M / (Izz k_rate) * tau_att = 1.44 / (0.23 * 50) * 0.1 rad (0.7
+    # degree); the integrator takes it back to zero.
+    assert peak < math.radians(0.7)
+    assert abs(sim.state.attitude_rpy[2]) < math.radians(0.01)
