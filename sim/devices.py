@@ -33,13 +33,16 @@ class _PtyDevice:
         tty.setraw(self._slave)  # no echo, no line editing: bytes pass unchanged
         os.set_blocking(self._master, False)
         self.slave_path = os.ttyname(self._slave)
-        self.link = Path(link) if link is not None else None
-        if self.link is not None:
-            self.link.unlink(missing_ok=True)
-            self.link.symlink_to(self.slave_path)
-        self.path = str(self.link) if self.link is not None else self.slave_path
         self.bytes_dropped = 0
         self.closed = False
+        self.link = Path(link) if link is not None else None
+        if self.link is not None:
+            if self.link.exists() and not self.link.is_symlink():
+                _PtyDevice.close(self)  # only what this class opened so far
+                raise FileExistsError(f"{self.link} exists and is not a device link")
+            self.link.unlink(missing_ok=True)  # a stale link of an unplugged device
+            self.link.symlink_to(self.slave_path)
+        self.path = str(self.link) if self.link is not None else self.slave_path
 
     def send_raw(self, data: bytes) -> None:
         """Write bytes as they are (corrupt or truncated frames, garbage, ...)."""

@@ -147,3 +147,13 @@ def test_not_a_pozyx_is_rejected(tmp_path):
         assert reader.poll(0.0) == []
         assert reader.state == "disconnected" and reader.open_failures == 1
         assert reader.errors == {"timeout": 1}
+
+
+def test_a_link_never_replaces_a_real_file(tmp_path):
+    precious = tmp_path / "ttyUSB0"
+    precious.write_text("not a device")
+    with pytest.raises(FileExistsError, match="is not a device link"):
+        TfminiDevice(link=precious)
+    with pytest.raises(FileExistsError, match="is not a device link"):
+        PozyxDevice(UWB, link=precious)
+    assert precious.read_text() == "not a device"
