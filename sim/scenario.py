@@ -199,7 +199,6 @@ def _pick_variant(path: Path, data: dict, variants, name: str | None) -> tuple[d
 def _parse(data: dict, source: str, name: str, config: Config) -> Scenario:
     problems: list[str] = []
     root = Section(data, "", problems)
-    root.string("name", name)  # informational: the file stem or the variant name is used
     description = root.string("description", "")
     duration = root.number("duration_s", positive=True)
     seed = root.integer("seed", 0, min=0)

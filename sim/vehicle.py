@@ -200,7 +200,7 @@ class VehicleSim:
         self.wind = Wind(wind, rng_for(seed, "wind"))
         if initial_position_ned is None:
             initial_position_ned = (-2.5, 0.0, -airframe.rest_height_m)
-        self.t = 0.0
+        self.t, self._steps = 0.0, 0
         self.p = np.array(initial_position_ned, dtype=float)
         self.v = np.zeros(3)
         self.rot = rotation_from_rpy(0.0, 0.0, initial_yaw)
@@ -266,7 +266,8 @@ class VehicleSim:
         self.p = self.p + self.v * dt
         self.w = self.w + torque / self._inertia * dt
         self.rot = self.rot @ _exp_so3(self.w * dt)
-        self.t += dt
+        self._steps += 1
+        self.t = self._steps * dt  # not a running sum: no drift over long runs
         self.state = self._truth()
         return self.state
 
