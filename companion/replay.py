@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import math
 import sys
 import time
@@ -133,7 +134,7 @@ def main(argv: list[str]) -> int:
     if problems:
         raise ConfigError(config.source, problems)
     if args.fusion:
-        settings = type(settings)(**{**settings.__dict__, "fusion": args.fusion})
+        settings = dataclasses.replace(settings, fusion=args.fusion)
     if len(config.lidars) != 4:
         raise UsageError(
             f"the replay format has 4 LIDAR columns, {config.source} has "

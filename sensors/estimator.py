@@ -118,7 +118,7 @@ class Estimator:
         )
         m = len(self.positions)
         self._pending: dict[int, LidarSample] = {}
-        self._heard = np.full(m, -math.inf)  # last sample of each sensor, valid or not
+        self._heard = [-math.inf] * m  # last sample of each sensor, valid or not
         self._first_t = math.nan  # the first LIDAR sample: until stale, all sensors are alive
         self._previous = np.full(m, math.nan)  # last valid range, for the stuck test
         self._unchanged = np.zeros(m, int)
@@ -155,10 +155,12 @@ class Estimator:
         self._heard[sample.index] = sample.t
         if math.isnan(self._first_t):
             self._first_t = sample.t
-        alive = self._heard >= sample.t - self.settings.lidar_stale_s
-        if sample.t - self._first_t <= self.settings.lidar_stale_s:
-            alive[:] = True
-        if all(i in self._pending for i in np.flatnonzero(alive)):
+        since = sample.t - self.settings.lidar_stale_s
+        starting = self._first_t >= since
+        if all(
+            i in self._pending or (heard < since and not starting)
+            for i, heard in enumerate(self._heard)
+        ):
             self._fit_cycle()
 
     # --- the LIDAR cycle --------------------------------------------------------------
@@ -181,9 +183,8 @@ class Estimator:
     def _drop_stuck(self, d: np.ndarray) -> None:
         valid = np.isfinite(d)
         changed = valid & (d != self._previous)
-        for i in np.flatnonzero(valid):
-            others_moved = changed.sum() - changed[i] > 0
-            self._unchanged[i] = 0 if changed[i] else self._unchanged[i] + others_moved
+        others_moved = (changed.sum() - changed) > 0
+        self._unchanged = np.where(changed, 0, self._unchanged + (valid & others_moved))
         self._previous = np.where(valid, d, self._previous)
         stuck = self._unchanged >= self.settings.stuck_cycles
         self.counts["lidar_stuck"] += int((stuck & valid).sum())
@@ -306,11 +307,6 @@ class Estimator:
         self._wall_t = t
 
     # --- output -----------------------------------------------------------------------
-
-    def flush(self) -> None:
-        """Fit the samples of an incomplete cycle now (e.g. at the end of a log)."""
-        if self._pending:
-            self._fit_cycle()
 
     def healthy(self, t: float) -> bool:
         """Every source the chosen fusion relies on has reported within its stale time."""

@@ -15,6 +15,7 @@ import pytest
 
 from companion.config import load_config
 from sensors.estimator import Estimator, EstimatorSettings, parse_estimator_settings
+from sensors.readings import LidarSample, UwbFix
 from sim import estimator_data
 
 CONFIG = load_config()
@@ -77,6 +78,23 @@ def test_health_follows_the_sources():
     stale = estimator.estimate(end + 1.0)
     assert not stale.healthy and stale.reset_counter == 0
     assert Estimator(CONFIG).estimate(0.0).healthy is False  # nothing heard yet
+
+
+def test_filter_restarts_when_the_uwb_keeps_disagreeing():
+    # Consistent LIDAR, then UWB fixes 3 m along the wall for 1.2 s (the filter's along-wall
+    # axis is what is wrong): after uwb_reset_after gated fixes the filter restarts, once.
+    estimator = Estimator(CONFIG)
+    for k in range(200):
+        t = k / 100
+        for i in range(4):
+            estimator.on_lidar(LidarSample(t, i, 2.0 + 0.01 * (k % 3), 100, True))
+        if k % 4 == 0:
+            along = 0.0 if t < 0.8 else 3.0
+            estimator.on_uwb(UwbFix(t, (-2.0, along, -1.65)))
+    final = estimator.estimate(2.0)
+    assert final.reset_counter == 1
+    assert final.position_ned[1] == pytest.approx(3.0, abs=0.3)
+    assert final.wall_distance_m == pytest.approx(2.01, abs=0.02)
 
 
 def test_default_config_has_the_default_settings():
