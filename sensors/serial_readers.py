@@ -1,13 +1,15 @@
 """pyserial shells around the pure drivers: the only I/O in sensors/.
 
-Each reader owns one port and survives it vanishing: a SerialException or OSError closes it,
+Each reader owns one port and survives it vanishing: any of PORT_ERRORS closes it,
 sets ``state`` to "disconnected", counts it in ``disconnects``, and later polls try to reopen
 it every ``reopen_interval_s`` (measured on the caller's clock, the ``now`` argument). Nothing
 here raises to the caller's loop.
 
 ``TfminiReader.poll`` never blocks (timeout=0): call it from the event loop at >= the frame
-rate. ``PozyxReader.poll`` blocks for one request/response sequence (a few ms on USB, bounded
-by the port timeout): run it in a thread or executor (``asyncio.to_thread(reader.poll, now)``).
+rate. ``PozyxReader.poll`` blocks for one request/response sequence (a handful of round trips
+plus the tag's positioning time, each reply bounded by the port timeout): run it in a thread or
+executor (``asyncio.to_thread(reader.poll, now)``). Its readings carry the ``now`` of the
+poll's start; the tag measures within the poll's duration.
 It is blocking rather than a non-blocking state machine because every Pozyx call is a strict
 sequence of round trips (clear flags, trigger, poll the interrupt register, read the result)
 in which each request depends on the previous reply; a state machine would re-implement
@@ -33,7 +35,7 @@ PORT_ERRORS = (serial.SerialException, OSError, termios.error)
 
 
 class _Port:
-    """A pyserial port that may come and go. Subclasses implement _poll_open(now)."""
+    """A pyserial port that may come and go; subclasses check the device in _accept."""
 
     reopen_interval_s = 0.5
 
