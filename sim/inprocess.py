@@ -33,7 +33,7 @@ from sim.interfaces import RotorCommand, TruthState
 from sim.pilot import DEFAULT_CHANNELS, REST, ChannelMap, from_channels, to_channels
 from sim.scenario import Scenario
 from sim.vehicle import GRAVITY, X930, VehicleSim, force_to_command, wrap_angle
-from sim.world import Plane, World
+from sim.world import World
 
 Controller = Callable[[TruthState, tuple[int, ...], float], tuple]
 IDLE = RotorCommand(0.0, 0.0, 0.0, 0.0)
@@ -117,13 +117,9 @@ def run_inprocess(
 # --- logging ------------------------------------------------------------------------------
 
 
-def wall_of(world: World) -> Plane | None:
-    return next((p for p in world.planes if p.name == "wall"), None)
-
-
 class _Log:
     def __init__(self, world: World, config: Config):
-        self.wall = wall_of(world)
+        self.wall = world.find("wall")
         self.thruster_names = [t.name for t in config.vehicle.thrusters]
         self.rows: list[dict] = []
 
@@ -220,7 +216,7 @@ class ReferenceController:
 
     def __init__(self, config: Config, world: World, channel_map: ChannelMap = DEFAULT_CHANNELS):
         self.vehicle = config.vehicle
-        self.wall = wall_of(world)
+        self.wall = world.find("wall")
         self.floors = [p for p in world.planes if p.normal[2] > 0.7]
         self.channel_map = channel_map
         axes = np.array([t.axis for t in self.vehicle.thrusters])

@@ -213,8 +213,15 @@ def _parse(data: dict, source: str, name: str, config: Config) -> Scenario:
     pilot = _pilot(root.table("pilot")) if root.has("pilot") else None
     conveyor = _conveyor(root.table("conveyor")) if root.has("conveyor") else None
     actions = _actions(root.tables("actions"))
-    if conveyor is not None and all(p.name != "wall" for p in world.planes):
+    if conveyor is not None and world.find("wall") is None:
         problems.append("[conveyor]: needs a world with a wall (kind = 'paper_lab')")
+    elif conveyor is not None:
+        nearest = min(conveyor.start_distance_m, conveyor.end_distance_m)
+        if nearest <= config.vehicle.tool_tip_m[0]:
+            problems.append(
+                f"[conveyor]: {nearest} m from the wall puts the tool "
+                f"({config.vehicle.tool_tip_m[0]} m long) into it"
+            )
     root.finish()
     if problems:
         raise ConfigError(source, problems)

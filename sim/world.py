@@ -57,8 +57,14 @@ class World:
     max_range_m: float = 50.0
     extra: dict = field(default_factory=dict)
 
+    def find(self, name: str) -> Plane | None:
+        return next((p for p in self.planes if p.name == name), None)
+
     def wall(self, name: str = "wall") -> Plane:
-        return next(p for p in self.planes if p.name == name)
+        plane = self.find(name)
+        if plane is None:
+            raise ValueError(f"the world has no plane named {name!r}")
+        return plane
 
     def raycast(self, origin: np.ndarray, direction: np.ndarray) -> Hit | None:
         """Nearest solid surface along a unit ray (world NED), or None within max_range_m."""
