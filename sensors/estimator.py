@@ -126,6 +126,7 @@ class Estimator:
         # True heading - the autopilot's (rad): 0 (trust the autopilot) until the LIDAR fits it.
         self._heading_offset = 0.0
         self._yaw_t = -math.inf
+        self._yaw_fits = 0
         self._uwb_t = -math.inf
         self.wall_estimate: WallEstimate | None = None
         self._wall_t = -math.inf  # last valid wall estimate
@@ -252,11 +253,11 @@ class Estimator:
     def _update_yaw(self, t: float, fit_yaw: float) -> None:
         autopilot = 0.0 if self._attitude is None else self._attitude.yaw_rad
         measured = _wrap(self.wall.heading_rad - fit_yaw - autopilot)
-        dt = t - self._yaw_t
-        if not math.isfinite(dt):  # the first fit replaces the autopilot's heading
-            alpha = 1.0
-        else:
-            alpha = dt / (self.settings.yaw_time_constant_s + dt) if dt > 0 else 0.0
+        # A first-order filter, started as a running mean: the first fit replaces the
+        # autopilot's heading, the first n fits weigh 1/n each until the time constant rules.
+        self._yaw_fits += 1
+        dt = t - self._yaw_t if math.isfinite(self._yaw_t) else 0.0
+        alpha = max(dt / (self.settings.yaw_time_constant_s + dt), 1.0 / self._yaw_fits)
         self._heading_offset = _wrap(
             self._heading_offset + alpha * _wrap(measured - self._heading_offset)
         )
