@@ -201,14 +201,16 @@ def _ramp(x: float, lo: float, hi: float) -> float:
 
 # The fuzzy rule base: (sigma is small?, distance is near?) -> LIDAR weight (zero-order Sugeno).
 FUZZY_RULES = {(True, True): 0.99, (True, False): 0.6, (False, True): 0.3, (False, False): 0.05}
-SIGMA_SMALL_M = (0.05, 0.12)  # "small" is 1 below 5 cm, 0 above 12 cm
+# "small" is 1 below 8 cm, 0 above 20 cm: with 4 beams (3 redundant) and 2.5 cm range noise
+# sigma is ~4.3 cm and below 8.4 cm 99 % of the time; one bad beam makes it decimetres.
+SIGMA_SMALL_M = (0.08, 0.20)
 DISTANCE_NEAR_M = (3.0, 6.0)  # "near" is 1 within 3 m, 0 beyond 6 m (TFMini's +/-6 cm band)
 
 
 def fuzzy_weight(sigma_m: float, distance_m: float) -> float:
     """The LIDAR's weight for the wall coordinate, from the fit's sigma and the distance (m).
 
-    Memberships are complementary ramps: small(sigma) = 1 - ramp(sigma; 5 cm, 12 cm), near(D)
+    Memberships are complementary ramps: small(sigma) = 1 - ramp(sigma; 8 cm, 20 cm), near(D)
     = 1 - ramp(D; 3 m, 6 m); without redundancy (sigma NaN) sigma is half small. Four rules
     (product AND, weighted mean): small and near -> 0.99 (the fit is good and the UWB is at
     its worst, biased towards the wall); small and far -> 0.6; large and near -> 0.3 (a bad
