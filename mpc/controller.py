@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.config import Config
-from mpc.fallback import allocate, pd_forces
+from mpc.fallback import allocate, allocation_inverse, pd_forces
 from mpc.model import S, ThrusterModel, rotation
 from mpc.qp import QpProblem, QpSolution, ThrusterQp
 from mpc.settings import MpcSettings, load_settings
@@ -134,6 +134,7 @@ class ThrusterMpc:
         self.qp = qp if qp is not None else ThrusterQp(model, settings)
         self.observer = DisturbanceObserver(model, settings.tick_s, settings.observer_gain)
         self.failed = np.zeros(model.n_thrusters, dtype=bool)
+        self.inverse = allocation_inverse(model, self.failed)
         self.previous = np.zeros(model.n_thrusters)
         self.ticks = 0
         self.fallback_count = 0
@@ -151,6 +152,7 @@ class ThrusterMpc:
                 f"thruster index: expected 0..{self.model.n_thrusters - 1}, got {index}"
             )
         self.failed[index] = failed
+        self.inverse = allocation_inverse(self.model, self.failed)
 
     def step(self, state: MpcState, reference: MpcReference) -> MpcCommand:
         m = self.model.n_thrusters
@@ -195,9 +197,9 @@ class ThrusterMpc:
             disturbance_w=disturbance,
             kp=self.settings.fallback_kp_per_s2,
             kd=self.settings.fallback_kd_per_s,
-            previous=self.previous,
+            previous=np.where(self.failed, 0.0, self.previous),
             max_step_n=self.model.max_rate_n_per_s * self.settings.tick_s,
-            failed=self.failed,
+            inverse=self.inverse,
         )
         return self._command(pd, f"fallback: {why}", solve_time, None, clipped, disturbance)
 
@@ -223,7 +225,7 @@ class ThrusterMpc:
         r = rotation(psi)
         hold_force_w = -(r @ model.drag_body(r.T @ (S @ rate_ref))) - disturbance
         u_ss = np.clip(
-            allocate(model, hold_force_w, psi, self.failed),
+            allocate(self.inverse, hold_force_w, psi),
             -model.max_reverse_n,
             model.max_forward_n,
         )

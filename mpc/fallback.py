@@ -13,19 +13,21 @@ import numpy as np
 from mpc.model import S, ThrusterModel, rotation
 
 
-def allocate(
-    model: ThrusterModel, force_w: np.ndarray, psi: float, failed: np.ndarray
-) -> np.ndarray:
-    """Thruster forces (N, unbounded) with zero yaw moment whose net force is the closest to
-    force_w (N, wall frame): least squares in the null space of the moment row."""
-    body = rotation(psi).T @ force_w
+def allocation_inverse(model: ThrusterModel, failed: np.ndarray) -> np.ndarray:
+    """(m, 2) matrix from a body force (N, x and y) to thruster forces with zero yaw moment
+    whose net force is the closest to it: least squares in the null space of the moment row,
+    failed thrusters at zero."""
     working = ~failed
     arm = model.moment_arm[working]
     null = np.linalg.svd(arm[None, :])[2][1:].T if np.any(arm) else np.eye(len(arm))
-    forces = np.zeros(model.n_thrusters)
-    z = np.linalg.lstsq(model.allocation[:, working] @ null, body, rcond=None)[0]
-    forces[working] = null @ z
-    return forces
+    inverse = np.zeros((model.n_thrusters, 2))
+    inverse[working] = null @ np.linalg.pinv(model.allocation[:, working] @ null)
+    return inverse
+
+
+def allocate(inverse: np.ndarray, force_w: np.ndarray, psi: float) -> np.ndarray:
+    """Thruster forces (N, unbounded) for force_w (N, wall frame); inverse from above."""
+    return inverse @ (rotation(psi).T @ force_w)
 
 
 def saturate(
@@ -51,15 +53,15 @@ def pd_forces(
     kd: float,
     previous: np.ndarray,
     max_step_n: np.ndarray,
-    failed: np.ndarray,
+    inverse: np.ndarray,
 ) -> np.ndarray:
     """Saturated PD forces. Rates (d_rate, y_rate) in m/s; distance_error = d_ref - d (m),
-    None in velocity mode; disturbance_w (N, wall frame) is cancelled, drag compensated."""
+    None in velocity mode; disturbance_w (N, wall frame) is cancelled, drag compensated;
+    inverse from allocation_inverse; previous: the last command, failed thrusters at zero."""
     acceleration = kd * (rate_ref - rates)
     if distance_error is not None:
         acceleration[0] += kp * distance_error
     r = rotation(psi)
     drag_w = r @ model.drag_body(r.T @ (S @ rates))
     force_w = model.mass_kg * (S @ acceleration) - drag_w - disturbance_w
-    previous = np.where(failed, 0.0, previous)
-    return saturate(model, allocate(model, force_w, psi, failed), previous, max_step_n)
+    return saturate(model, allocate(inverse, force_w, psi), previous, max_step_n)

@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from bench.mpc_plant import PlantVariation, WallPlant
 from companion.config import ConfigError, load_config, parse_config
 from mpc.controller import MpcReference, MpcState, ThrusterMpc
-from mpc.fallback import allocate, pd_forces, saturate
+from mpc.fallback import allocate, allocation_inverse, pd_forces, saturate
 from mpc.model import ThrusterModel
 from mpc.qp import QpSolution
 from mpc.settings import MpcSettings, load_settings
@@ -230,7 +230,8 @@ def test_pd_fallback_is_saturated(d_err, rates, psi, dist, previous_force, faile
     """Within bounds and rate limits, zero moment, from any previous command the controller
     could have sent (within bounds, zero moment, failed thrusters at zero)."""
     mask = np.isin(np.arange(4), failed)
-    unbounded = allocate(MODEL, np.array(previous_force), psi, mask)
+    inverse = allocation_inverse(MODEL, mask)
+    unbounded = allocate(inverse, np.array(previous_force), psi)
     previous = saturate(MODEL, unbounded, np.zeros(4), np.full(4, np.inf))
     step_limit = MODEL.max_rate_n_per_s * TICK
     forces = pd_forces(
@@ -244,7 +245,7 @@ def test_pd_fallback_is_saturated(d_err, rates, psi, dist, previous_force, faile
         kd=4.0,
         previous=previous,
         max_step_n=step_limit,
-        failed=mask,
+        inverse=inverse,
     )
     assert within_bounds(forces)
     assert np.all(np.abs(forces - previous) <= step_limit + 1e-9)
