@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "validate a configuration file, listing every problem",
     ),
     "replay": ("companion.replay", "run the NWPS estimator over a recorded or generated log"),
+    "bench": ("bench.cli", "run benchmarks: nwps bench mpc|estimator|parsers|all [--json FILE]"),
 }
 
 
