@@ -17,6 +17,8 @@ reference clipping, fallback) runs unchanged around either.
 
 from __future__ import annotations
 
+import warnings
+
 import casadi as ca
 import numpy as np
 
@@ -27,7 +29,9 @@ from mpc.settings import MpcSettings
 
 class DoMpcQp:
     def __init__(self, model: ThrusterModel, settings: MpcSettings):
-        import do_mpc  # imported here: optional dependency (the [bench] extra)
+        with warnings.catch_warnings():  # do-mpc's notes on optional features it lacks
+            warnings.simplefilter("ignore")
+            import do_mpc  # imported here: optional dependency (the [bench] extra)
 
         self.model, self.settings = model, settings
         m, nx, s = model.n_thrusters, N_POS + model.n_thrusters, settings
@@ -65,6 +69,7 @@ class DoMpcQp:
         effort = s.weight_force * ca.sumsqr(u - tvp["u_ss"])
         lterm = tracking(x) + effort + s.weight_force_rate * ca.sumsqr(u - u_last)
         mpc.set_objective(lterm=lterm, mterm=s.weight_terminal * tracking(x))
+        mpc.set_rterm(u=0.0)  # the change penalty is in lterm, against the u_last states
         mpc.bounds["lower", "_u", "u"] = -model.max_reverse_n
         mpc.bounds["upper", "_u", "u"] = model.max_forward_n
         moment = ca.DM(model.moment_arm).T @ u
@@ -83,7 +88,9 @@ class DoMpcQp:
 
         self._template = mpc.get_tvp_template()
         mpc.set_tvp_fun(lambda t_now: self._template)
-        mpc.setup()
+        with warnings.catch_warnings():  # do-mpc's own use of NumPy on CasADi values
+            warnings.simplefilter("ignore", FutureWarning)
+            mpc.setup()
         self.mpc = mpc
         self._started = False
         limits = [self.settings.tick_s] + [
