@@ -134,15 +134,20 @@ class ThrusterQp:
         p = np.concatenate([np.atleast_1d(values[k]) for k in self.layout])
         h, g, rows, lower, upper, lbx, ubx, free, gains = self.matrices(p)
         sol = self.conic(h=h, g=g, a=rows, lba=lower, uba=upper, lbx=lbx, ubx=ubx)
-        stats = self.conic.stats()
+        reported, status = self._solver_report()
         states, violation = self.predicted(sol["x"], rows, lower, upper, lbx, ubx, free, gains)
         w = np.asarray(sol["x"]).ravel()
         # Trust no plugin's word alone: the answer must also satisfy the hard bounds.
-        success = bool(stats.get("success", False)) and float(violation) < FEASIBILITY_TOL
-        status = str(stats.get("return_status", "")) or ("solved" if success else "failed")
+        success = reported and float(violation) < FEASIBILITY_TOL
+        status = status or ("solved" if success else "failed")
         u = w[: self.n_u].reshape(-1, self.m)[self.block_of_stage]
         x = np.vstack([q.x0, np.asarray(states).reshape(self.horizon, self.nx)])
         return QpSolution(success, status, u, x)
+
+    def _solver_report(self) -> tuple[bool, str]:
+        """The plugin's own verdict on the last solve: success and its status text."""
+        stats = self.conic.stats()
+        return bool(stats.get("success", False)), str(stats.get("return_status", ""))
 
     def _predict(self, q):
         """x_k = free_k + gain_k U for k = 1..N (the condensed prediction, CasADi MX)."""
