@@ -136,7 +136,6 @@ class ThrusterMpc:
         self.failed = np.zeros(model.n_thrusters, dtype=bool)
         self.inverse = allocation_inverse(model, self.failed)
         self.previous = np.zeros(model.n_thrusters)
-        self.ticks = 0
         self.fallback_count = 0
 
     @classmethod
@@ -160,7 +159,6 @@ class ThrusterMpc:
             raise ValueError(
                 f"MpcState.thruster_forces_n: expected {m} values, got {state.thruster_forces_n!r}"
             )
-        self.ticks += 1
         if not state.finite():
             return self._command(
                 np.zeros(m), "fallback: invalid state, thrusters off", 0.0, None, False, np.zeros(2)

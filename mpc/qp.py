@@ -7,11 +7,12 @@ disturbance has already pushed the vehicle past one of them. The predicted state
 eliminated (condensing): x_k = free_k + G_k U, where (A, B, c) of the linearised model
 change every tick with the relative yaw, the drag linearisation point and the disturbance.
 
-Why condense in NumPy rather than in CasADi symbols: the per-tick matrices are products of an
-8x8 matrix, a few dozen microseconds in NumPy, whereas symbolic condensing expands to ~10^6
-instructions. The QP itself is a CasADi ``conic`` created ONCE with a fixed dense sparsity;
-only its numbers change per tick. DAQP (dual active set, dense) is the fastest plugin in the
-installed CasADi wheel for this size; the others in SOLVERS solve the same problem.
+Condensing is written with CasADi MX matrix operations (a few hundred instructions per tick)
+rather than scalar SX expressions (they expand to ~10^6 instructions) or NumPy (handing a
+300 x 43 NumPy matrix to CasADi costs more than solving). The QP is a CasADi ``conic`` created
+ONCE with a fixed dense sparsity; per tick only numbers change. DAQP (dual active set, dense)
+and qpOASES are the fastest plugins in the installed CasADi wheel for this size; the others in
+SOLVERS solve the same problem more slowly (bench/mpc.py --solvers).
 
 Rows of the constraint matrix, all softened except the first two groups:
   moment  (one per block)  zero yaw moment from the thrusters (the autopilot holds yaw),
@@ -116,11 +117,9 @@ class ThrusterQp:
             "mpc_matrices", [p], [h, g, rows, lower, upper, lbx, ubx, free, gains]
         )
         w_sym = ca.MX.sym("w", self.n_var)
-        inputs = [
-            ca.MX.sym(n, x.sparsity())
-            for n, x in zip("hgalubcfk", self.matrices.mx_out(), strict=True)
-        ]
-        _, _, a_s, lo_s, up_s, lbx_s, ubx_s, free_s, gains_s = inputs
+        a_s, lo_s, up_s, lbx_s, ubx_s, free_s, gains_s = (
+            ca.MX.sym(f"in{i}", x.sparsity()) for i, x in enumerate(self.matrices.mx_out()[2:])
+        )
         g_w = a_s @ w_sym
         violation = ca.mmax(ca.vertcat(lo_s - g_w, g_w - up_s, lbx_s - w_sym, w_sym - ubx_s))
         self.predicted = ca.Function(
