@@ -64,8 +64,12 @@ def within_bounds(forces) -> bool:
     )
 
 
+# Tests never depend on how fast this (shared) machine is: no deadline unless under test.
+UNTIMED = replace(MpcSettings(), deadline_s=3600.0)
+
+
 def controller(shared_qp, **changes) -> ThrusterMpc:
-    return ThrusterMpc(MODEL, replace(MpcSettings(), **changes), qp=shared_qp)
+    return ThrusterMpc(MODEL, replace(UNTIMED, **changes), qp=shared_qp)
 
 
 @pytest.mark.parametrize("mass_scale", [0.8, 1.2])
@@ -166,7 +170,7 @@ class FailingQp:
 
 
 def test_solver_failure_falls_back_and_is_counted(shared_qp):
-    mpc = ThrusterMpc(MODEL, MpcSettings(), qp=FailingQp(shared_qp, fail_every=3))
+    mpc = ThrusterMpc(MODEL, UNTIMED, qp=FailingQp(shared_qp, fail_every=3))
     plant = WallPlant(MODEL, replace(WRONG, gust_start_s=math.inf), 2.5)
     commands, states = run(mpc, plant, MpcReference("hold", 1.0), 10.0)
     failed = [c for c in commands if c.fallback_used]

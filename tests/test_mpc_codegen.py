@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,13 +14,15 @@ from mpc.codegen import CompiledQp, build, generate
 from mpc.controller import MpcReference, ThrusterMpc
 from mpc.model import ThrusterModel
 from mpc.qp import ThrusterQp
-from mpc.settings import MpcSettings
+from mpc.settings import MpcSettings, load_settings
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 
 
 def test_compiled_qp_matches_the_interpreted_one(tmp_path):
-    interpreted = ThrusterMpc.from_config(load_config())
+    config = load_config()
+    untimed = replace(load_settings(config), deadline_s=3600.0)  # never a timing fallback
+    interpreted = ThrusterMpc.from_config(config, untimed)
     library = build(generate(interpreted.qp, tmp_path))
     compiled = ThrusterMpc(
         interpreted.model, interpreted.settings, CompiledQp(interpreted.qp, library)
