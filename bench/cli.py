@@ -2,7 +2,8 @@
 
 Each benchmark is a module with ``main(argv) -> int`` accepting ``--json FILE``; modules are
 imported only when run, so a missing one is reported and skipped, not a traceback.
-`nwps bench all --json FILE` writes one JSON object with a key per benchmark.
+`nwps bench all --json FILE` writes one JSON object with a key per benchmark, and keeps each
+benchmark's own output beside it (FILE's stem + _NAME.json, plots next to those).
 """
 
 from __future__ import annotations
@@ -42,8 +43,11 @@ def main(argv: list[str] | None = None) -> int:
 
     results, failed = {}, []
     with tempfile.TemporaryDirectory() as tmp:
+        # Each benchmark's own JSON (and plots beside it) next to the merged file, if any.
+        folder, stem = (args.json.parent, args.json.stem) if args.json else (Path(tmp), "bench")
+        folder.mkdir(parents=True, exist_ok=True)
         for name in BENCHMARKS:
-            out = Path(tmp) / f"{name}.json"
+            out = folder / f"{stem}_{name}.json"
             print(f"== {name}")
             code = _run(name, rest + ["--json", str(out)])
             if code is None:
@@ -54,7 +58,6 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 results[name] = json.loads(out.read_text())
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=2) + "\n")
         print(f"wrote {args.json}")
     if failed:

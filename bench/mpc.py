@@ -158,9 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + "\n")
         print(f"wrote {args.json}")
-    plot_path = args.plot or (
-        args.json.with_name(args.json.stem + "_mpc.png") if args.json else None
-    )
+    plot_path = args.plot or (args.json.with_suffix(".png") if args.json else None)
     if plot_path:
         plot(result, runs, plot_path, settings.tick_s)
         print(f"wrote {plot_path}")
