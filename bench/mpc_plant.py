@@ -3,7 +3,7 @@
 Deliberately not the MPC's model: its mass and drag may be scaled, it has an unmodelled wall
 attraction growing near the wall, a step gust, thrusters that are rate-limited then lag, may
 be stuck at zero, and a stiff wall the tool can touch. Frames as in mpc.model (wall frame,
-relative yaw held constant by the autopilot); integrated with 1 ms RK4-free Euler substeps.
+relative yaw held constant by the autopilot), explicit Euler in 1 ms substeps.
 """
 
 from __future__ import annotations
