@@ -1,0 +1,273 @@
+"""The autopilot link: MAVSDK 4.x (native binding) for connection, telemetry, offboard and mocap;
+its raw-message plugin (MavlinkDirect) for RC_CHANNELS, HEARTBEAT times, DISTANCE_SENSOR,
+NAMED_VALUE_FLOAT, STATUSTEXT, DO_SET_MODE and the streamed DO_SET_ACTUATOR.
+
+Two rules from ../shared/notes/autopilot-facts.md shape it:
+- MAVSDK's asyncio subscriptions queue without bound, so a busy loop would read stale bursts.
+  Telemetry is therefore taken with the synchronous plugins' callbacks, which only store the
+  newest value and its arrival time (``LinkState``); the control loop reads the newest.
+- Per-tick sends (vision, attitude setpoint, actuators, distance sensors) go through the
+  synchronous plugins too: they only queue a message, and an executor hop per message would
+  cost more than the send. Calls that wait for an ack (offboard start/stop, set mode) use the
+  asyncio plugins.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import time
+from dataclasses import dataclass, field
+
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+from mavsdk.logging import LogLevel, log_subscribe
+from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
+from mavsdk.plugins.mocap import (
+    AngleBody,
+    Covariance,
+    Mocap,
+    PositionBody,
+    VisionPositionEstimate,
+)
+from mavsdk.plugins.offboard import Attitude, Offboard
+from mavsdk.plugins.telemetry import Telemetry
+
+from companion.px4 import PX4_MODES, mode_name_from_mavsdk
+
+MAV_CMD_DO_SET_MODE = 176
+MAV_SENSOR_ROTATION_NONE = 0  # forward-facing
+MAV_DISTANCE_SENSOR_LASER = 0
+
+
+class LinkError(Exception):
+    """The autopilot cannot be reached or refused a request; the message says which."""
+
+
+@dataclass
+class LinkState:
+    """Newest values from the autopilot, each with its arrival time (monotonic s).
+
+    Written by MAVSDK's callback thread, read by the control loop: every field is replaced
+    whole (a tuple or a float), which is atomic in CPython.
+    """
+
+    heartbeat_t: float = -math.inf
+    attitude: tuple[float, float, float] | None = None  # roll, pitch, yaw (rad), FRD/NED
+    attitude_t: float = -math.inf
+    flight_mode: str = "UNKNOWN"  # PX4 mode name, see companion.px4
+    armed: bool = False
+    rc_channels: tuple[int, ...] = ()
+    rc_t: float = -math.inf
+    # The autopilot's own local position and velocity (LOCAL_POSITION_NED: its EKF, which
+    # fuses our vision with its IMU and baro/rangefinder), world NED, m and m/s.
+    local_ned: tuple[float, float, float, float, float, float] | None = None
+    local_t: float = -math.inf
+    counters: dict = field(default_factory=lambda: {"rc": 0, "heartbeat": 0, "attitude": 0})
+
+
+class AutopilotLink:
+    """One MAVLink connection to the autopilot (sysid 1, compid 1)."""
+
+    def __init__(self, url: str, *, clock=time.monotonic):
+        self.url = url
+        self.clock = clock
+        self.state = LinkState()
+        self._mavsdk: Mavsdk | None = None
+        self._system = None
+
+    async def connect(self, timeout_s: float = 10.0) -> None:
+        log_subscribe(_quiet_mavsdk_log)
+        config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        self._mavsdk = Mavsdk(config)
+        try:
+            await self._mavsdk.add_any_connection(self.url)
+        except Exception as e:
+            raise LinkError(f"cannot open {self.url}: {e}") from None
+        self._system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
+        if self._system is None:
+            raise LinkError(f"no autopilot on {self.url} within {timeout_s:.0f} s")
+        raw = self._system._system
+        self._telemetry = Telemetry(raw)
+        self._offboard_sync = Offboard(raw)
+        self._mocap = Mocap(raw)
+        self._direct_sync = MavlinkDirect(raw)
+        self._direct = MavlinkDirectAsync(self._system)
+        self._subscribe()
+        self.state.heartbeat_t = self.clock()  # first_autopilot has just heard one
+
+    def _subscribe(self) -> None:
+        s = self.state
+
+        def on_attitude(euler, _):
+            s.attitude = tuple(
+                math.radians(a) for a in (euler.roll_deg, euler.pitch_deg, euler.yaw_deg)
+            )
+            s.attitude_t = self.clock()
+            s.counters["attitude"] += 1
+
+        def on_local(pv, _):
+            p, v = pv.position, pv.velocity
+            s.local_ned = (p.north_m, p.east_m, p.down_m, v.north_m_s, v.east_m_s, v.down_m_s)
+            s.local_t = self.clock()
+
+        def on_mode(mode, _):
+            s.flight_mode = mode_name_from_mavsdk(mode)
+
+        def on_armed(armed, _):
+            s.armed = bool(armed)
+
+        def on_heartbeat(message, _):
+            if message.system_id == 1 and message.component_id == 1:
+                s.heartbeat_t = self.clock()
+                s.counters["heartbeat"] += 1
+
+        def on_rc(message, _):
+            fields = json.loads(message.fields_json)
+            count = int(fields.get("chancount", 18))
+            s.rc_channels = tuple(int(fields.get(f"chan{i}_raw", 65535)) for i in range(1, 19))
+            if count == 0:
+                s.rc_channels = ()
+            s.rc_t = self.clock()
+            s.counters["rc"] += 1
+
+        self._telemetry.subscribe_attitude_euler(on_attitude)
+        self._telemetry.subscribe_flight_mode(on_mode)
+        self._telemetry.subscribe_position_velocity_ned(on_local)
+        self._telemetry.subscribe_armed(on_armed)
+        self._direct_sync.subscribe_message("HEARTBEAT", on_heartbeat)
+        self._direct_sync.subscribe_message("RC_CHANNELS", on_rc)
+
+    # --- per-tick sends (non-blocking) ----------------------------------------------------
+
+    def send_vision(
+        self, time_usec: int, position_ned, yaw_rad: float, cov_ned, reset_counter: int
+    ):
+        """VISION_POSITION_ESTIMATE: position (world NED, m), yaw (rad) and the pose covariance
+        (upper triangle of the 6x6 x,y,z,roll,pitch,yaw matrix: 21 values)."""
+        upper = _pose_covariance_upper(cov_ned)
+        estimate = VisionPositionEstimate(
+            time_usec=time_usec,
+            position_body=PositionBody(*map(float, position_ned)),
+            angle_body=AngleBody(math.nan, math.nan, float(yaw_rad)),
+            pose_covariance=Covariance(upper),
+            reset_counter=reset_counter % 256,
+        )
+        self._mocap.set_vision_position_estimate(estimate)
+
+    def send_attitude_setpoint(
+        self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float
+    ):
+        """SET_ATTITUDE_TARGET (FRD w.r.t. NED), thrust 0..1; MAVSDK re-sends it at 20 Hz."""
+        degrees = (math.degrees(roll_rad), math.degrees(pitch_rad), math.degrees(yaw_rad))
+        self._offboard_sync.set_attitude(Attitude(*degrees, float(thrust)))
+
+    def send_actuators(self, fields: dict) -> None:
+        """A COMMAND_LONG (MAV_CMD_DO_SET_ACTUATOR, built by companion.thruster_output) streamed
+        without waiting for the ack: MAVSDK's set_actuator waits, 2 s when the ack is lost.
+
+        JSON cannot carry NaN ("leave unchanged"), so unused slots are left out, which the
+        message then carries as 0: Actuator Set slots beside the thrusters must stay unassigned.
+        """
+        finite = {k: v for k, v in fields.items() if not (isinstance(v, float) and math.isnan(v))}
+        self._send("COMMAND_LONG", finite)
+
+    def send_distance_sensor(self, sensor_id: int, range_m: float, time_boot_ms: int) -> None:
+        """DISTANCE_SENSOR for one forward LIDAR (cm), so PX4 collision prevention sees the wall."""
+        distance_cm = 0 if not math.isfinite(range_m) else int(round(range_m * 100))
+        self._send(
+            "DISTANCE_SENSOR",
+            {
+                "time_boot_ms": time_boot_ms,
+                "min_distance": 30,
+                "max_distance": 1200,
+                "current_distance": distance_cm if distance_cm else 65535,
+                "type": MAV_DISTANCE_SENSOR_LASER,
+                "id": sensor_id,
+                "orientation": MAV_SENSOR_ROTATION_NONE,
+                "covariance": 4,  # cm^2: the TFMini's +-6 cm taken as 3 sigma
+                "horizontal_fov": math.radians(2.3),
+                "vertical_fov": math.radians(2.3),
+                "signal_quality": 100 if distance_cm else 0,
+            },
+            targeted=False,
+        )
+
+    def send_named_float(self, name: str, value: float, time_boot_ms: int) -> None:
+        self._send(
+            "NAMED_VALUE_FLOAT",
+            {"time_boot_ms": time_boot_ms, "name": name[:10], "value": float(value)},
+            targeted=False,
+        )
+
+    def send_statustext(self, severity: int, text: str) -> None:
+        self._send("STATUSTEXT", {"severity": int(severity), "text": text[:50]}, targeted=False)
+
+    def _send(self, name: str, fields: dict, *, targeted: bool = True) -> None:
+        if targeted:
+            fields = {"target_system": 1, "target_component": 1} | fields
+        message = MavlinkMessage(
+            message_name=name,
+            system_id=0,
+            component_id=0,
+            target_system_id=1 if targeted else 0,
+            target_component_id=1 if targeted else 0,
+            fields_json=json.dumps(fields, allow_nan=True),
+        )
+        self._direct_sync.send_message(message)
+
+    # --- requests that wait for an ack ----------------------------------------------------
+
+    async def start_offboard(self) -> None:
+        """Switch to OFFBOARD; the attitude setpoint stream must already be running."""
+        try:
+            await asyncio.to_thread(self._offboard_sync.start)  # the instance holding the setpoint
+        except Exception as e:
+            raise LinkError(f"offboard refused: {e}") from None
+        self.state.flight_mode = "OFFBOARD"  # acked; the next HEARTBEAT (1 Hz) confirms it
+
+    async def set_mode(self, mode: str) -> None:
+        """DO_SET_MODE to a PX4 mode by name (e.g. the pilot's previous "POSCTL")."""
+        main, sub = PX4_MODES[mode]
+        fields = {
+            "target_system": 1,
+            "target_component": 1,
+            "command": MAV_CMD_DO_SET_MODE,
+            "confirmation": 0,
+            "param1": 1.0,  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            "param2": float(main),
+            "param3": float(sub),
+            **{f"param{i}": 0.0 for i in range(4, 8)},
+        }
+        command = MavlinkMessage("COMMAND_LONG", 0, 0, 1, 1, json.dumps(fields))
+        ack = await self._direct.send_command(command)
+        result = json.loads(ack.fields_json or "{}").get("result") if ack is not None else None
+        if result != 0:
+            raise LinkError(f"mode {mode} refused (MAV_RESULT {result})")
+        self.state.flight_mode = mode  # acked; the next HEARTBEAT (1 Hz) confirms it
+
+    async def stop_offboard(self, restore_mode: str) -> None:
+        """Leave OFFBOARD for the pilot's previous mode (not MAVSDK's default HOLD)."""
+        await self.set_mode(restore_mode)
+
+    async def close(self) -> None:
+        if self._mavsdk is not None:
+            self._mavsdk.destroy() if hasattr(self._mavsdk, "destroy") else None
+            self._mavsdk = None
+
+
+def _quiet_mavsdk_log(level, _message, _file, _line) -> bool:
+    """MAVSDK's own debug and info lines are noise on a vehicle; warnings and errors print."""
+    return level in (LogLevel.DEBUG, LogLevel.INFO)
+
+
+def _pose_covariance_upper(cov_ned) -> list[float]:
+    """Upper triangle (row-major, 21 values) of the 6x6 pose covariance; position block from the
+    estimator (m^2), angles unknown (NaN in the first angular term tells PX4 so)."""
+    full = [[0.0] * 6 for _ in range(6)]
+    for i in range(3):
+        for j in range(3):
+            full[i][j] = float(cov_ned[i][j])
+    full[3][3] = full[4][4] = full[5][5] = math.nan
+    return [full[i][j] for i in range(6) for j in range(i, 6)]

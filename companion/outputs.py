@@ -1,0 +1,76 @@
+"""Thruster output backends (I/O): where the commands of each tick go.
+
+- "px4_actuator": MAV_CMD_DO_SET_ACTUATOR through the autopilot link, all four values in one
+  COMMAND_LONG per tick, never waiting for the ack.
+- "board": the serial thruster board (companion/thruster_board.py, docs/thruster_board.md);
+  its watchdog stops the thrusters on its own when frames stop (a killed companion).
+A failing port is counted and retried, never raised into the control loop.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import serial
+
+from companion.config import Config
+from companion.thruster_board import FrameParser, encode_command
+from companion.thruster_output import parse_thruster_output, px4_actuator_command
+
+
+class Px4ActuatorOutput:
+    def __init__(self, link, first_actuator: int):
+        self.link, self.first_actuator = link, first_actuator
+        self.sent = 0
+
+    def send(self, commands) -> None:
+        self.link.send_actuators(px4_actuator_command(tuple(commands), self.first_actuator))
+        self.sent += 1
+
+    def close(self) -> None:
+        pass
+
+
+class BoardOutput:
+    """COMMAND frames on a UART; STATUS replies parsed for the log (watchdog trips, errors)."""
+
+    def __init__(self, port: str, baudrate: int):
+        self.port, self.baudrate = port, baudrate
+        self.serial: serial.Serial | None = None
+        self.parser = FrameParser()
+        self.seq = 0
+        self.sent = 0
+        self.port_errors = 0
+        self.last_status = None
+
+    def send(self, commands, *, armed: bool = True) -> None:
+        try:
+            if self.serial is None:
+                self.serial = serial.Serial(self.port, self.baudrate, timeout=0, write_timeout=0)
+            self.serial.write(encode_command(self.seq, tuple(commands), armed))
+            self.seq = (self.seq + 1) & 0xFFFF
+            self.sent += 1
+            waiting = self.serial.in_waiting
+            if waiting:
+                statuses = self.parser.feed(self.serial.read(waiting))
+                self.last_status = statuses[-1] if statuses else self.last_status
+        except (serial.SerialException, OSError):
+            self.port_errors += 1
+            self._drop_port()
+
+    def _drop_port(self) -> None:
+        if self.serial is not None:
+            with contextlib.suppress(serial.SerialException, OSError):
+                self.serial.close()
+        self.serial = None
+
+    def close(self) -> None:
+        self.send((0.0, 0.0, 0.0, 0.0), armed=False)
+        self._drop_port()
+
+
+def make_thruster_output(config: Config, link):
+    settings = parse_thruster_output(config)
+    if settings.backend == "board":
+        return BoardOutput(settings.board_port, settings.board_baudrate)
+    return Px4ActuatorOutput(link, settings.px4_first_actuator)
