@@ -20,6 +20,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "replay": ("companion.replay", "run the NWPS estimator over a recorded or generated log"),
     "bench": ("bench.cli", "run benchmarks: nwps bench mpc|estimator|parsers|all [--json FILE]"),
+    "run": ("companion.run", "run the companion on a vehicle (--config FILE)"),
+    "sim": ("sim.sitl_command", "run the companion against the simulator in real time"),
+    "demo": ("sim.sitl_command:demo", "the paper's final test in SITL, with a summary"),
+    "mock-autopilot": ("sim.mock_autopilot", "the mock PX4 with the simulated vehicle on UDP"),
 }
 
 

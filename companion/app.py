@@ -1,0 +1,231 @@
+"""The companion's imperative shell: serial ports, the autopilot link, the clock, the logs.
+
+One asyncio loop owns every deadline:
+- the LIDAR UARTs are polled every ``poll_period_s``; a control tick runs as soon as a LIDAR
+  frame arrives once the control period has elapsed (so the latency from frame to thruster
+  command is one tick's work, not up to a period), or on the timer if the LIDARs fall silent,
+  so that failsafes still run;
+- the Pozyx tag is a request/response device: a worker thread polls it and hands readings
+  over through a deque;
+- mode requests that wait for an ack (offboard start, mode restore) run as tasks beside the
+  loop, one at a time; the mode machine sees their effect in the autopilot's reported mode.
+
+Whatever ends the run (SIGINT, SIGTERM, the duration, an exception), ``_safe_stop`` zeroes the
+thrusters and leaves OFFBOARD for the pilot's mode before exit.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import math
+import signal
+import threading
+import time
+from pathlib import Path
+
+from companion.config import Config
+from companion.core import CompanionCore, LinkInputs, TickResult
+from companion.link import AutopilotLink, LinkError
+from companion.logger import EventLog, TickLog
+from companion.outputs import make_thruster_output
+from sensors.readings import AttitudeSample
+from sensors.serial_readers import PozyxReader, TfminiReader
+
+LIDAR_FRAME_S = 0.01  # TFMini frames at 100 Hz
+REQUEST_RETRY_S = 0.5  # a refused mode request is asked again after this
+
+
+class Companion:
+    def __init__(self, config: Config, log_dir: Path, *, clock=time.monotonic):
+        self.config = config
+        self.clock = clock
+        self.core = CompanionCore(config)
+        self.settings = self.core.link
+        self.link = AutopilotLink(self.settings.url, clock=clock)
+        self.lidars = [
+            TfminiReader(m.port, m.baudrate, m.model, index=i) for i, m in enumerate(config.lidars)
+        ]
+        self.uwb = PozyxReader(config.uwb.port, config.uwb.baudrate, config.uwb, config.uwb.mode)
+        self.uwb_queue: collections.deque = collections.deque(maxlen=64)
+        self.events = EventLog(log_dir / "events.jsonl")
+        self.ticks = TickLog(log_dir / "ticks.csv", self.core.log_columns)
+        self.output = None
+        self.stop = asyncio.Event()
+        self._request_task: asyncio.Task | None = None
+        self._next_request_t = -math.inf
+        self._last_tick = -math.inf
+        self._newest_lidar_t = -math.inf
+        self._attitude_t = -math.inf
+        self._telemetry_tick = 0
+        self._telemetry_every = max(
+            1, round(self.settings.control_rate_hz / self.settings.telemetry_rate_hz)
+        )
+
+    # --- run ------------------------------------------------------------------------------
+
+    async def run(self, duration_s: float | None = None) -> int:
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, self._on_signal, sig)
+        self.events.write(self.clock(), "start", url=self.link.url)
+        try:
+            await self.link.connect(self.settings.connect_timeout_s)
+        except LinkError as e:
+            self.events.write(self.clock(), "error", message=str(e))
+            self._close_logs()
+            raise
+        self.output = make_thruster_output(self.config, self.link)
+        self.events.write(self.clock(), "connected")
+        worker = threading.Thread(target=self._uwb_worker, name="pozyx", daemon=True)
+        worker.start()
+        end = math.inf if duration_s is None else self.clock() + duration_s
+        code = 0
+        try:
+            await self._loop(end)
+        except Exception as e:  # the vehicle must be made safe whatever went wrong
+            self.events.write(self.clock(), "exception", message=f"{type(e).__name__}: {e}")
+            code = 1
+        finally:
+            self.stop.set()
+            await self._safe_stop()
+            worker.join(timeout=1.0)
+            self._close_logs()
+        return code
+
+    def _on_signal(self, sig) -> None:
+        self.events.write(self.clock(), "signal", name=signal.Signals(sig).name)
+        self.stop.set()
+
+    async def _loop(self, end: float) -> None:
+        period = 1.0 / self.settings.control_rate_hz
+        while not self.stop.is_set() and self.clock() < end:
+            now = self.clock()
+            fresh_lidar = self._read_sensors(now)
+            since = now - self._last_tick
+            # On a LIDAR frame once the period is nearly up (frames come every 10 ms, so the
+            # tick lands on every other one at 50 Hz); on the timer if they stop coming.
+            if (
+                fresh_lidar and since >= period - LIDAR_FRAME_S / 2
+            ) or since >= period + LIDAR_FRAME_S:
+                self._tick(now)
+            await asyncio.sleep(self.settings.poll_period_s)
+
+    def _read_sensors(self, now: float) -> bool:
+        fresh = False
+        for reader in self.lidars:
+            for sample in reader.poll(now):
+                self.core.on_lidar(sample)
+                fresh = True
+                self._newest_lidar_t = max(self._newest_lidar_t, sample.t)
+        while self.uwb_queue:
+            self.core.on_uwb(self.uwb_queue.popleft())
+        state = self.link.state
+        if state.attitude is not None and state.attitude_t > self._attitude_t:
+            self._attitude_t = state.attitude_t
+            self.core.on_attitude(AttitudeSample(state.attitude_t, *state.attitude))
+        return fresh
+
+    def _uwb_worker(self) -> None:
+        period = 1.0 / self.config.uwb.rate_hz
+        while not self.stop.is_set():
+            started = self.clock()
+            self.uwb_queue.extend(self.uwb.poll(started))
+            time.sleep(max(0.0, period - (self.clock() - started)))
+
+    # --- one control tick -----------------------------------------------------------------
+
+    def _tick(self, now: float, *, stopping: bool = False) -> TickResult:
+        s = self.link.state
+        inputs = LinkInputs(
+            t=now,
+            flight_mode=s.flight_mode,
+            armed=s.armed,
+            heartbeat_t=s.heartbeat_t,
+            rc_channels=s.rc_channels,
+            rc_t=s.rc_t,
+            lidar_t=self._newest_lidar_t,
+            local_ned=s.local_ned,
+            local_t=s.local_t,
+            stopping=stopping,
+        )
+        result = self.core.tick(inputs)
+        self._apply(result, now)
+        self._last_tick = now
+        latency = self.clock() - self._newest_lidar_t
+        self.ticks.write({**result.log_row, "loop_latency_ms": 1000.0 * latency})
+        return result
+
+    def _apply(self, result: TickResult, now: float) -> None:
+        link = self.link
+        self.output.send(result.thruster_commands)
+        if result.attitude_setpoint is not None:
+            link.send_attitude_setpoint(*result.attitude_setpoint)
+        e = result.estimate
+        if e.healthy:
+            link.send_vision(
+                int(e.t * 1e6), e.position_ned, e.yaw_rad, e.covariance_ned, e.reset_counter
+            )
+        for text in result.statustexts:
+            link.send_statustext(int(text.severity), text.text)
+            self.events.write(now, "statustext", severity=int(text.severity), text=text.text)
+        for failsafe in result.failsafes:
+            self.events.write(now, "failsafe", reason=failsafe)
+        self._telemetry(result, now)
+        idle = self._request_task is None or self._request_task.done()
+        if result.request is not None and idle and now >= self._next_request_t:
+            self._next_request_t = now + REQUEST_RETRY_S
+            self._request_task = asyncio.ensure_future(self._request(*result.request))
+
+    def _telemetry(self, result: TickResult, now: float) -> None:
+        """Ground-station telemetry at telemetry_rate_hz: the ranges and the NWPS values."""
+        self._telemetry_tick += 1
+        if self._telemetry_tick % self._telemetry_every:
+            return
+        boot_ms = int(now * 1000) & 0xFFFFFFFF
+        for i, range_m in enumerate(result.lidar_ranges_m):
+            self.link.send_distance_sensor(i, range_m, boot_ms)
+        e = result.estimate
+        for name, value in (
+            ("nwps_dist", e.wall_distance_m),
+            ("nwps_yaw", e.wall_yaw_rad),
+            ("nwps_sigma", e.sigma_m),
+        ):
+            if math.isfinite(value):
+                self.link.send_named_float(name, value, boot_ms)
+
+    async def _request(self, kind: str, restore_mode: str) -> None:
+        try:
+            if kind == "enter_offboard":
+                await self.link.start_offboard()
+            else:
+                await self.link.set_mode(restore_mode)
+            self.events.write(self.clock(), "request", request=kind, restore=restore_mode, ok=True)
+        except LinkError as e:
+            self.events.write(self.clock(), "request", request=kind, ok=False, message=str(e))
+
+    # --- stopping -------------------------------------------------------------------------
+
+    async def _safe_stop(self) -> None:
+        """Thrusters to zero, then hand the autopilot back to the pilot's mode if we held it."""
+        if self.output is None:
+            return
+        with contextlib.suppress(Exception):  # the last tick tells the mode machine and the log
+            self._tick(self.clock(), stopping=True)
+        zeros = [0.0] * len(self.config.vehicle.thrusters)
+        for _ in range(3):  # datagrams can be lost: repeat the zero command
+            self.output.send(zeros)
+            await asyncio.sleep(0.02)
+        restore = self.core.restore_mode_if_offboard(self.link.state.flight_mode)
+        if restore:
+            with contextlib.suppress(LinkError, asyncio.TimeoutError):
+                await asyncio.wait_for(self.link.set_mode(restore), timeout=3.0)
+            self.events.write(self.clock(), "left_offboard", mode=restore)
+        self.output.close()
+        self.events.write(self.clock(), "stopped", ticks=self.ticks.rows)
+        await self.link.close()
+
+    def _close_logs(self) -> None:
+        self.ticks.close()
+        self.events.close()

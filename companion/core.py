@@ -1,0 +1,327 @@
+"""The companion's functional core wired together: readings and link state in, commands out.
+
+    core = CompanionCore(config)
+    core.on_lidar(sample) / core.on_uwb(reading) / core.on_attitude(sample)   # as they arrive
+    result = core.tick(LinkInputs(...))                                       # each control tick
+
+No I/O and no clock: the shell (companion/app.py) or the in-process simulator passes the
+time in and carries the result out. One tick: the NWPS estimate -> the RC sticks and switch
+-> the mode machine -> the MPC (thrusters) or the tilt conversion -> thruster commands and
+the level-attitude setpoint that the autopilot holds.
+
+The level-attitude setpoint is produced on every tick, in every mode, so that the stream is
+already running when a horizontal mode asks for OFFBOARD (PX4 refuses the switch otherwise);
+outside OFFBOARD the autopilot ignores it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.config import Config, ConfigError
+from companion.settings import parse_link_settings
+from companion.thruster_output import forces_to_commands, parse_thruster_output
+from flight_modes.altitude import start_altitude, step_altitude
+from flight_modes.modes import (
+    Mode,
+    ModeInputs,
+    ModeState,
+    Reference,
+    Request,
+    StatusText,
+    estimate_fields,
+    step_modes,
+)
+from flight_modes.rc import (
+    RcFrame,
+    channel_us,
+    contact_requested,
+    debouncer,
+    decode_sticks,
+    rc_lost,
+)
+from flight_modes.settings import parse_flight_modes
+from flight_modes.tilt import force_to_attitude, thrust_for_tilt
+from mpc.controller import MpcReference, MpcState, ThrusterMpc
+from mpc.settings import load_settings as load_mpc_settings
+from sensors.estimate import NwpsEstimate
+from sensors.estimator import Estimator, parse_estimator_settings
+from sensors.multilateration import multilaterate
+from sensors.pozyx import anchors_ned
+from sensors.readings import AttitudeSample, LidarSample, UwbFix, UwbRanges
+
+AUTOPILOT_STATE_MAX_AGE_S = 0.2
+NO_WALL_DISTANCE_M = 50.0  # manual-horizontal with no wall in sight: far beyond any clearance
+
+LOG_COLUMNS = [
+    "t", "mode", "px4_mode", "healthy", "wall_distance_m", "wall_yaw_rad", "sigma_m",
+    "pos_n", "pos_e", "pos_d", "vel_n", "vel_e", "vel_d", "yaw_rad", "lidars_used",
+    "uwb_n", "uwb_e", "uwb_d", "lidar1_m", "lidar2_m", "lidar3_m", "lidar4_m",
+    "ref_kind", "ref_distance_m", "ref_vx", "ref_vy",
+    "f1", "f2", "f3", "f4", "u1", "u2", "u3", "u4",
+    "sp_roll", "sp_pitch", "sp_yaw", "sp_thrust",
+    "mpc_status", "mpc_solve_ms", "mpc_fallback", "loop_latency_ms",
+]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class LinkInputs:
+    """What the shell observed of the autopilot at time t (s, the companion's clock)."""
+
+    t: float
+    flight_mode: str  # PX4 mode name (companion.px4)
+    armed: bool
+    heartbeat_t: float
+    rc_channels: tuple[int, ...]  # chanN_raw in us, index 0 = channel 1; () = none
+    rc_t: float
+    lidar_t: float  # arrival of the newest LIDAR frame
+    local_ned: tuple[float, ...] | None = None  # autopilot's LOCAL_POSITION_NED: p, v (NED)
+    local_t: float = -math.inf
+    stopping: bool = False  # the companion is exiting: the last tick hands back
+
+
+@dataclass(frozen=True)
+class TickResult:
+    estimate: NwpsEstimate
+    mode: Mode
+    thruster_forces_n: tuple[float, ...]
+    thruster_commands: tuple[float, ...]  # -1..1 per thruster, configuration order
+    attitude_setpoint: tuple[float, float, float, float]  # roll, pitch, yaw (rad, NED), thrust
+    request: tuple[str, str] | None  # ("enter_offboard" | "leave_offboard", mode to restore)
+    statustexts: tuple[StatusText, ...]
+    failsafes: tuple[str, ...]
+    lidar_ranges_m: tuple[float, ...]
+    log_row: dict
+
+
+class CompanionCore:
+    def __init__(self, config: Config):
+        problems: list[str] = []
+        estimator_settings = parse_estimator_settings(config.extra.get("estimator", {}), problems)
+        if problems:
+            raise ConfigError(config.source, problems)
+        self.config = config
+        self.vehicle = config.vehicle
+        self.link = parse_link_settings(config)
+        self.flight = parse_flight_modes(config)
+        self.output = parse_thruster_output(config)
+        self.estimator = Estimator(config, estimator_settings)
+        self.mpc = ThrusterMpc.from_config(config, load_mpc_settings(config))
+        self.anchors = anchors_ned(config.uwb)
+        self.tilt = config.vehicle.propulsion == "tilt"
+        self.modes = ModeState()
+        self.switch = debouncer(self.flight.rc)
+        self.altitude = None
+        self.pilot_mode = "POSCTL"
+        self._rc_t = -math.inf
+        self._ranges = [math.nan] * len(config.lidars)
+        self._uwb = (math.nan,) * 3
+        self._forces = (0.0,) * len(config.vehicle.thrusters)
+        self._deadline_ok = True
+        self.velocity = VelocityBlend()
+        self.log_columns = LOG_COLUMNS
+
+    # --- readings -------------------------------------------------------------------------
+
+    def on_lidar(self, sample: LidarSample) -> None:
+        self._ranges[sample.index] = sample.range_m
+        self.estimator.on_lidar(sample)
+
+    def on_uwb(self, reading: UwbFix | UwbRanges) -> None:
+        if isinstance(reading, UwbRanges):
+            solved = multilaterate(reading, self.anchors, initial_ned=self._uwb_guess())
+            if solved is None:
+                return
+            reading = UwbFix(reading.t, tuple(solved.position_ned), "multilateration")
+        self._uwb = reading.position_ned
+        self.estimator.on_uwb(reading)
+
+    def on_attitude(self, sample: AttitudeSample) -> None:
+        self.estimator.on_attitude(sample)
+
+    def _uwb_guess(self):
+        return None if not math.isfinite(self._uwb[0]) else self._uwb
+
+    # --- one tick -------------------------------------------------------------------------
+
+    def tick(self, inputs: LinkInputs) -> TickResult:
+        t = inputs.t
+        estimate = self.estimator.estimate(t)
+        frame = RcFrame(inputs.rc_t, inputs.rc_channels, len(inputs.rc_channels))
+        if inputs.rc_t > self._rc_t:  # debounce on RC samples, not on ticks
+            self._rc_t = inputs.rc_t
+            self.switch = self.switch.update(t, channel_us(frame, self.flight.rc.mode_channel))
+        if inputs.flight_mode not in ("OFFBOARD", "UNKNOWN"):
+            self.pilot_mode = inputs.flight_mode  # restored when we hand back
+        rc_ok = not rc_lost(self.flight.rc, frame, t)
+        sticks = decode_sticks(self.flight.rc, frame)
+        mode_inputs = ModeInputs(
+            t=t,
+            switch=self.switch.position if rc_ok else None,
+            sticks=sticks,
+            rc_ok=rc_ok,
+            link_ok=t - inputs.heartbeat_t <= self.link.heartbeat_timeout_s,
+            offboard_active=inputs.flight_mode == "OFFBOARD",
+            pilot_mode=self.pilot_mode,
+            yaw_rad=estimate.yaw_rad,
+            contact=contact_requested(self.flight.rc, frame),
+            deadline_ok=self._deadline_ok,
+            stopping=inputs.stopping,
+            **estimate_fields(estimate, t, self.flight.estimate_max_age_s),
+        )
+        self.modes, out = step_modes(self.flight.modes, self.modes, mode_inputs)
+        local = inputs.local_ned if t - inputs.local_t <= AUTOPILOT_STATE_MAX_AGE_S else None
+        force_body, mpc_command = self._horizontal_force(out, estimate, local)
+        setpoint = self._attitude_setpoint(t, out, estimate, local, sticks.throttle, force_body)
+        if self.tilt or not out.thrusters_enabled:
+            self._forces = (0.0,) * len(self.vehicle.thrusters)
+        commands = forces_to_commands(self._forces, self.vehicle.thrusters, self.output)
+        request = None
+        if out.request == Request.ENTER_OFFBOARD:
+            request = ("enter_offboard", "")
+        elif out.request == Request.LEAVE_OFFBOARD:
+            request = ("leave_offboard", out.restore_mode or self.pilot_mode)
+        result = TickResult(
+            estimate=estimate,
+            mode=out.mode,
+            thruster_forces_n=self._forces,
+            thruster_commands=commands,
+            attitude_setpoint=setpoint,
+            request=request,
+            statustexts=out.statustexts,
+            failsafes=out.failsafes,
+            lidar_ranges_m=tuple(self._ranges),
+            log_row={},
+        )
+        return _with_log(result, inputs, out, mpc_command, self._uwb)
+
+    def _horizontal_force(self, out, estimate: NwpsEstimate, local):
+        """The MPC's thruster forces for the mode's reference, and their total in body FRD (N)."""
+        if not out.thrusters_enabled or out.reference is None:
+            return (0.0, 0.0), None
+        state = self._mpc_state(estimate, local)
+        command = self.mpc.step(state, _mpc_reference(out.reference))
+        self._deadline_ok = not command.status.startswith("fallback: deadline")
+        self._forces = command.forces_n
+        return tuple(self.mpc.model.allocation @ np.array(command.forces_n)), command
+
+    def _mpc_state(self, e: NwpsEstimate, local) -> MpcState:
+        """The estimate in the MPC's wall frame (mpc/model.py): d, along-wall y (right when
+        facing the wall), their rates (d falls when approaching), and psi, which the MPC counts
+        clockwise of the wall frame: the estimator's relative yaw with the opposite sign.
+
+        The rates come from the velocity blend (the autopilot's IMU-smoothed velocity, its bias
+        taken out with the NWPS's), or from the NWPS alone when the autopilot's is stale."""
+        normal, right, _ = self.estimator.wall.to_wall_frame
+        p = np.array(e.position_ned)
+        v = self.velocity.update(
+            e.t, np.array(e.velocity_ned), None if local is None else local[3:6]
+        )
+        seen = math.isfinite(e.wall_distance_m) and math.isfinite(e.wall_yaw_rad)
+        return MpcState(
+            distance_m=e.wall_distance_m if seen else NO_WALL_DISTANCE_M,
+            along_m=float(right @ p),
+            distance_rate_mps=-float(normal @ v),
+            along_rate_mps=float(right @ v),
+            relative_yaw_rad=-e.wall_yaw_rad if seen else 0.0,
+            thruster_forces_n=self._forces,
+        )
+
+    def _attitude_setpoint(self, t, out, estimate, local, throttle, force_body):
+        """Level attitude (or the small tilt that makes force_body, propulsion = "tilt"), yaw
+        from the mode, thrust from the altitude hold on the fused height: the autopilot's
+        (baro/rangefinder with the IMU, and our vision) when fresh, else the NWPS's, whose
+        height is the UWB's alone (Pozyx is weakest in z)."""
+        source = local if local is not None else (*estimate.position_ned, *estimate.velocity_ned)
+        height, climb = -source[2], -source[5]
+        if self.altitude is None or out.mode == Mode.MANUAL:
+            self.altitude = start_altitude(t, height if math.isfinite(height) else 0.0)
+        self.altitude, thrust = step_altitude(
+            self.flight.altitude, self.altitude, t, height, climb, throttle
+        )
+        yaw = out.yaw_target_rad if out.yaw_target_rad is not None else estimate.yaw_rad
+        roll = pitch = 0.0
+        if self.tilt and out.thrusters_enabled:
+            roll, pitch = force_to_attitude(
+                force_body, self.vehicle.mass_kg, self.flight.max_tilt_rad
+            )
+            thrust = thrust_for_tilt(thrust, roll, pitch)
+        return (roll, pitch, yaw if math.isfinite(yaw) else 0.0, thrust)
+
+    def restore_mode_if_offboard(self, flight_mode: str) -> str:
+        """At shutdown: the mode to hand back if we hold the autopilot in OFFBOARD, else ""."""
+        return self.pilot_mode if flight_mode == "OFFBOARD" else ""
+
+
+class VelocityBlend:
+    """The velocity the MPC acts on (world NED, m/s): the autopilot's, with its slow bias
+    removed by the NWPS's.
+
+    The NWPS velocity is unbiased but noisy (differentiated ranges and 25 Hz UWB); the
+    autopilot's EKF velocity is smooth (its IMU) but drifts with the accelerometer bias. Their
+    difference, low-passed over bias_time_constant_s, is the drift: a complementary filter.
+    Without it the MPC chases NWPS noise; with the raw EKF velocity it holds off the target by
+    the bias (a velocity error it cannot see).
+    """
+
+    def __init__(self, bias_time_constant_s: float = 2.0):
+        self.tau = bias_time_constant_s
+        self.bias = np.zeros(3)
+        self.t: float | None = None
+
+    def update(self, t: float, nwps_velocity, autopilot_velocity) -> np.ndarray:
+        if autopilot_velocity is None or not np.all(np.isfinite(nwps_velocity)):
+            self.t = None
+            return np.asarray(nwps_velocity, float)
+        autopilot_velocity = np.asarray(autopilot_velocity, float)
+        gain = 1.0 if self.t is None else min(max(t - self.t, 0.0) / self.tau, 1.0)
+        self.bias += gain * (autopilot_velocity - nwps_velocity - self.bias)
+        self.t = t
+        return autopilot_velocity - self.bias
+
+
+def _mpc_reference(ref: Reference) -> MpcReference:
+    """The mode's reference in the MPC's terms. The modes' wall-frame x points at the wall;
+    the MPC's wall-frame velocity is (d_rate, y_rate), d_rate negative towards the wall."""
+    if ref.kind == "hold":
+        return MpcReference("hold", ref.distance_m, ref.velocity_mps[1], contact=ref.contact)
+    vx, vy = ref.velocity_mps
+    velocity = (-vx, vy) if ref.frame == "wall" else (vx, vy)
+    return MpcReference("velocity", velocity_mps=velocity, frame=ref.frame, contact=ref.contact)
+
+
+def _with_log(result: TickResult, inputs: LinkInputs, out, mpc_command, uwb) -> TickResult:
+    e = result.estimate
+    row = {
+        "t": inputs.t, "mode": result.mode.value, "px4_mode": inputs.flight_mode,
+        "healthy": e.healthy, "wall_distance_m": e.wall_distance_m,
+        "wall_yaw_rad": e.wall_yaw_rad, "sigma_m": e.sigma_m,
+        "pos_n": e.position_ned[0], "pos_e": e.position_ned[1], "pos_d": e.position_ned[2],
+        "vel_n": e.velocity_ned[0], "vel_e": e.velocity_ned[1], "vel_d": e.velocity_ned[2],
+        "yaw_rad": e.yaw_rad, "lidars_used": "".join("1" if u else "0" for u in e.lidars_used),
+        "uwb_n": uwb[0], "uwb_e": uwb[1], "uwb_d": uwb[2],
+    }  # fmt: skip
+    row.update({f"lidar{i + 1}_m": r for i, r in enumerate(result.lidar_ranges_m)})
+    row.update({f"f{i + 1}": f for i, f in enumerate(result.thruster_forces_n)})
+    row.update({f"u{i + 1}": u for i, u in enumerate(result.thruster_commands)})
+    row.update(
+        zip(("sp_roll", "sp_pitch", "sp_yaw", "sp_thrust"), result.attitude_setpoint, strict=True)
+    )
+    if out.reference is not None:
+        r = out.reference
+        row.update(
+            ref_kind=r.kind,
+            ref_distance_m=r.distance_m,
+            ref_vx=r.velocity_mps[0],
+            ref_vy=r.velocity_mps[1],
+        )
+    if mpc_command is not None:
+        row.update(
+            mpc_status=mpc_command.status,
+            mpc_solve_ms=1000.0 * mpc_command.solve_time_s,
+            mpc_fallback=mpc_command.fallback_used,
+        )
+    return TickResult(**{**result.__dict__, "log_row": row})
