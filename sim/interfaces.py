@@ -15,7 +15,7 @@ Vec3 = tuple[float, float, float]
 
 @dataclass(frozen=True)
 class RotorCommand:
-    """Attitude setpoint (rad, body FRD w.r.t. world NED) and collective thrust (N, along -z body)."""
+    """Attitude setpoint (rad, body FRD w.r.t. world NED); collective thrust (N, along -z body)."""
 
     roll_rad: float
     pitch_rad: float

@@ -1,0 +1,205 @@
+"""Real-time SITL: the simulated vehicle behind the same seams as hardware.
+
+``SitlWorld`` runs, in real time in one thread, the vehicle physics, the mock PX4 on loopback
+UDP, the four TFMinis and the Pozyx tag as pseudo-terminals speaking their own byte
+protocols, the scripted RC transmitter, and a ground station that arms, takes off and lands
+when the scenario says so. The companion runs beside it as its own process, with a
+configuration that differs from the vehicle's only in the serial paths and the link URL.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+from pymavlink import mavutil
+
+from companion.config import Config, dump_toml
+from companion.logger import TickLog
+from sim.devices import PozyxDevice, TfminiDevice
+from sim.interfaces import TruthState
+from sim.mock_autopilot import for_vehicle
+from sim.scenario import Scenario
+from sim.sensor_models import TfminiModel, UwbModel
+from sim.vehicle import VehicleSim, rng_for, rotation_from_rpy
+
+LIDAR_PERIOD_S = 0.01  # TFMini: 100 Hz
+TRUTH_LOG_PERIOD_S = 0.02
+
+TRUTH_COLUMNS = [
+    "t_mono", "t", "n", "e", "d", "vn", "ve", "vd", "roll", "pitch", "yaw",
+    "wall_distance_m", "tool_clearance_m", "contact", "contact_speed_mps",
+    "f1", "f2", "f3", "f4", "mode", "uwb_wall_distance_m",
+]  # fmt: skip
+
+
+class SitlError(Exception):
+    """The SITL run cannot go on (the companion never came up)."""
+
+
+class SitlWorld:
+    def __init__(
+        self, scenario: Scenario, config: Config, out_dir: Path, *, seed: int | None = None
+    ):
+        self.scenario, self.config = scenario, config
+        seed = scenario.seed if seed is None else seed
+        self.world = scenario.world
+        self.wall = self.world.wall()
+        self.vehicle = VehicleSim(
+            config.vehicle,
+            self.world,
+            seed=seed,
+            initial_position_ned=scenario.initial_position_ned,
+            initial_yaw=scenario.initial_yaw_rad,
+            wind=scenario.wind,
+        )
+        self.autopilot = for_vehicle(self.vehicle, listen_port=0, seed=seed)
+        self.lidar_devices = [TfminiDevice(m.model) for m in config.lidars]
+        self.lidar_models = [
+            TfminiModel(rng_for(seed, f"lidar{i}")) for i in range(len(config.lidars))
+        ]
+        self.pozyx = PozyxDevice(config.uwb)
+        self.uwb_model = UwbModel(rng_for(seed, "uwb"))
+        self.uwb_period_s = 1.0 / config.uwb.rate_hz
+        self._mounts = [(np.array(m.position_m), np.array(m.direction)) for m in config.lidars]
+        self._tag = np.array(config.uwb.tag_offset_m)
+        self._tool = np.array(config.vehicle.tool_tip_m)
+        self.truth_log = TickLog(out_dir / "truth.csv", TRUTH_COLUMNS)
+        self.uwb_wall_distance = math.nan
+        self.gcs = None
+        self.scenario_start: float | None = None
+        self._vision_since: float | None = None
+
+    # --- the companion's view ---------------------------------------------------------------
+
+    def runtime_config(self, base_path: Path, log_url_port: int | None = None) -> str:
+        """The vehicle's configuration with the ptys and the mock's port swapped in (TOML)."""
+        data = tomllib.loads(Path(base_path).read_text())
+        for lidar, device in zip(data["lidars"], self.lidar_devices, strict=True):
+            lidar["port"] = device.path
+        data["uwb"]["port"] = self.pozyx.path
+        data.setdefault("link", {})["url"] = f"udpout://127.0.0.1:{self.autopilot.port}"
+        return dump_toml(data)
+
+    # --- the simulation ---------------------------------------------------------------------
+
+    def run(self, stop: threading.Event, on_progress=None, *, wait_for_vision_s: float = 30.0):
+        """Real time until the scenario's duration or ``stop``; the mock steps the vehicle.
+
+        The scenario's clock starts once the companion's vision estimates have reached the
+        autopilot for a second (its start-up takes a few seconds); the world runs before that
+        too, with the vehicle on the ground, so the companion sees live sensors from the start.
+        """
+        start = time.monotonic()
+        self.gcs = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{self.autopilot.port}", source_system=255, source_component=190
+        )
+        self.scenario_start = None
+        deadline = start + wait_for_vision_s
+        next_lidar = next_uwb = next_log = next_rc = next_heartbeat = 0.0
+        actions = list(self.scenario.actions)
+        while not stop.is_set():
+            now = time.monotonic()
+            t = now - start
+            self.autopilot.tick(t)
+            truth = self.vehicle.state
+            if self.scenario_start is None:
+                if self._vision_flowing(t):
+                    self.scenario_start = t
+                elif now > deadline:
+                    raise SitlError(
+                        f"no vision estimates from the companion within {wait_for_vision_s:.0f} s"
+                    )
+            scenario_t = -1.0 if self.scenario_start is None else t - self.scenario_start
+            if scenario_t >= self.scenario.duration_s:
+                break
+            if t >= next_lidar:
+                self._emit_lidars(truth)
+                next_lidar += LIDAR_PERIOD_S
+            if t >= next_uwb:
+                self._emit_uwb(truth, t)
+                next_uwb += self.uwb_period_s
+            if t >= next_rc and self.scenario.pilot is not None:
+                self.autopilot.set_rc_channels(
+                    t, self.scenario.pilot.channels_at(max(scenario_t, 0.0))
+                )
+                next_rc += 0.02
+            if t >= next_heartbeat:
+                self.gcs.mav.heartbeat_send(
+                    mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+                )
+                next_heartbeat += 1.0
+            while actions and scenario_t >= actions[0].t:
+                self._gcs_action(actions.pop(0))
+            if t >= next_log:
+                self._log(truth, now, scenario_t)
+                next_log += TRUTH_LOG_PERIOD_S
+                if on_progress is not None and scenario_t >= 0:
+                    on_progress(scenario_t, self.scenario.duration_s)
+            self.autopilot.wait(min(next_lidar, next_log) - (time.monotonic() - start))
+
+    def _vision_flowing(self, t: float) -> bool:
+        """The autopilot has had vision estimates for a second (its position became valid)."""
+        fresh = self.autopilot.estimator.vision_fresh(t)
+        if not fresh:
+            self._vision_since = None
+            return False
+        self._vision_since = self._vision_since or t
+        return t - self._vision_since >= 1.0
+
+    def _emit_lidars(self, truth: TruthState) -> None:
+        rotation = rotation_from_rpy(*truth.attitude_rpy)
+        p = np.array(truth.position_ned)
+        for (s, a), model, device in zip(
+            self._mounts, self.lidar_models, self.lidar_devices, strict=True
+        ):
+            hit = self.world.raycast(p + rotation @ s, rotation @ a)
+            true_range, cos_incidence = (hit.range_m, hit.cos_incidence) if hit else (math.inf, 0.0)
+            device.send(*model.measure(true_range, cos_incidence))
+
+    def _emit_uwb(self, truth: TruthState, t: float) -> None:
+        rotation = rotation_from_rpy(*truth.attitude_rpy)
+        tag = np.array(truth.position_ned) + rotation @ self._tag
+        fix = self.uwb_model.measure(tag, self.wall, t)
+        self.pozyx.set_position_ned(fix)
+        if fix is not None:
+            self.uwb_wall_distance = self.wall.signed_distance(fix - rotation @ self._tag)
+
+    def _gcs_action(self, action) -> None:
+        mav = mavutil.mavlink
+        commands = {
+            "arm": (mav.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0]),
+            "disarm": (mav.MAV_CMD_COMPONENT_ARM_DISARM, [0, 0, 0, 0, 0, 0, 0]),
+            "takeoff": (mav.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, math.nan, 0, 0, action.altitude_m]),
+            "land": (mav.MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, 0, 0, 0]),
+        }
+        command, params = commands[action.command]
+        self.gcs.mav.command_long_send(1, 1, command, 0, *params)
+
+    def _log(self, truth: TruthState, t_mono: float, scenario_t: float) -> None:
+        p = np.array(truth.position_ned)
+        distance = self.wall.signed_distance(p)
+        clearance = self.wall.signed_distance(np.array(truth.tool_tip_ned))
+        forces = list(truth.thruster_forces_n) + [math.nan] * 4
+        (vn, ve, vd), (roll, pitch, yaw) = truth.velocity_ned, truth.attitude_rpy
+        self.truth_log.write({
+            "t_mono": t_mono, "t": scenario_t,
+            "n": p[0], "e": p[1], "d": p[2], "vn": vn, "ve": ve, "vd": vd,
+            "roll": roll, "pitch": pitch, "yaw": yaw,
+            "wall_distance_m": distance, "tool_clearance_m": clearance,
+            "contact": truth.contact, "contact_speed_mps": truth.contact_speed_mps,
+            "f1": forces[0], "f2": forces[1], "f3": forces[2], "f4": forces[3],
+            "mode": self.autopilot.mode.name, "uwb_wall_distance_m": self.uwb_wall_distance,
+        })  # fmt: skip
+
+    def close(self) -> None:
+        for device in (*self.lidar_devices, self.pozyx):
+            device.close()
+        self.autopilot.close()
+        if self.gcs is not None:
+            self.gcs.close()
+        self.truth_log.close()

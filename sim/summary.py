@@ -1,0 +1,120 @@
+"""The numbers of a SITL run, from the simulator's truth log and the companion's tick log.
+
+Both logs carry the same monotonic clock (truth ``t_mono``, companion ``t``), so each
+companion tick is compared with the truth interpolated at its time.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+HORIZONTAL = ("manual_horizontal", "auto_horizontal")
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray | list[str]]:
+    """Columns of a log: floats where every cell parses (empty = NaN), strings otherwise."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], rows[1:]
+    columns: dict[str, np.ndarray | list[str]] = {}
+    for i, name in enumerate(header):
+        cells = [r[i] if i < len(r) else "" for r in body]
+        try:
+            columns[name] = np.array([float(c) if c else math.nan for c in cells])
+        except ValueError:
+            columns[name] = cells
+    return columns
+
+
+def _stats(errors: np.ndarray) -> dict[str, float]:
+    errors = np.abs(errors[np.isfinite(errors)])
+    if errors.size == 0:
+        return {"mean": math.nan, "p95": math.nan, "max": math.nan, "samples": 0}
+    return {
+        "mean": float(errors.mean()),
+        "p95": float(np.percentile(errors, 95)),
+        "max": float(errors.max()),
+        "samples": int(errors.size),
+    }
+
+
+def _modes_entered(modes: list[str]) -> list[str]:
+    entered: list[str] = []
+    for m in modes:
+        if not entered or entered[-1] != m:
+            entered.append(m)
+    return entered
+
+
+def summarise(run_dir: Path, scenario: str, events: list[dict], extra: dict) -> dict:
+    truth = read_csv(run_dir / "truth.csv")
+    ticks = read_csv(run_dir / "companion" / "ticks.csv")
+    t = ticks["t"]
+    true_distance = np.interp(t, truth["t_mono"], truth["wall_distance_m"])
+    modes = ticks["mode"]
+    horizontal = np.array([m in HORIZONTAL for m in modes])
+    auto = np.array([m == "auto_horizontal" for m in modes])
+    holding = _holding(t, auto, ticks["ref_distance_m"])
+    hold_error = (true_distance - ticks["ref_distance_m"])[holding]
+    uwb_distance = np.interp(t, truth["t_mono"], truth["uwb_wall_distance_m"])
+    truth_horizontal = np.interp(truth["t_mono"], t, horizontal.astype(float)) > 0.5
+    tilt = np.degrees(np.hypot(truth["roll"], truth["pitch"]))
+    in_flight = truth["d"] < truth["d"][0] - 0.2
+    solve = ticks["mpc_solve_ms"][np.isfinite(ticks["mpc_solve_ms"])]
+    latency = ticks["loop_latency_ms"][np.isfinite(ticks["loop_latency_ms"])]
+    duration = float(truth["t"][-1]) if len(truth["t"]) else 0.0
+    summary = {
+        "scenario": scenario,
+        "duration_s": duration,
+        "modes": _modes_entered(list(modes)),
+        "wall_distance_error_nwps_m": _stats(
+            (ticks["wall_distance_m"] - true_distance)[in_flight_at(t, truth, in_flight)]
+        ),
+        "wall_distance_error_uwb_m": _stats(
+            (uwb_distance - true_distance)[in_flight_at(t, truth, in_flight)]
+        ),
+        "hold_distance_error_m": {
+            "rms": float(np.sqrt(np.mean(hold_error**2))) if hold_error.size else math.nan,
+            "max": float(np.max(np.abs(hold_error))) if hold_error.size else math.nan,
+            "samples": int(hold_error.size),
+        },
+        "max_tilt_deg": float(tilt[truth_horizontal].max()) if truth_horizontal.any() else math.nan,
+        "min_tool_clearance_m": float(np.nanmin(truth["tool_clearance_m"])),
+        "max_contact_speed_mps": float(np.nanmax(truth["contact_speed_mps"])),
+        "mpc_solve_ms": _percentiles(solve),
+        "loop_latency_ms": _percentiles(latency),
+        "vision_rate_hz": extra.get("vision_rate_hz", math.nan),
+        "failsafes": [e for e in events if e.get("kind") == "failsafe"],
+        **{k: v for k, v in extra.items() if k != "vision_rate_hz"},
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
+    return summary
+
+
+def in_flight_at(t: np.ndarray, truth: dict, in_flight: np.ndarray) -> np.ndarray:
+    return np.interp(t, truth["t_mono"], in_flight.astype(float)) > 0.5
+
+
+def _holding(t: np.ndarray, auto: np.ndarray, reference: np.ndarray, settle_s: float = 3.0):
+    """Ticks of a hold: Auto-horizontal with the distance reference unchanged (within 1 mm)
+    for settle_s; moving the reference with the stick is an approach, not a hold."""
+    keep = np.zeros(len(t), bool)
+    since = None
+    for i in range(len(t)):
+        steady = auto[i] and np.isfinite(reference[i])
+        if steady and i and since is not None and abs(reference[i] - reference[i - 1]) < 1e-3:
+            keep[i] = t[i] - since >= settle_s
+        else:
+            since = t[i] if steady else None
+    return keep
+
+
+def _percentiles(values: np.ndarray) -> dict[str, float]:
+    if values.size == 0:
+        return {"median": math.nan, "p99": math.nan}
+    return {"median": float(np.median(values)), "p99": float(np.percentile(values, 99))}
