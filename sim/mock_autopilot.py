@@ -49,6 +49,8 @@ OFFBOARD_WARMUP_S = 1.0  # PX4 docs: setpoints must stream for > 1 s before OFFB
 STICK_DEADZONE = 0.1  # PX4 MPC_HOLD_DZ
 HEIGHT_SENSOR_PERIOD_S = 0.02  # barometer / rangefinder at 50 Hz
 BARO_NOISE_M, RANGE_NOISE_M = 0.05, 0.02  # 1-sigma: a good baro indoors, a TFMini-class ranger
+IMU_BIAS_MPS2 = 0.03  # residual accelerometer bias after calibration, 1 sigma per axis
+IMU_NOISE_MPS2 = 0.1  # white accelerometer noise per 2 ms sample (~4.5 mm/s^2/sqrt(Hz))
 LANDED_HEIGHT_M, AIRBORNE_HEIGHT_M = 0.10, 0.30
 FORCE_ARM_MAGIC = 21196  # ARM_DISARM param2 that skips the checks, as in PX4
 PARAM_INT32, PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32
@@ -210,7 +212,8 @@ def tilt_and_thrust(
 class Estimator:
     """The mock's EKF stand-in: an alpha-beta filter per NED axis (world NED, m, m/s).
 
-    Prediction integrates the acceleration it is given (the truth's, as a perfect IMU).
+    Prediction integrates the acceleration it is given (the truth's plus an IMU's bias and
+    noise).
     Horizontal position exists only while vision arrives; the vertical always has a source.
     """
 
@@ -227,8 +230,8 @@ class Estimator:
 
     def correct(self, axes: Sequence[int], measured: np.ndarray, alpha: float, dt: float) -> None:
         """Pull the given axes towards a measurement; dt is the time since the previous one."""
-        # The "IMU" (the truth's acceleration) is perfect, so the velocity needs only a light
-        # trim: beta well below the critically damped alpha^2 / (2 - alpha) keeps noise out.
+        # The IMU is good (small bias and noise), so the velocity needs only a light trim:
+        # beta well below the critically damped alpha^2 / (2 - alpha) keeps noise out.
         beta = alpha * alpha / 8.0
         for i in axes:
             error = measured[i] - self.position[i]
@@ -363,6 +366,9 @@ class MockPx4:
         self._vehicle_step = vehicle_step
         self.mass_kg, self.dt, self.rest_height_m = mass_kg, dt, rest_height_m
         self._rng = np.random.default_rng(seed)
+        # A MEMS accelerometer as the EKF sees it after calibration: a small constant bias
+        # per axis and white noise (so the velocity it feeds the companion is not the truth's).
+        self._imu_bias = self._rng.normal(0.0, IMU_BIAS_MPS2, 3)
 
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(("127.0.0.1", listen_port))
@@ -846,7 +852,7 @@ class MockPx4:
         if self._vehicle_step is not None:
             self.truth = self._vehicle_step(self.rotor_command, thrusters)
         self._accel = (np.array(self.truth.velocity_ned) - before) / self.dt
-        self.estimator.predict(self._accel, self.dt)
+        self.estimator.predict(self._accel + self._imu_error(), self.dt)
         if t >= self._next_height_t:
             self._next_height_t = t + HEIGHT_SENSOR_PERIOD_S
             self._fuse_height(t)
@@ -903,6 +909,9 @@ class MockPx4:
         elif self.mode == Px4Mode.AUTO_TAKEOFF and self._takeoff_reached():
             self._set_mode(t, Px4Mode.AUTO_LOITER, "Takeoff done")
             self._hold = self._takeoff_target.copy()
+
+    def _imu_error(self) -> np.ndarray:
+        return self._imu_bias + self._rng.normal(0.0, IMU_NOISE_MPS2, 3)
 
     def _takeoff_reached(self) -> bool:
         return abs(self.estimator.position[2] - self._takeoff_target[2]) < 0.1

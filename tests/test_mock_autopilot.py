@@ -563,7 +563,8 @@ def test_odometry_rc_override_and_command_int(link_only):
     c.mav.command_int_send(1, 1, 0, mavlink.MAV_CMD_DO_SET_MODE, 0, 0, 1, 2, 0, 0, 0, 0, 0.0)
     link_only.run(0.2)
     assert link_only.mock.estimator.xy_valid
-    assert link_only.mock.estimator.position[:2] == pytest.approx([1.0, 2.0])
+    # within what 0.2 s of IMU bias and noise integrate to (sim/mock_autopilot.py IMU_*)
+    assert link_only.mock.estimator.position[:2] == pytest.approx([1.0, 2.0], abs=5e-3)
     assert link_only.mock.dropped["ODOMETRY frame or estimator type"] == 1
     rc = c.of("RC_CHANNELS")[-1]
     assert (rc.chan1_raw, rc.chan3_raw) == (1750, 1000)
