@@ -13,6 +13,7 @@ from companion.config import Config, ConfigError, Section
 from flight_modes.altitude import AltitudeConfig
 from flight_modes.modes import ModesConfig
 from flight_modes.rc import AXES, RcConfig
+from mpc.settings import load_settings as load_mpc_settings
 
 MAX_CHANNEL = 18  # RC_CHANNELS carries chan1..chan18
 
@@ -82,7 +83,7 @@ def _altitude(s: Section) -> AltitudeConfig:
     return a
 
 
-def _modes(s: Section, tool_reach_m: float) -> ModesConfig:
+def _modes(s: Section, tool_reach_m: float, tool_clearance_m: float) -> ModesConfig:
     d = ModesConfig()
     m = ModesConfig(
         max_speed_mps=s.number("max_speed_mps", d.max_speed_mps, positive=True),
@@ -97,7 +98,7 @@ def _modes(s: Section, tool_reach_m: float) -> ModesConfig:
         hold_min_m=s.number("hold_min_m", d.hold_min_m, positive=True),
         hold_max_m=s.number("hold_max_m", d.hold_max_m, positive=True),
         tool_reach_m=tool_reach_m,
-        tool_clearance_m=s.number("tool_clearance_m", d.tool_clearance_m, min=0.0),
+        tool_clearance_m=tool_clearance_m,
         clearance_margin_m=s.number("clearance_margin_m", d.clearance_margin_m, min=0.0),
         brake_time_s=s.number("brake_time_s", d.brake_time_s, min=0.0),
         offboard_timeout_s=s.number("offboard_timeout_s", d.offboard_timeout_s, positive=True),
@@ -116,7 +117,9 @@ def parse_flight_modes(config: Config) -> FlightModesConfig:
     s = Section(config.extra.get("modes", {}), "modes", problems)
     rc = _rc(s.table("rc", optional=True))
     altitude = _altitude(s.table("altitude", optional=True))
-    modes = _modes(s, config.vehicle.tool_tip_m[0])
+    # One tool clearance for the whole vehicle: the MPC's constraint ([mpc].clearance_m) is
+    # also the modes' limit on the hold distance they may ask for.
+    modes = _modes(s, config.vehicle.tool_tip_m[0], load_mpc_settings(config).clearance_m)
     result = FlightModesConfig(
         modes=modes,
         rc=rc,

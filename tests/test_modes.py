@@ -336,7 +336,10 @@ def test_default_configuration_parses_with_the_tool_reach_from_the_vehicle():
     config = load_config()
     parsed = parse_flight_modes(config)
     assert parsed.modes.tool_reach_m == config.vehicle.tool_tip_m[0]
-    assert parsed.modes.min_hold_m == pytest.approx(0.8 + 0.10 + 0.05)
+    # tool reach + the one tool clearance ([mpc].clearance_m) + the modes' margin
+    clearance = config.extra["mpc"]["clearance_m"]
+    assert parsed.modes.tool_clearance_m == clearance
+    assert parsed.modes.min_hold_m == pytest.approx(0.8 + clearance + 0.05)
     assert parsed.rc.mode_channel == 5 and parsed.rc.debounce_s == pytest.approx(0.05)
 
 
@@ -353,7 +356,7 @@ def test_configuration_errors_name_the_key():
         parse_flight_modes(replace(config, extra={**config.extra, "modes": modes}))
     text = str(e.value)
     for key in (
-        "[modes].hold_max_m: must be >= 0.950",
+        "[modes].hold_max_m: must be >= 1.000",
         "[modes].velocity_frame",
         "[modes].typo: unknown key",
         "[modes.rc]: two functions share an RC channel",
