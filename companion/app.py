@@ -35,6 +35,7 @@ from sensors.serial_readers import PozyxReader, TfminiReader
 
 LIDAR_FRAME_S = 0.01  # TFMini frames at 100 Hz
 REQUEST_RETRY_S = 0.5  # a refused mode request is asked again after this
+WARM_UP_S = 3.0  # after connecting, wait this long at most for RC and attitude before ticking
 
 
 class Companion:
@@ -100,9 +101,13 @@ class Companion:
 
     async def _loop(self, end: float) -> None:
         period = 1.0 / self.settings.control_rate_hz
+        warm_up_end = self.clock() + WARM_UP_S
         while not self.stop.is_set() and self.clock() < end:
             now = self.clock()
             fresh_lidar = self._read_sensors(now)
+            if now < warm_up_end and not self._link_heard_fully():
+                await asyncio.sleep(self.settings.poll_period_s)
+                continue
             since = now - self._last_tick
             # On a LIDAR frame once the period is nearly up (frames come every 10 ms, so the
             # tick lands on every other one at 50 Hz); on the timer if they stop coming.
@@ -111,6 +116,11 @@ class Companion:
             ) or since >= period + LIDAR_FRAME_S:
                 self._tick(now)
             await asyncio.sleep(self.settings.poll_period_s)
+
+    def _link_heard_fully(self) -> bool:
+        """RC_CHANNELS and attitude have arrived once: before that, right after connecting, a
+        tick would take their absence for a failsafe."""
+        return self.link.state.rc_channels != () and self.link.state.attitude is not None
 
     def _read_sensors(self, now: float) -> bool:
         fresh = False

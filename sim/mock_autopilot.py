@@ -314,8 +314,11 @@ class _PeerWriter:
         self.peers: dict[tuple[str, int], float] = {}
         self.now = 0.0
         self.errors = 0
+        self.muted = False  # a dead link: nothing leaves (fault injection)
 
     def write(self, buf: bytes) -> None:
+        if self.muted:
+            return
         targets = {a for a, t in self.peers.items() if self.now - t <= PEER_TIMEOUT_S}
         if self.fixed:
             targets.add(self.fixed)
@@ -466,6 +469,16 @@ class MockPx4:
                 self.stalls += 1
             self.tick(now)
             self.wait(self.t + self.dt - (time.monotonic() - start))
+
+    def set_link_muted(self, muted: bool) -> None:
+        """Fault injection: while muted the autopilot sends nothing (its radio or cable died);
+        it still hears the companion."""
+        self._writer.muted = muted
+
+    def pilot_takeover(self, t: float) -> None:
+        """The pilot flicks the autopilot's own mode switch to POSCTL (as COM_RC_OVERRIDE or a
+        mode change from the transmitter does on PX4), whatever the companion wants."""
+        self._set_mode(t, Px4Mode.POSCTL, "Pilot took over")
 
     def set_rc_channels(self, t: float, channels: Sequence[int]) -> None:
         """The pilot's transmitter at time t: channel values in us (index 0 = channel 1)."""

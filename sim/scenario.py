@@ -85,6 +85,28 @@ class Conveyor:
 
 
 GCS_COMMANDS = ("arm", "disarm", "takeoff", "land")
+FAULT_KINDS = (
+    "rc_lost",  # the transmitter falls silent (no RC_CHANNELS)
+    "link_lost",  # the autopilot sends nothing (its link to the companion died)
+    "lidar_dead",  # LIDAR `index` stops sending frames
+    "uwb_outage",  # the Pozyx tag fails every positioning
+    "pilot_takeover",  # the autopilot leaves OFFBOARD on its own (the pilot switched)
+    "companion_sigterm",  # the companion process is told to stop
+    "companion_sigkill",  # the companion process is killed outright
+)
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault injected in a SITL run from t (s) for duration_s (inf: to the end)."""
+
+    t: float
+    kind: str  # one of FAULT_KINDS
+    duration_s: float = math.inf
+    index: int = 0  # lidar_dead: which LIDAR (configuration order)
+
+    def active(self, t: float) -> bool:
+        return self.t <= t < self.t + self.duration_s
 
 
 @dataclass(frozen=True)
@@ -114,6 +136,7 @@ class Scenario:
     pilot: RcScript | None  # a flight ...
     conveyor: Conveyor | None  # ... or a forced trajectory
     actions: tuple[GcsAction, ...] = ()
+    faults: tuple[Fault, ...] = ()
 
     def conveyor_truth(self, t: float, tool_tip_m: Vec3) -> TruthState:
         if self.conveyor is None:
@@ -213,6 +236,7 @@ def _parse(data: dict, source: str, name: str, config: Config) -> Scenario:
     pilot = _pilot(root.table("pilot")) if root.has("pilot") else None
     conveyor = _conveyor(root.table("conveyor")) if root.has("conveyor") else None
     actions = _actions(root.tables("actions"))
+    faults = tuple(_read_fault(f, len(config.lidars)) for f in root.tables("faults"))
     if conveyor is not None and world.find("wall") is None:
         problems.append("[conveyor]: needs a world with a wall (kind = 'paper_lab')")
     elif conveyor is not None:
@@ -238,6 +262,7 @@ def _parse(data: dict, source: str, name: str, config: Config) -> Scenario:
         pilot=pilot,
         conveyor=conveyor,
         actions=actions,
+        faults=faults,
     )
 
 
@@ -254,6 +279,19 @@ def _actions(sections: list[Section]) -> tuple[GcsAction, ...]:
         a.finish()
         actions.append(GcsAction(t, command, altitude))
     return tuple(actions)
+
+
+def _read_fault(s: Section, n_lidars: int) -> Fault:
+    fault = Fault(
+        t=s.number("t", min=0.0),
+        kind=s.string("kind", choices=FAULT_KINDS),
+        duration_s=s.number("duration_s", positive=True) if s.has("duration_s") else math.inf,
+        index=s.integer("index", 0, min=0),
+    )
+    if fault.index >= n_lidars:
+        s._fail("index", f"expected a LIDAR index below {n_lidars}, got {fault.index}")
+    s.finish()
+    return fault
 
 
 def _world(s: Section, config: Config) -> World:

@@ -20,11 +20,13 @@ from pymavlink import mavutil
 
 from companion.config import Config, dump_toml
 from companion.logger import TickLog
+from companion.thruster_output import parse_thruster_output
 from sim.devices import PozyxDevice, TfminiDevice
-from sim.interfaces import TruthState
-from sim.mock_autopilot import for_vehicle
+from sim.interfaces import RotorCommand, TruthState
+from sim.mock_autopilot import MockPx4
 from sim.scenario import Scenario
 from sim.sensor_models import TfminiModel, UwbModel
+from sim.thruster_board_device import SimulatedThrusterBoard
 from sim.vehicle import VehicleSim, rng_for, rotation_from_rpy
 
 LIDAR_PERIOD_S = 0.01  # TFMini: 100 Hz
@@ -33,7 +35,7 @@ TRUTH_LOG_PERIOD_S = 0.02
 TRUTH_COLUMNS = [
     "t_mono", "t", "n", "e", "d", "vn", "ve", "vd", "roll", "pitch", "yaw",
     "wall_distance_m", "tool_clearance_m", "contact", "contact_speed_mps",
-    "f1", "f2", "f3", "f4", "mode", "uwb_wall_distance_m",
+    "f1", "f2", "f3", "f4", "u1", "u2", "u3", "u4", "mode", "uwb_wall_distance_m", "faults",
 ]  # fmt: skip
 
 
@@ -57,7 +59,19 @@ class SitlWorld:
             initial_yaw=scenario.initial_yaw_rad,
             wind=scenario.wind,
         )
-        self.autopilot = for_vehicle(self.vehicle, listen_port=0, seed=seed)
+        self.output = parse_thruster_output(config)
+        self.board = None
+        if self.output.backend == "board":  # the paper's dedicated thruster microcontroller
+            self.board = SimulatedThrusterBoard(watchdog_s=self.output.board_watchdog_s).start()
+        self.autopilot = MockPx4(
+            vehicle_step=self._step_vehicle,
+            listen_port=0,
+            mass_kg=self.vehicle.mass,
+            n_thrusters=len(config.vehicle.thrusters),
+            dt=self.vehicle.dt,
+            rest_height_m=self.vehicle.airframe.rest_height_m,
+            seed=seed,
+        )
         self.lidar_devices = [TfminiDevice(m.model) for m in config.lidars]
         self.lidar_models = [
             TfminiModel(rng_for(seed, f"lidar{i}")) for i in range(len(config.lidars))
@@ -73,6 +87,7 @@ class SitlWorld:
         self.gcs = None
         self.scenario_start: float | None = None
         self._vision_since: float | None = None
+        self._faults: list = []
 
     # --- the companion's view ---------------------------------------------------------------
 
@@ -83,16 +98,27 @@ class SitlWorld:
             lidar["port"] = device.path
         data["uwb"]["port"] = self.pozyx.path
         data.setdefault("link", {})["url"] = f"udpout://127.0.0.1:{self.autopilot.port}"
+        if self.board is not None:
+            data["thruster_output"]["board_port"] = self.board.path
         return dump_toml(data)
+
+    def _step_vehicle(self, rotor: RotorCommand, actuators: list[float]) -> TruthState:
+        """The thrusters follow the board when there is one, else the autopilot's actuator
+        outputs (MAV_CMD_DO_SET_ACTUATOR); the mock zeroes those while disarmed."""
+        thrusters = actuators if self.board is None else list(self.board.commands)
+        return self.vehicle.step(rotor, thrusters)
 
     # --- the simulation ---------------------------------------------------------------------
 
-    def run(self, stop: threading.Event, on_progress=None, *, wait_for_vision_s: float = 30.0):
+    def run(
+        self, stop: threading.Event, on_progress=None, on_fault=None, *, wait_for_vision_s=30.0
+    ):
         """Real time until the scenario's duration or ``stop``; the mock steps the vehicle.
 
         The scenario's clock starts once the companion's vision estimates have reached the
         autopilot for a second (its start-up takes a few seconds); the world runs before that
         too, with the vehicle on the ground, so the companion sees live sensors from the start.
+        Faults the world cannot inject itself (signals to the companion) go to ``on_fault``.
         """
         start = time.monotonic()
         self.gcs = mavutil.mavlink_connection(
@@ -117,13 +143,14 @@ class SitlWorld:
             scenario_t = -1.0 if self.scenario_start is None else t - self.scenario_start
             if scenario_t >= self.scenario.duration_s:
                 break
+            self._apply_faults(scenario_t, on_fault)
             if t >= next_lidar:
                 self._emit_lidars(truth)
                 next_lidar += LIDAR_PERIOD_S
             if t >= next_uwb:
                 self._emit_uwb(truth, t)
                 next_uwb += self.uwb_period_s
-            if t >= next_rc and self.scenario.pilot is not None:
+            if t >= next_rc and self.scenario.pilot is not None and not self._active("rc_lost"):
                 self.autopilot.set_rc_channels(
                     t, self.scenario.pilot.channels_at(max(scenario_t, 0.0))
                 )
@@ -142,6 +169,21 @@ class SitlWorld:
                     on_progress(scenario_t, self.scenario.duration_s)
             self.autopilot.wait(min(next_lidar, next_log) - (time.monotonic() - start))
 
+    def _active(self, kind: str, index: int | None = None) -> bool:
+        return any(f.kind == kind and (index is None or f.index == index) for f in self._faults)
+
+    def _apply_faults(self, t: float, on_fault) -> None:
+        """Which faults are active at scenario time t; one-off faults fire on their start."""
+        active = [f for f in self.scenario.faults if f.active(t)]
+        for fault in active:
+            if fault not in self._faults:
+                if fault.kind == "pilot_takeover":
+                    self.autopilot.pilot_takeover(self.autopilot.t)
+                elif fault.kind.startswith("companion_") and on_fault is not None:
+                    on_fault(fault.kind)
+        self._faults = active
+        self.autopilot.set_link_muted(self._active("link_lost"))
+
     def _vision_flowing(self, t: float) -> bool:
         """The autopilot has had vision estimates for a second (its position became valid)."""
         fresh = self.autopilot.estimator.vision_fresh(t)
@@ -154,9 +196,11 @@ class SitlWorld:
     def _emit_lidars(self, truth: TruthState) -> None:
         rotation = rotation_from_rpy(*truth.attitude_rpy)
         p = np.array(truth.position_ned)
-        for (s, a), model, device in zip(
-            self._mounts, self.lidar_models, self.lidar_devices, strict=True
+        for i, ((s, a), model, device) in enumerate(
+            zip(self._mounts, self.lidar_models, self.lidar_devices, strict=True)
         ):
+            if self._active("lidar_dead", i):
+                continue
             hit = self.world.raycast(p + rotation @ s, rotation @ a)
             true_range, cos_incidence = (hit.range_m, hit.cos_incidence) if hit else (math.inf, 0.0)
             device.send(*model.measure(true_range, cos_incidence))
@@ -164,7 +208,7 @@ class SitlWorld:
     def _emit_uwb(self, truth: TruthState, t: float) -> None:
         rotation = rotation_from_rpy(*truth.attitude_rpy)
         tag = np.array(truth.position_ned) + rotation @ self._tag
-        fix = self.uwb_model.measure(tag, self.wall, t)
+        fix = None if self._active("uwb_outage") else self.uwb_model.measure(tag, self.wall, t)
         self.pozyx.set_position_ned(fix)
         if fix is not None:
             self.uwb_wall_distance = self.wall.signed_distance(fix - rotation @ self._tag)
@@ -193,12 +237,21 @@ class SitlWorld:
             "wall_distance_m": distance, "tool_clearance_m": clearance,
             "contact": truth.contact, "contact_speed_mps": truth.contact_speed_mps,
             "f1": forces[0], "f2": forces[1], "f3": forces[2], "f4": forces[3],
+            **{f"u{i + 1}": u for i, u in enumerate(self._thruster_commands())},
+            "faults": " ".join(f.kind for f in self._faults),
             "mode": self.autopilot.mode.name, "uwb_wall_distance_m": self.uwb_wall_distance,
         })  # fmt: skip
+
+    def _thruster_commands(self) -> tuple[float, ...]:
+        return tuple(
+            self.autopilot.thruster_commands if self.board is None else self.board.commands
+        )
 
     def close(self) -> None:
         for device in (*self.lidar_devices, self.pozyx):
             device.close()
+        if self.board is not None:
+            self.board.close()
         self.autopilot.close()
         if self.gcs is not None:
             self.gcs.close()

@@ -13,6 +13,7 @@ DIR/truth.csv (simulator), DIR/companion/ticks.csv and events.jsonl (companion).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -26,17 +27,21 @@ from pathlib import Path
 from companion.cli import UsageError
 from companion.config import DEFAULT_CONFIG, load_config
 from sim.plots import plot_sitl
-from sim.scenario import load_scenario, scenario_names
+from sim.scenario import Scenario, load_scenario, scenario_names
 from sim.sitl import SitlWorld
 from sim.summary import summarise
 
 COMPANION_STOP_TIMEOUT_S = 10.0
 
 
-def run_sitl(scenario_name: str, out: Path, *, seed: int | None = None, config_path=None) -> dict:
+def run_sitl(scenario: str | Scenario, out: Path, *, seed: int | None = None, config_path=None):
+    """One SITL run (a scenario by name, file or object); returns the summary dict."""
     config_path = Path(config_path or DEFAULT_CONFIG)
     config = load_config(config_path)
-    scenario = load_scenario(scenario_name, config)
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario, config)
+    if scenario.pilot is None:
+        raise UsageError(f"{scenario.name} is a conveyor run: it has no flight to fly in SITL")
     out.mkdir(parents=True, exist_ok=True)
     world = SitlWorld(scenario, config, out, seed=seed)
     runtime = out / "companion.toml"
@@ -47,7 +52,11 @@ def run_sitl(scenario_name: str, out: Path, *, seed: int | None = None, config_p
         companion = subprocess.Popen(command, stdout=companion_log, stderr=subprocess.STDOUT)
         started = time.monotonic()
         try:
-            world.run(threading.Event(), on_progress=_progress(scenario.name))
+            world.run(
+                threading.Event(),
+                on_progress=_progress(scenario.name),
+                on_fault=lambda kind: _signal_companion(companion, kind),
+            )
         finally:
             print(file=sys.stderr)
             cpu_s = _stop_companion(companion)
@@ -69,11 +78,22 @@ def run_sitl(scenario_name: str, out: Path, *, seed: int | None = None, config_p
     return summary
 
 
+def _signal_companion(companion: subprocess.Popen, kind: str) -> None:
+    _signal(companion, signal.SIGKILL if kind == "companion_sigkill" else signal.SIGTERM)
+
+
+def _signal(companion: subprocess.Popen, sig: int) -> None:
+    """os.kill, not Popen.send_signal: that one reaps an exited child, and the CPU time of a
+    reaped child is lost to os.wait4."""
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(companion.pid, sig)
+
+
 def _stop_companion(companion: subprocess.Popen) -> float:
     """SIGINT (it zeroes the thrusters and hands back, as on a vehicle), SIGKILL if it has not
     exited within COMPANION_STOP_TIMEOUT_S; returns the CPU time (user + system, s) it used
     over its whole life, start-up included."""
-    companion.send_signal(signal.SIGINT)
+    _signal(companion, signal.SIGINT)
     deadline = time.monotonic() + COMPANION_STOP_TIMEOUT_S
     while True:
         pid, status, usage = os.wait4(companion.pid, os.WNOHANG)
@@ -81,7 +101,7 @@ def _stop_companion(companion: subprocess.Popen) -> float:
             companion.returncode = os.waitstatus_to_exitcode(status)
             return usage.ru_utime + usage.ru_stime
         if time.monotonic() > deadline:
-            companion.kill()
+            _signal(companion, signal.SIGKILL)
             deadline = math.inf
         time.sleep(0.05)
 

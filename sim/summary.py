@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-HORIZONTAL = ("manual_horizontal", "auto_horizontal")
+HANDOVER_S = 0.5  # entering OFFBOARD, the tilt the autopilot's own mode left takes this to level
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray | list[str]]:
@@ -57,12 +57,11 @@ def summarise(run_dir: Path, scenario: str, events: list[dict], extra: dict) -> 
     t = ticks["t"]
     true_distance = np.interp(t, truth["t_mono"], truth["wall_distance_m"])
     modes = ticks["mode"]
-    horizontal = np.array([m in HORIZONTAL for m in modes])
     auto = np.array([m == "auto_horizontal" for m in modes])
     holding = _holding(t, auto, ticks["ref_distance_m"])
     hold_error = (true_distance - ticks["ref_distance_m"])[holding]
     uwb_distance = np.interp(t, truth["t_mono"], truth["uwb_wall_distance_m"])
-    truth_horizontal = np.interp(truth["t_mono"], t, horizontal.astype(float)) > 0.5
+    truth_horizontal = _under_offboard(truth["t"], truth["mode"])
     tilt = np.degrees(np.hypot(truth["roll"], truth["pitch"]))
     in_flight = truth["d"] < truth["d"][0] - 0.2
     solve = ticks["mpc_solve_ms"][np.isfinite(ticks["mpc_solve_ms"])]
@@ -98,6 +97,17 @@ def summarise(run_dir: Path, scenario: str, events: list[dict], extra: dict) -> 
 
 def in_flight_at(t: np.ndarray, truth: dict, in_flight: np.ndarray) -> np.ndarray:
     return np.interp(t, truth["t_mono"], in_flight.astype(float)) > 0.5
+
+
+def _under_offboard(t: np.ndarray, modes: list[str], handover_s: float = HANDOVER_S):
+    """Samples where the companion flies the vehicle: the autopilot in OFFBOARD, past the
+    handover_s in which the attitude the autopilot's own controller left levels out."""
+    keep = np.zeros(len(t), bool)
+    since = None
+    for i, mode in enumerate(modes):
+        since = (since if since is not None else t[i]) if mode == "OFFBOARD" else None
+        keep[i] = since is not None and t[i] - since >= handover_s
+    return keep
 
 
 def _holding(t: np.ndarray, auto: np.ndarray, reference: np.ndarray, settle_s: float = 3.0):
