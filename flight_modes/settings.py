@@ -13,6 +13,7 @@ from companion.config import Config, ConfigError, Section
 from flight_modes.altitude import AltitudeConfig
 from flight_modes.modes import ModesConfig
 from flight_modes.rc import AXES, RcConfig
+from mpc.settings import MpcSettings
 from mpc.settings import load_settings as load_mpc_settings
 
 MAX_CHANNEL = 18  # RC_CHANNELS carries chan1..chan18
@@ -111,6 +112,14 @@ def _modes(s: Section, tool_reach_m: float, tool_clearance_m: float) -> ModesCon
     return m
 
 
+def _tool_clearance(config: Config) -> float:
+    """[mpc].clearance_m; its default when [mpc] is broken (its own parser reports that)."""
+    try:
+        return load_mpc_settings(config).clearance_m
+    except ConfigError:
+        return MpcSettings().clearance_m
+
+
 def parse_flight_modes(config: Config) -> FlightModesConfig:
     """Read [modes] and its sub-tables; ConfigError lists every bad key."""
     problems: list[str] = []
@@ -119,7 +128,7 @@ def parse_flight_modes(config: Config) -> FlightModesConfig:
     altitude = _altitude(s.table("altitude", optional=True))
     # One tool clearance for the whole vehicle: the MPC's constraint ([mpc].clearance_m) is
     # also the modes' limit on the hold distance they may ask for.
-    modes = _modes(s, config.vehicle.tool_tip_m[0], load_mpc_settings(config).clearance_m)
+    modes = _modes(s, config.vehicle.tool_tip_m[0], _tool_clearance(config))
     result = FlightModesConfig(
         modes=modes,
         rc=rc,

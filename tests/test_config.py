@@ -85,3 +85,26 @@ def test_written_toml_reads_back_identical():
     data = _default()
     data["lidars"][0]["port"] = '/dev/pts/7 "quoted"'
     assert tomllib.loads(dump_toml(data)) == data
+
+
+def test_check_config_reports_problems_of_every_section_at_once(tmp_path, capsys):
+    text = DEFAULT_CONFIG.read_text()
+    for old, new in [
+        ('fusion = "kalman"', 'fusion = "magic"'),
+        ("horizon_stages = 25", "horizon_stages = 0"),
+        ("mode_channel = 5", "mode_channel = 25"),
+        ("heartbeat_timeout_s = 3.0", "heartbeat_timeout_s = -3.0"),
+    ]:
+        assert old in text, old
+        text = text.replace(old, new)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text)
+    assert check_config([str(bad)]) == 1
+    out = capsys.readouterr().out
+    for key in (
+        "[estimator].fusion",
+        "[mpc].horizon_stages",
+        "[modes.rc].mode_channel",
+        "[link].heartbeat_timeout_s",
+    ):
+        assert key in out, key
