@@ -20,6 +20,7 @@ What it adds to the per-snapshot fits of sensors/wallfit.py is history:
 from __future__ import annotations
 
 import math
+import statistics
 from dataclasses import dataclass
 from functools import partial
 
@@ -89,23 +90,23 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-def _rotation_ned_from_body(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """R with v_ned = R @ v_body (ZYX Euler angles, body FRD)."""
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    yaw_matrix = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    return yaw_matrix @ wallfit.levelling_rotation(roll, pitch)
-
-
 class Estimator:
-    """Feeds of LidarSample / UwbFix / AttitudeSample in, NwpsEstimate out (see the module)."""
+    """Feeds of LidarSample / UwbFix / AttitudeSample in, NwpsEstimate out (see the module).
+
+    The per-sample work is float arithmetic on tuples and lists: with 4 sensors NumPy's call
+    overhead outweighs the arithmetic. What depends only on the configuration is prepared here,
+    and the mounts in the levelled frame once per attitude sample.
+    """
 
     def __init__(self, config: Config, settings: EstimatorSettings | None = None):
         self.settings = s = settings or EstimatorSettings()
-        self.positions = np.array([m.position_m for m in config.lidars], float)
-        self.directions = np.array([m.direction for m in config.lidars], float)
-        self.tool_tip = np.array(config.vehicle.tool_tip_m, float)
-        self.tool_axis = self.tool_tip / max(np.linalg.norm(self.tool_tip), 1e-9)
-        self.tag_offset = np.array(config.uwb.tag_offset_m, float)
+        self.mounts = wallfit.Mounts.of(
+            [m.position_m for m in config.lidars], [m.direction for m in config.lidars]
+        )
+        tip = tuple(float(x) for x in config.vehicle.tool_tip_m)
+        length = max(math.hypot(*tip), 1e-9)
+        self.tool_tip, self.tool_axis = tip, tuple(x / length for x in tip)
+        self.tag_offset = tuple(float(x) for x in config.uwb.tag_offset_m)
         self.wall = WallPose(s.wall_normal_ned, s.wall_offset_m)
         self.fusion = make_fusion(
             s.fusion,
@@ -116,19 +117,26 @@ class Estimator:
             reset_after=s.uwb_reset_after,
             stale_s=max(s.lidar_stale_s, s.uwb_stale_s),
         )
-        m = len(self.positions)
-        self._pending: dict[int, LidarSample] = {}
+        self._levelled_fit = s.fit == "levelled"
+        self._wall_heading = self.wall.heading_rad
+        self._max_incidence_rad = math.radians(s.max_incidence_deg)
+        self._m = m = len(self.mounts.positions)
+        self._pending: dict[int, float] = {}  # sensor -> range (NaN when invalid)
+        self._pending_t = -math.inf
         self._heard = [-math.inf] * m  # last sample of each sensor, valid or not
         self._first_t = math.nan  # the first LIDAR sample: until stale, all sensors are alive
-        self._previous = np.full(m, math.nan)  # last valid range, for the stuck test
-        self._unchanged = np.zeros(m, int)
+        self._previous = [math.nan] * m  # last valid range, for the stuck test
+        self._unchanged = [0] * m
         self._attitude: AttitudeSample | None = None
+        self._levelled: wallfit.Levelled | None = None  # the mounts at self._attitude
         # True heading - the autopilot's (rad): 0 (trust the autopilot) until the LIDAR fits it.
         self._heading_offset = 0.0
         self._yaw_t = -math.inf
         self._yaw_fits = 0
         self._uwb_t = -math.inf
-        self.wall_estimate: WallEstimate | None = None
+        self._wall: WallEstimate | tuple | None = None  # see wall_estimate
+        self._wall_sigma = math.nan
+        self._lidars_used: tuple[bool, ...] = ()
         self._wall_t = -math.inf  # last valid wall estimate
         self.counts = {"lidar_invalid": 0, "lidar_stuck": 0, "lidar_gated": 0, "uwb_gated": 0}
 
@@ -138,95 +146,131 @@ class Estimator:
         if self._attitude is None:  # keep the heading learnt so far (against a yaw of 0)
             self._heading_offset = _wrap(self._heading_offset - sample.yaw_rad)
         self._attitude = sample
+        self._levelled = None
 
     def on_uwb(self, fix: UwbFix) -> None:
         """A tag position (world NED): moved to the body origin, then fused."""
-        roll, pitch, yaw = self._attitude_angles()
-        offset = _rotation_ned_from_body(roll, pitch, yaw) @ self.tag_offset
-        if not self.fusion.on_uwb(fix.t, np.asarray(fix.position_ned, float) - offset):
+        x, y, z = self._frame().to_levelled(self.tag_offset)
+        heading = self._heading()
+        cy, sy = math.cos(heading), math.sin(heading)
+        n, e, d = fix.position_ned
+        origin = (float(n) - (cy * x - sy * y), float(e) - (sy * x + cy * y), float(d) - z)
+        if not self.fusion.on_uwb(fix.t, origin):
             self.counts["uwb_gated"] += 1
         self._uwb_t = fix.t
 
     def on_lidar(self, sample: LidarSample) -> None:
-        if not 0 <= sample.index < len(self.positions):
+        self._on_range(sample.t, sample.index, sample.range_m if sample.valid else math.nan)
+
+    def _on_range(self, t: float, index: int, range_m: float) -> None:
+        """on_lidar without the sample object: range_m NaN (or inf, <= 0) when invalid."""
+        if not 0 <= index < self._m:
             return
-        if sample.index in self._pending:
+        pending = self._pending
+        if index in pending:
             self._fit_cycle()
-        self._pending[sample.index] = sample
-        self._heard[sample.index] = sample.t
-        if math.isnan(self._first_t):
-            self._first_t = sample.t
-        since = sample.t - self.settings.lidar_stale_s
-        starting = self._first_t >= since
-        if all(
-            i in self._pending or (heard < since and not starting)
-            for i, heard in enumerate(self._heard)
+        pending[index] = range_m
+        if t > self._pending_t:
+            self._pending_t = t
+        self._heard[index] = t
+        if self._first_t != self._first_t:  # NaN: the first sample
+            self._first_t = t
+        if len(pending) == self._m:
+            self._fit_cycle()
+            return
+        # Before the first stale time every sensor counts as alive; later, a silent one does
+        # not hold the cycle back.
+        since = t - self.settings.lidar_stale_s
+        if self._first_t < since and all(
+            i in pending or heard < since for i, heard in enumerate(self._heard)
         ):
             self._fit_cycle()
 
     # --- the LIDAR cycle --------------------------------------------------------------
 
-    def _attitude_angles(self) -> tuple[float, float, float]:
-        """Roll, pitch and the best heading (autopilot's corrected by the filtered offset)."""
-        a = self._attitude
-        roll, pitch, yaw = (0.0, 0.0, 0.0) if a is None else (a.roll_rad, a.pitch_rad, a.yaw_rad)
-        return roll, pitch, yaw + self._heading_offset
+    def _frame(self) -> wallfit.Levelled:
+        """The mounts in the levelled frame of the latest attitude, once per attitude sample."""
+        levelled = self._levelled
+        if levelled is None:
+            a = self._attitude
+            roll, pitch = (0.0, 0.0) if a is None else (a.roll_rad, a.pitch_rad)
+            levelled = self._levelled = self.mounts.levelled(roll, pitch)
+        return levelled
 
-    def _ranges(self) -> np.ndarray:
-        d = np.full(len(self.positions), math.nan)
-        for i, sample in self._pending.items():
-            if sample.valid and math.isfinite(sample.range_m) and sample.range_m > 0:
-                d[i] = sample.range_m
+    def _heading(self) -> float:
+        """The best heading (rad): the autopilot's, corrected by the filtered offset."""
+        a = self._attitude
+        return (0.0 if a is None else a.yaw_rad) + self._heading_offset
+
+    def _ranges(self) -> list[float]:
+        d = [math.nan] * self._m
+        for i, r in self._pending.items():
+            if 0.0 < r < math.inf:
+                d[i] = r
             else:
                 self.counts["lidar_invalid"] += 1
         return d
 
-    def _drop_stuck(self, d: np.ndarray) -> None:
-        valid = np.isfinite(d)
-        changed = valid & (d != self._previous)
-        others_moved = (changed.sum() - changed) > 0
-        self._unchanged = np.where(changed, 0, self._unchanged + (valid & others_moved))
-        self._previous = np.where(valid, d, self._previous)
-        stuck = self._unchanged >= self.settings.stuck_cycles
-        self.counts["lidar_stuck"] += int((stuck & valid).sum())
-        d[stuck] = math.nan
+    def _drop_stuck(self, d: list[float]) -> None:
+        previous, unchanged, limit = self._previous, self._unchanged, self.settings.stuck_cycles
+        changed = [r == r and r != p for r, p in zip(d, previous, strict=True)]
+        moved = sum(changed)
+        for i, r in enumerate(d):
+            if r != r:  # invalid
+                continue
+            if changed[i]:
+                unchanged[i] = 0
+            elif moved:
+                unchanged[i] += 1
+            previous[i] = r
+        for i, count in enumerate(unchanged):
+            if count >= limit:
+                if d[i] == d[i]:
+                    self.counts["lidar_stuck"] += 1
+                d[i] = math.nan
 
-    def _body_normal(self, roll: float, pitch: float, yaw: float) -> np.ndarray:
+    def _body_normal(self, frame: wallfit.Levelled) -> wallfit.Vec3:
         """The filtered wall normal in body FRD."""
-        normal_ned = np.asarray(self.wall.normal_ned, float)
-        return _rotation_ned_from_body(roll, pitch, yaw).T @ normal_ned
+        n, e, d = self.wall.normal_ned
+        heading = self._heading()
+        cy, sy = math.cos(heading), math.sin(heading)
+        return frame.to_body((cy * n + sy * e, cy * e - sy * n, d))
 
-    def _predicted_ranges(self, t: float, normal: np.ndarray) -> tuple[np.ndarray, float] | None:
+    def _predicted_ranges(self, t: float, normal: wallfit.Vec3):
         """Each beam's expected range (m) and the 1-sigma uncertainty of the wall distance."""
-        state = self.fusion.state(t)
+        state = self.fusion.wall_distance(t)
         if state is None:
             return None
-        ranges = (state.wall_distance_m - self.positions @ normal) / (self.directions @ normal)
-        return ranges, math.sqrt(state.wall_distance_var_m2)
+        distance, variance = state
+        nx, ny, nz = normal
+        ranges = []
+        for (sx, sy, sz), (ax, ay, az) in zip(
+            self.mounts.positions, self.mounts.directions, strict=True
+        ):
+            facing = ax * nx + ay * ny + az * nz
+            gap = distance - (sx * nx + sy * ny + sz * nz)
+            ranges.append(gap / facing if facing else math.copysign(math.inf, gap))
+        return ranges, math.sqrt(variance)
 
-    def _gate(self, d: np.ndarray, predicted: tuple[np.ndarray, float] | None) -> None:
+    def _gate(self, d: list[float], predicted) -> None:
         """Drop the one beam farthest from its prediction if beyond the gate (widened by the
         prediction's own 3-sigma uncertainty, large while only the UWB has spoken)."""
-        if predicted is None or not np.isfinite(d).any():
+        if predicted is None:
             return
         ranges, uncertainty = predicted
-        error = np.where(np.isfinite(d), np.abs(d - ranges), -1.0)
-        worst = int(np.argmax(error))
-        if error[worst] > self.settings.outlier_gate_m + 3 * uncertainty:
+        worst, error = -1, -1.0
+        for i, r in enumerate(d):
+            if r == r and abs(r - ranges[i]) > error:
+                worst, error = i, abs(r - ranges[i])
+        if worst >= 0 and error > self.settings.outlier_gate_m + 3 * uncertainty:
             d[worst] = math.nan
             self.counts["lidar_gated"] += 1
 
-    def _fit(self, d: np.ndarray, roll: float, pitch: float, predicted) -> wallfit.PlaneFit | None:
-        if self.settings.fit == "levelled":
-            fit_fn = partial(
-                wallfit.fit_plane_levelled,
-                self.positions,
-                self.directions,
-                roll_rad=roll,
-                pitch_rad=pitch,
-            )
+    def _fit(self, d: list[float], frame: wallfit.Levelled, predicted) -> wallfit.PlaneFit | None:
+        if self._levelled_fit:
+            fit_fn = partial(wallfit.fit_levelled, frame)
         else:
-            fit_fn = partial(wallfit.fit_plane_lsq, self.positions, self.directions)
+            fit_fn = partial(wallfit.fit_free, self.mounts)
         fit = fit_fn(d)
         if fit is not None and not self._believable(fit):
             expected = None if predicted is None else predicted[0]
@@ -234,25 +278,24 @@ class Estimator:
         return fit
 
     def _believable(self, fit: wallfit.PlaneFit) -> bool:
-        s = self.settings
-        return wallfit.is_consistent(fit, s.sigma_range_m) and wallfit.faces_beams(
-            fit, self.directions, math.radians(s.max_incidence_deg)
+        return wallfit.is_consistent(fit, self.settings.sigma_range_m) and wallfit.faces_beams(
+            fit, self.mounts.directions, self._max_incidence_rad
         )
 
-    def _agreeing(self, d: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    def _agreeing(self, d: list[float], normal: wallfit.Vec3) -> list[bool]:
         """Beams whose own wall offset (n . p_i, n known) is within the gate of the median:
         with the normal known, each beam measures D alone, and the median outvotes one bad."""
-        offsets = wallfit.beam_points(self.positions, self.directions, d) @ normal
-        valid = np.isfinite(offsets)
-        if not valid.any():
+        offsets = wallfit.wall_offsets(self.mounts, d, normal)
+        valid = [o == o for o in offsets]
+        if not any(valid):
             return valid
-        median = float(np.median(offsets[valid]))
-        with np.errstate(invalid="ignore"):
-            return valid & (np.abs(offsets - median) <= self.settings.outlier_gate_m)
+        median = statistics.median(o for o in offsets if o == o)
+        gate = self.settings.outlier_gate_m
+        return [o == o and abs(o - median) <= gate for o in offsets]
 
     def _update_yaw(self, t: float, fit_yaw: float) -> None:
         autopilot = 0.0 if self._attitude is None else self._attitude.yaw_rad
-        measured = _wrap(self.wall.heading_rad - fit_yaw - autopilot)
+        measured = _wrap(self._wall_heading - fit_yaw - autopilot)
         # A first-order filter, started as a running mean: the first fit replaces the
         # autopilot's heading, the first n fits weigh 1/n each until the time constant rules.
         self._yaw_fits += 1
@@ -264,91 +307,100 @@ class Estimator:
         self._yaw_t = t
 
     def _fit_cycle(self) -> None:
-        t = max(sample.t for sample in self._pending.values())
+        t = self._pending_t
         d = self._ranges()
         self._pending.clear()
+        self._pending_t = -math.inf
         self._drop_stuck(d)
-        roll, pitch, yaw = self._attitude_angles()
-        predicted = self._predicted_ranges(t, self._body_normal(roll, pitch, yaw))
+        frame = self._frame()
+        predicted = self._predicted_ranges(t, self._body_normal(frame))
         self._gate(d, predicted)
-        fit = self._fit(d, roll, pitch, predicted)
+        fit = self._fit(d, frame, predicted)
         if fit is not None:
-            self._update_yaw(t, wallfit.relative_yaw(fit.normal, roll, pitch))
-        roll, pitch, yaw = self._attitude_angles()
-        if self.settings.fit == "levelled":
-            normal = self._body_normal(roll, pitch, yaw)
-            mask = np.array(fit.used) if fit is not None else self._agreeing(d, normal)
-            fit = wallfit.fit_plane_with_normal(
-                self.positions, self.directions, np.where(mask, d, math.nan), normal
+            self._update_yaw(t, frame.yaw(fit.normal))
+        if self._levelled_fit:
+            normal = self._body_normal(frame)
+            used = fit.used if fit is not None else self._agreeing(d, normal)
+            fit = wallfit.fit_with_normal(
+                self.mounts, [r if u else math.nan for r, u in zip(d, used, strict=True)], normal
             )
-        self._publish(t, fit, roll, pitch, d)
+        self._publish(t, fit, frame, d)
 
-    def _publish(self, t, fit, roll, pitch, d) -> None:
+    def _publish(self, t: float, fit, frame: wallfit.Levelled, d: list[float]) -> None:
         if fit is None:
-            reason = "no valid ranges" if not np.isfinite(d).any() else "inconsistent ranges"
-            used = tuple(False for _ in d)
-            self.wall_estimate = WallEstimate(
-                t, math.nan, math.nan, (math.nan,) * 3, math.nan, math.nan, used, False, reason
-            )
+            reason = "inconsistent ranges" if any(r == r for r in d) else "no valid ranges"
+            self._wall = (t, None, frame, reason)
+            self._wall_sigma, self._lidars_used = math.nan, (False,) * self._m
             return
-        spread = fit.sigma_m**2 / fit.redundancy if fit.redundancy > 0 else 0.0
+        redundancy = fit.redundancy
+        spread = fit.sigma_m**2 / redundancy if redundancy > 0 else 0.0
         variance = max(self.settings.sigma_range_m**2, spread) / sum(fit.used)
         self.fusion.on_wall(t, fit.distance_m, variance, fit.sigma_m)
-        tool_gap, _ = wallfit.tool_distances(fit, self.tool_tip, self.tool_axis)
-        self.wall_estimate = WallEstimate(
-            t,
-            fit.distance_m,
-            wallfit.relative_yaw(fit.normal, roll, pitch),
-            tuple(float(x) for x in fit.normal),
-            fit.sigma_m,
-            tool_gap,
-            fit.used,
-            True,
-        )
+        self._wall = (t, fit, frame, "")
+        self._wall_sigma, self._lidars_used = fit.sigma_m, fit.used
         self._wall_t = t
+
+    @property
+    def wall_estimate(self) -> WallEstimate | None:
+        """The wall from the latest LIDAR cycle, built when asked for (a cycle needs none)."""
+        wall = self._wall
+        if isinstance(wall, tuple):
+            t, fit, frame, reason = wall
+            if fit is None:
+                nan = math.nan
+                used = (False,) * self._m
+                wall = WallEstimate(t, nan, nan, (nan,) * 3, nan, nan, used, False, reason)
+            else:
+                tool_gap, _ = wallfit.tool_distances(fit, self.tool_tip, self.tool_axis)
+                yaw = frame.yaw(fit.normal)
+                wall = WallEstimate(
+                    t, fit.distance_m, yaw, fit.normal, fit.sigma_m, tool_gap, fit.used, True
+                )
+            self._wall = wall
+        return wall
 
     # --- output -----------------------------------------------------------------------
 
     def healthy(self, t: float) -> bool:
         """Every source the chosen fusion relies on has reported within its stale time."""
         s = self.settings
+        attitude = self._attitude
+        attitude_ok = attitude is not None and t - attitude.t <= s.attitude_stale_s
+        if s.fusion != "uwb" and self._levelled_fit and not attitude_ok:
+            return False  # the levelled fit needs the attitude
         lidar_ok = t - self._wall_t <= s.lidar_stale_s
         uwb_ok = t - self._uwb_t <= s.uwb_stale_s
-        attitude_ok = self._attitude is not None and t - self._attitude.t <= s.attitude_stale_s
-        needs_attitude = s.fit == "levelled" and s.fusion != "uwb"
-        if needs_attitude and not attitude_ok:
-            return False
-        return {"uwb": uwb_ok, "lidar": lidar_ok}.get(s.fusion, lidar_ok and uwb_ok)
+        if s.fusion == "uwb":
+            return uwb_ok
+        return lidar_ok if s.fusion == "lidar" else lidar_ok and uwb_ok
+
+    def _heading_now(self) -> float:
+        """The world heading (rad), NaN before any attitude or fit."""
+        if self._attitude is None and not math.isfinite(self._yaw_t):
+            return math.nan
+        return _wrap(self._heading())
 
     def estimate(self, t: float) -> NwpsEstimate:
         """The fused estimate at time t (s); NaN where nothing is known yet."""
-        state = self.fusion.state(t)
-        nan3 = (math.nan,) * 3
-        if state is None:
+        fused = self.fusion.fused(t)
+        if fused is None:
+            nan3 = (math.nan,) * 3
             position, velocity, covariance, distance = nan3, nan3, (nan3,) * 3, math.nan
         else:
-            position = tuple(float(x) for x in state.position_ned)
-            velocity = tuple(float(x) for x in state.velocity_ned)
-            covariance = tuple(tuple(float(x) for x in row) for row in state.covariance_ned)
-            distance = state.wall_distance_m
-        heading = math.nan
-        if self._attitude is not None or math.isfinite(self._yaw_t):
-            heading = _wrap(self._attitude_angles()[2])
-        wall = self.wall_estimate
+            position, velocity, covariance, distance, _ = fused
+        heading = self._heading_now()
         return NwpsEstimate(
             t=t,
             wall_distance_m=distance,
-            wall_yaw_rad=_wrap(self.wall.heading_rad - heading)
-            if math.isfinite(heading)
-            else math.nan,
-            sigma_m=math.nan if wall is None else wall.sigma_m,
+            wall_yaw_rad=_wrap(self._wall_heading - heading) if heading == heading else math.nan,
+            sigma_m=self._wall_sigma,
             position_ned=position,
             velocity_ned=velocity,
             covariance_ned=covariance,
             yaw_rad=heading,
-            healthy=state is not None and self.healthy(t),
+            healthy=fused is not None and self.healthy(t),
             reset_counter=self.fusion.resets,
-            lidars_used=() if wall is None else wall.used,
+            lidars_used=self._lidars_used,
             source=self.fusion.name,
         )
 
@@ -381,25 +433,24 @@ def run_rows(
     and attitude (n, 3) roll, pitch, yaw (rad), rows of NaN where absent. progress(k) is
     called every 10000 rows.
     """
-    out = np.empty((len(t), len(OUTPUT_COLUMNS)))
-    has_uwb = ~np.isnan(uwb_ned).any(axis=1)
-    has_attitude = ~np.isnan(attitude).any(axis=1)
-    for k in range(len(t)):
-        tk = float(t[k])
+    has_uwb = (~np.isnan(uwb_ned).any(axis=1)).tolist()
+    has_attitude = (~np.isnan(attitude).any(axis=1)).tolist()
+    lidars = [
+        [(i, r) for i, (r, here) in enumerate(zip(ranges, present, strict=True)) if here]
+        for ranges, present in zip(lidar_m.tolist(), lidar_present.tolist(), strict=True)
+    ]
+    uwb, angles = uwb_ned.tolist(), attitude.tolist()
+    on_range, estimate = estimator._on_range, estimator.estimate
+    out = []
+    for k, tk in enumerate(t.tolist()):
         if has_attitude[k]:
-            estimator.on_attitude(AttitudeSample(tk, *(float(x) for x in attitude[k])))
+            estimator.on_attitude(AttitudeSample(tk, *angles[k]))
         if has_uwb[k]:
-            estimator.on_uwb(UwbFix(tk, tuple(float(x) for x in uwb_ned[k])))
-        for i in np.flatnonzero(lidar_present[k]):
-            r = float(lidar_m[k, i])
-            valid = math.isfinite(r) and r > 0
-            estimator.on_lidar(
-                LidarSample(tk, int(i), r, 0, True)
-                if valid
-                else LidarSample.invalid(tk, int(i), 0, "")
-            )
-        e = estimator.estimate(tk)
-        out[k] = (tk, e.wall_distance_m, e.wall_yaw_rad, e.sigma_m, *e.position_ned, e.healthy)
+            estimator.on_uwb(UwbFix(tk, tuple(uwb[k])))
+        for i, r in lidars[k]:
+            on_range(tk, i, r)
+        e = estimate(tk)
+        out.append((tk, e.wall_distance_m, e.wall_yaw_rad, e.sigma_m, *e.position_ned, e.healthy))
         if progress is not None and k % 10000 == 0:
             progress(k)
-    return out
+    return np.array(out, float).reshape(-1, len(OUTPUT_COLUMNS))

@@ -14,14 +14,21 @@ normal on the first axis: q = (n . p, along the wall, down). The LIDAR measures 
 - ``BlendFusion``: the paper's idea, a weighted mean of the LIDAR and UWB wall coordinates
   with no memory. ``fuzzy_weight`` is the paper's fuzzy-logic weight (the rule base below);
   ``lidar`` and ``uwb`` are the single-source baselines (weight 1 and 0).
+
+Both run on plain floats (NumPy's per-call overhead dwarfs 3-element arithmetic): ``fused(t)``
+and ``wall_distance(t)`` are the estimator's per-sample queries, ``state(t)`` the same as
+arrays.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+
+Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -42,6 +49,17 @@ class WallPose:
         """Rows: the wall normal, the along-wall axis (normal turned 90 deg right), down."""
         n, e = self.normal_ned[0], self.normal_ned[1]
         return np.array([[n, e, 0.0], [-e, n, 0.0], [0.0, 0.0, 1.0]])
+
+
+class Fused(NamedTuple):
+    """FusedState as plain tuples: position and velocity (world NED, m, m/s), covariance rows
+    (m^2), wall distance (m) and its variance (m^2)."""
+
+    position_ned: Vec3
+    velocity_ned: Vec3
+    covariance_ned: tuple[Vec3, Vec3, Vec3]
+    wall_distance_m: float
+    wall_distance_var_m2: float
 
 
 @dataclass(frozen=True)
@@ -104,7 +122,6 @@ class KalmanFusion:
         velocity_sigma_mps: float = 1.0,
     ):
         self.wall = wall
-        self._rotation = wall.to_wall_frame
         self.q = accel_noise  # white-acceleration density, m^2/s^3
         self.uwb_variance = uwb_sigma_m**2
         self.gate = uwb_gate_chi2
@@ -137,10 +154,10 @@ class KalmanFusion:
         self._advance(t)
         self._measure(0, self.wall.offset_m - distance_m, variance_m2)
 
-    def on_uwb(self, t: float, position_ned: np.ndarray) -> bool:
+    def on_uwb(self, t: float, position_ned) -> bool:
         """A UWB body-origin position (world NED, m) at t (s); False when gated out."""
         self._advance(t)
-        q = self._rotation @ position_ned
+        q = _to_wall_frame(self.wall, position_ned)
         axes = self.axes
         if all(axis is not None for axis in axes):
             d2 = sum((q[k] - axes[k].p) ** 2 / (axes[k].a + self.uwb_variance) for k in range(3))
@@ -152,7 +169,7 @@ class KalmanFusion:
                 self.restart()
         self._rejected_in_row = 0
         for k in range(3):
-            self._measure(k, float(q[k]), self.uwb_variance)
+            self._measure(k, q[k], self.uwb_variance)
         return True
 
     def restart(self) -> None:
@@ -161,37 +178,65 @@ class KalmanFusion:
         self._rejected_in_row = 0
         self.resets += 1
 
-    def state(self, t: float) -> FusedState | None:
+    def wall_distance(self, t: float) -> tuple[float, float] | None:
+        """The wall distance (m) and its variance (m^2) predicted to t (s)."""
+        axis = self.axes[0]
+        if axis is None:
+            return None
+        p, _, var, _, _ = axis.predicted(max(t - self.t, 0.0), self.q)
+        return self.wall.offset_m - p, var
+
+    def fused(self, t: float) -> Fused | None:
         """The state predicted to t (s); unknown axes are NaN with infinite variance."""
         if self.axes[0] is None:
             return None
         dt = max(t - self.t, 0.0)
-        p, v, var = np.full(3, math.nan), np.full(3, math.nan), np.full(3, math.inf)
+        p, v, var = [math.nan] * 3, [math.nan] * 3, [math.inf] * 3
         for k, axis in enumerate(self.axes):
             if axis is not None:
                 p[k], v[k], var[k], _, _ = axis.predicted(dt, self.q)
         return _to_ned(self.wall, p, v, var)
 
+    def state(self, t: float) -> FusedState | None:
+        """fused(t) as arrays."""
+        return _as_arrays(self.fused(t))
 
-def _to_ned(wall: WallPose, q: np.ndarray, v: np.ndarray, var: np.ndarray) -> FusedState:
+
+def _to_wall_frame(wall: WallPose, p) -> Vec3:
+    """World NED -> wall frame (WallPose.to_wall_frame @ p)."""
+    n, e = wall.normal_ned[0], wall.normal_ned[1]
+    return (n * p[0] + e * p[1], n * p[1] - e * p[0], float(p[2]))
+
+
+def _scaled(weight: float, value: float) -> float:
+    """weight * value, 0 for a zero weight even when the value is unknown (NaN or inf)."""
+    return 0.0 if weight == 0 else weight * value
+
+
+def _to_ned(wall: WallPose, q, v, var) -> Fused:
     """Wall frame -> NED. An unknown axis (NaN, infinite variance) spoils only the NED axes it
     maps to: with the wall north = 0, an unknown along-wall axis leaves north known."""
     n, e = wall.normal_ned[0], wall.normal_ned[1]
-
-    def scaled(weight: float, value: float) -> float:
-        return 0.0 if weight == 0 else weight * value
-
-    def horizontal(x: np.ndarray) -> tuple[float, float]:
-        return scaled(n, x[0]) - scaled(e, x[1]), scaled(e, x[0]) + scaled(n, x[1])
-
     # R^T diag(var) R for R a rotation about down: the horizontal block mixes the two axes.
-    nn = scaled(n * n, var[0]) + scaled(e * e, var[1])
-    ee = scaled(e * e, var[0]) + scaled(n * n, var[1])
-    ne = scaled(n * e, var[0]) - scaled(n * e, var[1])
-    covariance = np.array([[nn, ne, 0.0], [ne, ee, 0.0], [0.0, 0.0, var[2]]])
-    position = np.array([*horizontal(q), q[2]])
-    velocity = np.array([*horizontal(v), v[2]])
-    return FusedState(position, velocity, covariance, wall.offset_m - float(q[0]), float(var[0]))
+    nn = _scaled(n * n, var[0]) + _scaled(e * e, var[1])
+    ee = _scaled(e * e, var[0]) + _scaled(n * n, var[1])
+    ne = _scaled(n * e, var[0]) - _scaled(n * e, var[1])
+    return Fused(
+        (_scaled(n, q[0]) - _scaled(e, q[1]), _scaled(e, q[0]) + _scaled(n, q[1]), q[2]),
+        (_scaled(n, v[0]) - _scaled(e, v[1]), _scaled(e, v[0]) + _scaled(n, v[1]), v[2]),
+        ((nn, ne, 0.0), (ne, ee, 0.0), (0.0, 0.0, var[2])),
+        wall.offset_m - q[0],
+        var[0],
+    )
+
+
+def _as_arrays(fused: Fused | None) -> FusedState | None:
+    if fused is None:
+        return None
+    position, velocity, covariance, distance, variance = fused
+    return FusedState(
+        np.array(position), np.array(velocity), np.array(covariance), distance, variance
+    )
 
 
 def _ramp(x: float, lo: float, hi: float) -> float:
@@ -242,30 +287,29 @@ class BlendFusion:
         velocity_tau_s: float = 0.1,
     ):
         self.wall, self.name, self.weight = wall, name, weight
-        self._rotation = wall.to_wall_frame
         self.uwb_variance = uwb_sigma_m**2
         self.stale_s = stale_s
         self.velocity_tau_s = velocity_tau_s
         self.resets = 0
         self.uwb_rejected = 0
         self._lidar: tuple[float, float, float, float] | None = None  # t, D, variance, sigma
-        self._uwb: tuple[float, np.ndarray] | None = None
-        self._last: tuple[float, np.ndarray] | None = None
-        self._velocity = np.zeros(3)
+        self._uwb: tuple[float, Vec3] | None = None  # t, wall-frame position
+        self._last: tuple[float, list[float]] | None = None
+        self._velocity = [0.0, 0.0, 0.0]
 
     def on_wall(self, t: float, distance_m: float, variance_m2: float, sigma_m: float) -> None:
         self._lidar = (t, distance_m, variance_m2, sigma_m)
         self._track(t)
 
-    def on_uwb(self, t: float, position_ned: np.ndarray) -> bool:
-        self._uwb = (t, self._rotation @ position_ned)
+    def on_uwb(self, t: float, position_ned) -> bool:
+        self._uwb = (t, _to_wall_frame(self.wall, position_ned))
         self._track(t)
         return True
 
-    def _blend(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
-        q, var = np.full(3, math.nan), np.full(3, math.inf)
+    def _blend(self, t: float) -> tuple[list[float], list[float]] | None:
+        q, var = [math.nan] * 3, [math.inf] * 3
         if self._uwb is not None and t - self._uwb[0] <= self.stale_s:
-            q[:], var[:] = self._uwb[1], self.uwb_variance
+            q, var = list(self._uwb[1]), [self.uwb_variance] * 3
         if self._lidar is not None and t - self._lidar[0] <= self.stale_s:
             _, distance, lidar_var, sigma = self._lidar
             w = self.weight(sigma, distance)
@@ -284,14 +328,26 @@ class BlendFusion:
         if self._last is not None and t > self._last[0]:
             dt = t - self._last[0]
             alpha = dt / (self.velocity_tau_s + dt)
-            self._velocity += alpha * ((blended[0] - self._last[1]) / dt - self._velocity)
+            self._velocity = [
+                v + alpha * ((q - last) / dt - v)
+                for v, q, last in zip(self._velocity, blended[0], self._last[1], strict=True)
+            ]
         self._last = (t, blended[0])
 
-    def state(self, t: float) -> FusedState | None:
+    def wall_distance(self, t: float) -> tuple[float, float] | None:
+        """The wall distance (m) and its variance (m^2) at t (s)."""
+        blended = self._blend(t)
+        return None if blended is None else (self.wall.offset_m - blended[0][0], blended[1][0])
+
+    def fused(self, t: float) -> Fused | None:
         blended = self._blend(t)
         if blended is None:
             return None
-        return _to_ned(self.wall, blended[0], self._velocity.copy(), blended[1])
+        return _to_ned(self.wall, blended[0], self._velocity, blended[1])
+
+    def state(self, t: float) -> FusedState | None:
+        """fused(t) as arrays."""
+        return _as_arrays(self.fused(t))
 
 
 FUSIONS = ("kalman", "fuzzy", "lidar", "uwb")

@@ -20,16 +20,24 @@ right, i.e. the vehicle must yaw right (positive yaw in FRD/NED) to face the wal
 Fault tolerance here is per snapshot: invalid ranges (NaN, inf, <= 0) are dropped, and
 ``reject_one`` finds the one sensor whose removal makes the fit consistent (leave-one-out).
 History-based checks (stuck readings, disagreement with the prediction) live in the estimator.
+
+Speed: the estimator runs these fits at 100 Hz on 3-4 sensors, where NumPy's per-call overhead
+is larger than the arithmetic. So the fits are plain float arithmetic on tuples (the normal
+equations solved in closed form, the spread test from the scatter's invariants), over a
+``Mounts`` geometry converted once; the ``fit_plane_*`` functions take arrays and convert.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
+
+Vec3 = tuple[float, float, float]
+Mat3 = tuple[Vec3, Vec3, Vec3]  # rows
 
 # 99.9 % quantiles of chi-square with 1..6 degrees of freedom: the consistency test below.
 _CHI2_999 = (10.83, 13.82, 16.27, 18.47, 20.52, 22.46)
@@ -38,18 +46,18 @@ _CHI2_999 = (10.83, 13.82, 16.27, 18.47, 20.52, 22.46)
 # noise, not a baseline: two sensors stacked one above the other leave the levelled fit with
 # no sideways baseline, whatever they read, and its yaw undefined.
 MIN_SPREAD_M = 0.05
+_MIN_SPREAD2 = MIN_SPREAD_M**2
 
 
-@dataclass(frozen=True)
-class PlaneFit:
-    """A fitted wall: normal (3,) unit in body FRD pointing to the wall, n . p = distance_m.
+class PlaneFit(NamedTuple):
+    """A fitted wall: normal (unit, body FRD) pointing to the wall, n . p = distance_m.
 
     sigma_m is the paper's quality (eq. 11): the root-sum-square of the point-to-plane
     residuals, NaN when there is no redundancy (as many sensors as parameters: 3 for the free
     fit, 2 for the levelled one). used marks the sensors that entered the fit.
     """
 
-    normal: np.ndarray
+    normal: Vec3
     distance_m: float
     sigma_m: float
     used: tuple[bool, ...]
@@ -60,6 +68,96 @@ class PlaneFit:
         return sum(self.used) - self.parameters
 
 
+def _mul(r: Mat3, v: Sequence[float]) -> Vec3:
+    """r @ v for a 3x3 matrix given as rows."""
+    x, y, z = v
+    return (
+        r[0][0] * x + r[0][1] * y + r[0][2] * z,
+        r[1][0] * x + r[1][1] * y + r[1][2] * z,
+        r[2][0] * x + r[2][1] * y + r[2][2] * z,
+    )
+
+
+def _mul_transposed(r: Mat3, v: Sequence[float]) -> Vec3:
+    """r.T @ v for a 3x3 matrix given as rows."""
+    x, y, z = v
+    return (
+        r[0][0] * x + r[1][0] * y + r[2][0] * z,
+        r[0][1] * x + r[1][1] * y + r[2][1] * z,
+        r[0][2] * x + r[1][2] * y + r[2][2] * z,
+    )
+
+
+def _vectors(rows) -> tuple[Vec3, ...]:
+    return tuple(tuple(row) for row in np.asarray(rows, float).reshape(-1, 3).tolist())
+
+
+def _floats(values) -> list[float]:
+    return np.asarray(values, float).tolist() if isinstance(values, np.ndarray) else list(values)
+
+
+def _valid(r: float) -> bool:
+    """A usable range: finite and positive."""
+    return 0.0 < r < math.inf
+
+
+@lru_cache(maxsize=8)  # a LIDAR cycle asks for the same attitude several times
+def _levelling(roll_rad: float, pitch_rad: float) -> Mat3:
+    """Rows of R with v_levelled = R @ v_body: pitch @ roll (ZYX Euler, yaw kept)."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    return ((cp, sp * sr, sp * cr), (0.0, cr, -sr), (-sp, cp * sr, cp * cr))
+
+
+def levelling_rotation(roll_rad: float, pitch_rad: float) -> np.ndarray:
+    """R such that v_levelled = R @ v_body: undoes roll then pitch (ZYX Euler, yaw kept)."""
+    return np.array(_levelling(float(roll_rad), float(pitch_rad)))
+
+
+class Levelled(NamedTuple):
+    """Mounts in the levelled frame, with the rotation v_levelled = rotation @ v_body."""
+
+    rotation: Mat3
+    mounts: Mounts
+
+    def to_levelled(self, v_body: Sequence[float]) -> Vec3:
+        return _mul(self.rotation, v_body)
+
+    def to_body(self, v_levelled: Sequence[float]) -> Vec3:
+        return _mul_transposed(self.rotation, v_levelled)
+
+    def yaw(self, normal_body: Sequence[float]) -> float:
+        """Relative yaw (rad) of a wall normal given in body FRD (see the module)."""
+        r = self.rotation
+        x, y, z = normal_body
+        return math.atan2(
+            r[1][0] * x + r[1][1] * y + r[1][2] * z, r[0][0] * x + r[0][1] * y + r[0][2] * z
+        )
+
+
+class Mounts(NamedTuple):
+    """The sensors in one frame: positions (m) and unit beam directions, one per sensor."""
+
+    positions: tuple[Vec3, ...]
+    directions: tuple[Vec3, ...]
+
+    @classmethod
+    def of(cls, positions, directions) -> Mounts:
+        """From (m, 3) arrays or sequences."""
+        return cls(_vectors(positions), _vectors(directions))
+
+    def levelled(self, roll_rad: float, pitch_rad: float) -> Levelled:
+        """These mounts (body FRD) seen in the levelled frame of the given attitude (rad)."""
+        r = _levelling(roll_rad, pitch_rad)
+        return Levelled(
+            r,
+            Mounts(
+                tuple(_mul(r, p) for p in self.positions),
+                tuple(_mul(r, a) for a in self.directions),
+            ),
+        )
+
+
 def beam_points(positions: np.ndarray, directions: np.ndarray, distances: np.ndarray) -> np.ndarray:
     """Eq. 3: the wall points hit by each beam (body FRD, m), one row per sensor."""
     return np.asarray(positions, float) + np.asarray(distances, float)[:, None] * np.asarray(
@@ -67,56 +165,178 @@ def beam_points(positions: np.ndarray, directions: np.ndarray, distances: np.nda
     )
 
 
-def valid_ranges(distances: np.ndarray) -> np.ndarray:
-    """Mask of usable ranges: finite and positive."""
-    d = np.asarray(distances, float)
-    with np.errstate(invalid="ignore"):
-        return np.isfinite(d) & (d > 0)
+def _sigma(residual2: float, norm: float, used: tuple[bool, ...], parameters: int) -> float:
+    """Eq. 11 from the summed squared residuals of A x* = 1 and |x*|; NaN without redundancy."""
+    return math.sqrt(residual2) / norm if sum(used) > parameters else math.nan
 
 
-def _solve(design: np.ndarray, directions: np.ndarray) -> np.ndarray | None:
-    """x* = (A^T A)^-1 A^T b with b = 1 (eq. 9), None when degenerate.
-
-    design: the beam points A (rows), directions: their beams, in the same frame.
-    """
-    beam = directions.sum(axis=0)
-    beam /= math.sqrt(beam @ beam)
-    centred = design - design.mean(axis=0)
-    across = centred - np.outer(centred @ beam, beam)
-    # Eigenvalues of the across-beam scatter, ascending: the beam direction gives one ~0.
-    spread = np.linalg.eigvalsh(across.T @ across / len(design))
-    if spread[1] < MIN_SPREAD_M**2:
+def fit_free(mounts: Mounts, distances: Sequence[float]) -> PlaneFit | None:
+    """The paper's free fit (eqs. 1-11) of ranges (m, NaN = invalid) from mounts (body FRD)."""
+    used = tuple(_valid(r) for r in distances)
+    m = sum(used)
+    if m < 3:
         return None
-    try:
-        return np.linalg.solve(design.T @ design, design.sum(axis=0))
-    except np.linalg.LinAlgError:  # the plane passes through the origin
+    points, beams = [], []
+    for (sx, sy, sz), (ax, ay, az), r, ok in zip(
+        mounts.positions, mounts.directions, distances, used, strict=True
+    ):
+        if ok:
+            points.append((sx + r * ax, sy + r * ay, sz + r * az))
+            beams.append((ax, ay, az))
+    if not _spread_across_3d(points, beams, m):
         return None
+    # Normal equations (A^T A) x = A^T 1 (eq. 9), solved by the adjugate.
+    a = b = c = d = e = f = r0 = r1 = r2 = 0.0
+    for x, y, z in points:
+        a += x * x
+        b += x * y
+        c += x * z
+        d += y * y
+        e += y * z
+        f += z * z
+        r0 += x
+        r1 += y
+        r2 += z
+    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    if det == 0.0:  # the plane passes through the origin
+        return None
+    x0 = (c00 * r0 + c01 * r1 + c02 * r2) / det
+    x1 = (c01 * r0 + c11 * r1 + c12 * r2) / det
+    x2 = (c02 * r0 + c12 * r1 + c22 * r2) / det
+    residual2 = sum((x * x0 + y * x1 + z * x2 - 1.0) ** 2 for x, y, z in points)
+    norm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    return PlaneFit(
+        (x0 / norm, x1 / norm, x2 / norm), 1.0 / norm, _sigma(residual2, norm, used, 3), used, 3
+    )
 
 
-def _plane(x: np.ndarray, design: np.ndarray, used: np.ndarray, parameters: int) -> PlaneFit:
-    """Eqs. 10-11 from the solution x* (whose length is 3, padded if needed)."""
-    norm = float(np.linalg.norm(x))
-    residual = design @ x[: design.shape[1]] - 1.0
-    redundant = int(used.sum()) > parameters
-    sigma = float(np.linalg.norm(residual)) / norm if redundant else math.nan
-    return PlaneFit(x / norm, 1.0 / norm, sigma, tuple(bool(u) for u in used), parameters)
+def _spread_across_3d(points: list[Vec3], beams: list[Vec3], m: int) -> bool:
+    """Whether the points spread MIN_SPREAD_M (RMS) in both directions across the mean beam:
+    the middle eigenvalue of their across-beam scatter (the smallest is ~0, along the beam)."""
+    bx, by, bz = (sum(col) for col in zip(*beams, strict=True))
+    length = math.sqrt(bx * bx + by * by + bz * bz)
+    if length == 0.0:
+        return False
+    bx, by, bz = bx / length, by / length, bz / length
+    mx, my, mz = (sum(col) / m for col in zip(*points, strict=True))
+    sxx = syy = szz = sxy = sxz = syz = 0.0
+    for x, y, z in points:
+        x, y, z = x - mx, y - my, z - mz
+        along = x * bx + y * by + z * bz
+        x, y, z = x - along * bx, y - along * by, z - along * bz
+        sxx += x * x
+        syy += y * y
+        szz += z * z
+        sxy += x * y
+        sxz += x * z
+        syz += y * z
+    # Eigenvalues 0 <= l1 <= l2: l1 + l2 = trace, l1 l2 = the sum of the principal 2x2 minors.
+    trace = (sxx + syy + szz) / m
+    minors = (sxx * syy - sxy * sxy + sxx * szz - sxz * sxz + syy * szz - syz * syz) / (m * m)
+    if trace <= 0.0:
+        return False
+    larger = (trace + math.sqrt(max(trace * trace - 4.0 * minors, 0.0))) / 2.0
+    return minors / larger >= _MIN_SPREAD2
 
 
-def fit_plane_lsq(
-    positions: np.ndarray, directions: np.ndarray, distances: np.ndarray
+def fit_levelled(levelled: Levelled, distances: Sequence[float]) -> PlaneFit | None:
+    """The vertical-wall fit of ranges (m, NaN = invalid) from mounts already in the levelled
+    frame; the result is expressed in body FRD."""
+    used = tuple(_valid(r) for r in distances)
+    m = sum(used)
+    if m < 2:
+        return None
+    points, bx, by = [], 0.0, 0.0
+    for (sx, sy, _), (ax, ay, _), r, ok in zip(
+        levelled.mounts.positions, levelled.mounts.directions, distances, used, strict=True
+    ):
+        if ok:
+            points.append((sx + r * ax, sy + r * ay))
+            bx += ax
+            by += ay
+    # The line needs a sideways baseline: the points' RMS spread across the mean beam.
+    length = math.hypot(bx, by)
+    if length == 0.0:
+        return None
+    cx, cy = -by / length, bx / length
+    mx, my = (sum(col) / m for col in zip(*points, strict=True))
+    if sum(((x - mx) * cx + (y - my) * cy) ** 2 for x, y in points) / m < _MIN_SPREAD2:
+        return None
+    # Normal equations (A^T A) x = A^T 1 (eq. 9) for the line x0 X + x1 Y = 1.
+    a = b = d = r0 = r1 = 0.0
+    for x, y in points:
+        a += x * x
+        b += x * y
+        d += y * y
+        r0 += x
+        r1 += y
+    det = a * d - b * b
+    if det == 0.0:  # the line passes through the origin
+        return None
+    x0, x1 = (d * r0 - b * r1) / det, (a * r1 - b * r0) / det
+    residual2 = sum((x * x0 + y * x1 - 1.0) ** 2 for x, y in points)
+    norm = math.hypot(x0, x1)
+    normal = _mul_transposed(levelled.rotation, (x0 / norm, x1 / norm, 0.0))
+    return PlaneFit(normal, 1.0 / norm, _sigma(residual2, norm, used, 2), used, 2)
+
+
+def wall_offsets(mounts: Mounts, distances: Sequence[float], normal: Sequence[float]) -> list:
+    """Each beam's own wall offset n . p_i (m) for a normal (unit, body FRD); NaN where the
+    range is invalid."""
+    nx, ny, nz = normal
+    return [
+        sx * nx + sy * ny + sz * nz + r * (ax * nx + ay * ny + az * nz) if _valid(r) else math.nan
+        for (sx, sy, sz), (ax, ay, az), r in zip(
+            mounts.positions, mounts.directions, distances, strict=True
+        )
+    ]
+
+
+def fit_with_normal(
+    mounts: Mounts, distances: Sequence[float], normal: Sequence[float]
 ) -> PlaneFit | None:
+    """The wall offset for a known normal (unit, body FRD): D = mean of n . p_i."""
+    nx, ny, nz = normal
+    offsets = [o for o in wall_offsets(mounts, distances, normal) if o == o]
+    if not offsets:
+        return None
+    distance = sum(offsets) / len(offsets)
+    sigma = math.sqrt(sum((o - distance) ** 2 for o in offsets)) if len(offsets) > 1 else math.nan
+    used = tuple(_valid(r) for r in distances)
+    return PlaneFit((float(nx), float(ny), float(nz)), distance, sigma, used, 1)
+
+
+def fit_plane_lsq(positions, directions, distances) -> PlaneFit | None:
     """The paper's free fit (eqs. 1-11) for any m >= 3 sensors.
 
     positions (m, 3) and directions (m, 3, unit) of the sensors in body FRD (m); distances (m,)
     measured ranges (m), invalid ones (NaN, inf, <= 0) dropped. None when fewer than 3 remain
     or the points do not define a plane.
     """
-    used = valid_ranges(distances)
-    if used.sum() < 3:
-        return None
-    design = beam_points(positions, directions, distances)[used]
-    x = _solve(design, np.asarray(directions, float)[used])
-    return None if x is None else _plane(x, design, used, 3)
+    return fit_free(Mounts.of(positions, directions), _floats(distances))
+
+
+def fit_plane_levelled(
+    positions, directions, distances, roll_rad: float, pitch_rad: float
+) -> PlaneFit | None:
+    """A vertical wall fitted in the levelled frame; the result is expressed in body FRD.
+
+    Same inputs as fit_plane_lsq plus the vehicle's roll and pitch (rad, body FRD w.r.t. NED).
+    Needs 2 valid sensors spread sideways; sigma_m needs 3.
+    """
+    levelled = Mounts.of(positions, directions).levelled(float(roll_rad), float(pitch_rad))
+    return fit_levelled(levelled, _floats(distances))
+
+
+def fit_plane_with_normal(positions, directions, distances, normal) -> PlaneFit | None:
+    """The wall offset when its normal (unit, body FRD) is known: D = mean of n . p_i.
+
+    For sensors whose fit is degenerate (e.g. two stacked beams) but whose normal the estimator
+    already knows from history. None without a valid range.
+    """
+    return fit_with_normal(Mounts.of(positions, directions), _floats(distances), _floats(normal))
 
 
 def fit_plane_closed_form(
@@ -128,88 +348,37 @@ def fit_plane_closed_form(
     r3 = d1 - d2 + d3 - d4
     r4 = d1 * d1 + d2 * d2 + d3 * d3 + d4 * d4
     r5 = 4 * r1 / (4 * r4 - r3 * r3 - 2 * r2 * r2)
-    x = np.array([r5, -r3 * r5 / (4 * u), (r2 * r5 / 2 - 1) / v])
-    design = np.array([[d1, u, 0.0], [d2, -u, 0.0], [d3, u, -v], [d4, -u, -v]])
-    return _plane(x, design, np.ones(4, bool), 3)
-
-
-@lru_cache(maxsize=8)  # a LIDAR cycle asks for the same attitude several times
-def levelling_rotation(roll_rad: float, pitch_rad: float) -> np.ndarray:
-    """R such that v_levelled = R @ v_body: undoes roll then pitch (ZYX Euler, yaw kept).
-
-    The returned array is shared (cached) and read-only.
-    """
-    cr, sr, cp, sp = (
-        math.cos(roll_rad),
-        math.sin(roll_rad),
-        math.cos(pitch_rad),
-        math.sin(pitch_rad),
+    x = (r5, -r3 * r5 / (4 * u), (r2 * r5 / 2 - 1) / v)
+    points = ((d1, u, 0.0), (d2, -u, 0.0), (d3, u, -v), (d4, -u, -v))
+    residual2 = sum((p[0] * x[0] + p[1] * x[1] + p[2] * x[2] - 1.0) ** 2 for p in points)
+    norm = math.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2)
+    used = (True,) * 4
+    return PlaneFit(
+        (x[0] / norm, x[1] / norm, x[2] / norm),
+        1.0 / norm,
+        _sigma(residual2, norm, used, 3),
+        used,
+        3,
     )
-    pitch = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    roll = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    rotation = pitch @ roll
-    rotation.flags.writeable = False
-    return rotation
 
 
-def fit_plane_levelled(
-    positions: np.ndarray,
-    directions: np.ndarray,
-    distances: np.ndarray,
-    roll_rad: float,
-    pitch_rad: float,
-) -> PlaneFit | None:
-    """A vertical wall fitted in the levelled frame; the result is expressed in body FRD.
-
-    Same inputs as fit_plane_lsq plus the vehicle's roll and pitch (rad, body FRD w.r.t. NED).
-    Needs 2 valid sensors spread sideways; sigma_m needs 3.
-    """
-    used = valid_ranges(distances)
-    if used.sum() < 2:
-        return None
-    rotation = levelling_rotation(roll_rad, pitch_rad)
-    levelled = beam_points(positions, directions, distances)[used] @ rotation.T
-    design = levelled[:, :2]
-    x = _solve(design, (np.asarray(directions, float)[used] @ rotation.T)[:, :2])
-    if x is None:
-        return None
-    fit = _plane(np.array([x[0], x[1], 0.0]), design, used, 2)
-    return PlaneFit(rotation.T @ fit.normal, fit.distance_m, fit.sigma_m, fit.used, 2)
-
-
-def fit_plane_with_normal(
-    positions: np.ndarray, directions: np.ndarray, distances: np.ndarray, normal: np.ndarray
-) -> PlaneFit | None:
-    """The wall offset when its normal (unit, body FRD) is known: D = mean of n . p_i.
-
-    For sensors whose fit is degenerate (e.g. two stacked beams) but whose normal the estimator
-    already knows from history. None without a valid range.
-    """
-    used = valid_ranges(distances)
-    if not used.any():
-        return None
-    offsets = beam_points(positions, directions, distances)[used] @ normal
-    distance = float(offsets.mean())
-    sigma = float(np.linalg.norm(offsets - distance)) if used.sum() > 1 else math.nan
-    return PlaneFit(np.asarray(normal, float), distance, sigma, tuple(bool(u) for u in used), 1)
-
-
-def relative_yaw(normal_body: np.ndarray, roll_rad: float, pitch_rad: float) -> float:
+def relative_yaw(normal_body, roll_rad: float, pitch_rad: float) -> float:
     """Yaw (rad) the vehicle must turn to face the wall: atan2 of the levelled normal.
 
     Positive when the wall normal (body FRD) points to the vehicle's right.
     """
-    n = levelling_rotation(roll_rad, pitch_rad) @ np.asarray(normal_body, float)
+    n = _mul(_levelling(float(roll_rad), float(pitch_rad)), _floats(normal_body))
     return math.atan2(n[1], n[0])
 
 
-def tool_distances(
-    fit: PlaneFit, tool_tip: np.ndarray, tool_axis: np.ndarray
-) -> tuple[float, float]:
+def tool_distances(fit: PlaneFit, tool_tip, tool_axis) -> tuple[float, float]:
     """Distance (m) from the tool tip (body FRD) to the wall along the normal and along the
     tool axis (unit, body FRD); the latter is inf when the tool does not point at the wall."""
-    normal_gap = fit.distance_m - float(fit.normal @ tool_tip)
-    facing = float(fit.normal @ tool_axis)
+    nx, ny, nz = fit.normal
+    tx, ty, tz = tool_tip
+    ux, uy, uz = tool_axis
+    normal_gap = fit.distance_m - float(nx * tx + ny * ty + nz * tz)
+    facing = float(nx * ux + ny * uy + nz * uz)
     return normal_gap, normal_gap / facing if facing > 1e-6 else math.inf
 
 
@@ -226,22 +395,27 @@ def is_consistent(fit: PlaneFit, sigma_range_m: float) -> bool:
     return (fit.sigma_m / sigma_range_m) ** 2 <= limit
 
 
-def faces_beams(fit: PlaneFit, directions: np.ndarray, max_incidence_rad: float) -> bool:
+def faces_beams(fit: PlaneFit, directions, max_incidence_rad: float) -> bool:
     """Whether every used beam (directions (m, 3), body FRD) meets the plane within
     max_incidence_rad of square on: a single-point LIDAR gets no return at grazing incidence,
     so a fit claiming one is wrong (e.g. a beam through an opening taken for the wall)."""
-    cosines = np.asarray(directions, float)[np.array(fit.used)] @ fit.normal
-    return bool(np.all(cosines >= math.cos(max_incidence_rad)))
+    nx, ny, nz = fit.normal
+    limit = math.cos(max_incidence_rad)
+    return all(
+        ax * nx + ay * ny + az * nz >= limit
+        for (ax, ay, az), ok in zip(directions, fit.used, strict=True)
+        if ok
+    )
 
 
-Fit = Callable[[np.ndarray], "PlaneFit | None"]
+Fit = Callable[[list[float]], "PlaneFit | None"]
 
 
 def reject_one(
     fit: Fit,
-    distances: np.ndarray,
+    distances,
     accept: Callable[[PlaneFit], bool],
-    predicted_m: np.ndarray | None = None,
+    predicted_m=None,
 ) -> PlaneFit | None:
     """The fit without the one sensor that disagrees with the others (leave-one-out).
 
@@ -252,9 +426,11 @@ def reject_one(
     predicted_m (ranges expected from the estimator's history) picks the one farthest from its
     prediction. None when no candidate, or several and no prediction.
     """
-    d = np.asarray(distances, float)
+    d = _floats(distances)
     candidates = []
-    for i in np.flatnonzero(valid_ranges(d)):
+    for i, r in enumerate(d):
+        if not _valid(r):
+            continue
         without = d.copy()
         without[i] = math.nan
         result = fit(without)
