@@ -374,11 +374,12 @@ class Estimator:
             return uwb_ok
         return lidar_ok if s.fusion == "lidar" else lidar_ok and uwb_ok
 
-    def _heading_now(self) -> float:
-        """The world heading (rad), NaN before any attitude or fit."""
+    def _heading_now(self) -> tuple[float, float]:
+        """The world heading and the relative yaw (rad), NaN before any attitude or fit."""
         if self._attitude is None and not math.isfinite(self._yaw_t):
-            return math.nan
-        return _wrap(self._heading())
+            return math.nan, math.nan
+        heading = _wrap(self._heading())
+        return heading, _wrap(self._wall_heading - heading)
 
     def estimate(self, t: float) -> NwpsEstimate:
         """The fused estimate at time t (s); NaN where nothing is known yet."""
@@ -388,11 +389,11 @@ class Estimator:
             position, velocity, covariance, distance = nan3, nan3, (nan3,) * 3, math.nan
         else:
             position, velocity, covariance, distance, _ = fused
-        heading = self._heading_now()
+        heading, wall_yaw = self._heading_now()
         return NwpsEstimate(
             t=t,
             wall_distance_m=distance,
-            wall_yaw_rad=_wrap(self._wall_heading - heading) if heading == heading else math.nan,
+            wall_yaw_rad=wall_yaw,
             sigma_m=self._wall_sigma,
             position_ned=position,
             velocity_ned=velocity,
@@ -403,6 +404,15 @@ class Estimator:
             lidars_used=self._lidars_used,
             source=self.fusion.name,
         )
+
+    def replay_row(self, t: float) -> tuple:
+        """estimate(t) as the OUTPUT_COLUMNS of nwps replay, without the fields it leaves out
+        (velocity, covariance): a third of the cost."""
+        located = self.fusion.position(t)
+        position, distance = ((math.nan,) * 3, math.nan) if located is None else located
+        wall_yaw = self._heading_now()[1]
+        healthy = located is not None and self.healthy(t)
+        return (t, distance, wall_yaw, self._wall_sigma, *position, healthy)
 
 
 OUTPUT_COLUMNS = (
@@ -440,7 +450,7 @@ def run_rows(
         for ranges, present in zip(lidar_m.tolist(), lidar_present.tolist(), strict=True)
     ]
     uwb, angles = uwb_ned.tolist(), attitude.tolist()
-    on_range, estimate = estimator._on_range, estimator.estimate
+    on_range, replay_row = estimator._on_range, estimator.replay_row
     out = []
     for k, tk in enumerate(t.tolist()):
         if has_attitude[k]:
@@ -449,8 +459,7 @@ def run_rows(
             estimator.on_uwb(UwbFix(tk, tuple(uwb[k])))
         for i, r in lidars[k]:
             on_range(tk, i, r)
-        e = estimate(tk)
-        out.append((tk, e.wall_distance_m, e.wall_yaw_rad, e.sigma_m, *e.position_ned, e.healthy))
+        out.append(replay_row(tk))
         if progress is not None and k % 10000 == 0:
             progress(k)
     return np.array(out, float).reshape(-1, len(OUTPUT_COLUMNS))

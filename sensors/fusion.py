@@ -15,9 +15,10 @@ normal on the first axis: q = (n . p, along the wall, down). The LIDAR measures 
   with no memory. ``fuzzy_weight`` is the paper's fuzzy-logic weight (the rule base below);
   ``lidar`` and ``uwb`` are the single-source baselines (weight 1 and 0).
 
-Both run on plain floats (NumPy's per-call overhead dwarfs 3-element arithmetic): ``fused(t)``
-and ``wall_distance(t)`` are the estimator's per-sample queries, ``state(t)`` the same as
-arrays.
+Both run on plain floats (NumPy's per-call overhead dwarfs 3-element arithmetic). Queries at
+time t: ``fused`` (the whole state as tuples), ``state`` (the same as arrays), ``position``
+(position and wall distance alone, for the replay) and ``wall_distance`` (with its variance,
+for the estimator's prediction gate).
 """
 
 from __future__ import annotations
@@ -186,6 +187,15 @@ class KalmanFusion:
         p, _, var, _, _ = axis.predicted(max(t - self.t, 0.0), self.q)
         return self.wall.offset_m - p, var
 
+    def position(self, t: float) -> tuple[Vec3, float] | None:
+        """fused(t)'s position (world NED, m) and wall distance (m) alone."""
+        axes = self.axes
+        if axes[0] is None:
+            return None
+        dt = max(t - self.t, 0.0)
+        q = [math.nan if axis is None else axis.p + dt * axis.v for axis in axes]
+        return _vector_to_ned(self.wall, q), self.wall.offset_m - q[0]
+
     def fused(self, t: float) -> Fused | None:
         """The state predicted to t (s); unknown axes are NaN with infinite variance."""
         if self.axes[0] is None:
@@ -210,20 +220,31 @@ def _to_wall_frame(wall: WallPose, p) -> Vec3:
 
 def _scaled(weight: float, value: float) -> float:
     """weight * value, 0 for a zero weight even when the value is unknown (NaN or inf)."""
-    return 0.0 if weight == 0 else weight * value
+    return weight * value if weight else 0.0
+
+
+def _vector_to_ned(wall: WallPose, x) -> Vec3:
+    """A wall-frame vector in NED. An unknown axis (NaN) spoils only the NED axes it maps to:
+    with the wall north = 0, an unknown along-wall axis leaves north known."""
+    n, e = wall.normal_ned[0], wall.normal_ned[1]
+    x0, x1 = x[0], x[1]
+    return (
+        (n * x0 if n else 0.0) - (e * x1 if e else 0.0),
+        (e * x0 if e else 0.0) + (n * x1 if n else 0.0),
+        x[2],
+    )
 
 
 def _to_ned(wall: WallPose, q, v, var) -> Fused:
-    """Wall frame -> NED. An unknown axis (NaN, infinite variance) spoils only the NED axes it
-    maps to: with the wall north = 0, an unknown along-wall axis leaves north known."""
+    """Wall frame -> NED (see _vector_to_ned); unknown axes have infinite variance."""
     n, e = wall.normal_ned[0], wall.normal_ned[1]
     # R^T diag(var) R for R a rotation about down: the horizontal block mixes the two axes.
     nn = _scaled(n * n, var[0]) + _scaled(e * e, var[1])
     ee = _scaled(e * e, var[0]) + _scaled(n * n, var[1])
     ne = _scaled(n * e, var[0]) - _scaled(n * e, var[1])
     return Fused(
-        (_scaled(n, q[0]) - _scaled(e, q[1]), _scaled(e, q[0]) + _scaled(n, q[1]), q[2]),
-        (_scaled(n, v[0]) - _scaled(e, v[1]), _scaled(e, v[0]) + _scaled(n, v[1]), v[2]),
+        _vector_to_ned(wall, q),
+        _vector_to_ned(wall, v),
         ((nn, ne, 0.0), (ne, ee, 0.0), (0.0, 0.0, var[2])),
         wall.offset_m - q[0],
         var[0],
@@ -338,6 +359,14 @@ class BlendFusion:
         """The wall distance (m) and its variance (m^2) at t (s)."""
         blended = self._blend(t)
         return None if blended is None else (self.wall.offset_m - blended[0][0], blended[1][0])
+
+    def position(self, t: float) -> tuple[Vec3, float] | None:
+        """fused(t)'s position (world NED, m) and wall distance (m) alone."""
+        blended = self._blend(t)
+        if blended is None:
+            return None
+        q = blended[0]
+        return _vector_to_ned(self.wall, q), self.wall.offset_m - q[0]
 
     def fused(self, t: float) -> Fused | None:
         blended = self._blend(t)

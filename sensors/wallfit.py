@@ -115,10 +115,12 @@ def levelling_rotation(roll_rad: float, pitch_rad: float) -> np.ndarray:
 
 
 class Levelled(NamedTuple):
-    """Mounts in the levelled frame, with the rotation v_levelled = rotation @ v_body."""
+    """The mounts seen in the levelled frame of one attitude, as the vertical-wall fit needs
+    them: each sensor's levelled position (x, y) and beam (x, y), m. rotation: v_levelled =
+    rotation @ v_body."""
 
     rotation: Mat3
-    mounts: Mounts
+    horizontal: tuple[tuple[float, float, float, float], ...]
 
     def to_levelled(self, v_body: Sequence[float]) -> Vec3:
         return _mul(self.rotation, v_body)
@@ -128,11 +130,9 @@ class Levelled(NamedTuple):
 
     def yaw(self, normal_body: Sequence[float]) -> float:
         """Relative yaw (rad) of a wall normal given in body FRD (see the module)."""
-        r = self.rotation
+        (r00, r01, r02), (r10, r11, r12), _ = self.rotation
         x, y, z = normal_body
-        return math.atan2(
-            r[1][0] * x + r[1][1] * y + r[1][2] * z, r[0][0] * x + r[0][1] * y + r[0][2] * z
-        )
+        return math.atan2(r10 * x + r11 * y + r12 * z, r00 * x + r01 * y + r02 * z)
 
 
 class Mounts(NamedTuple):
@@ -147,13 +147,19 @@ class Mounts(NamedTuple):
         return cls(_vectors(positions), _vectors(directions))
 
     def levelled(self, roll_rad: float, pitch_rad: float) -> Levelled:
-        """These mounts (body FRD) seen in the levelled frame of the given attitude (rad)."""
+        """These mounts (body FRD) in the levelled frame of the given attitude (rad)."""
         r = _levelling(roll_rad, pitch_rad)
+        (r00, r01, r02), (r10, r11, r12), _ = r
         return Levelled(
             r,
-            Mounts(
-                tuple(_mul(r, p) for p in self.positions),
-                tuple(_mul(r, a) for a in self.directions),
+            tuple(
+                (
+                    r00 * sx + r01 * sy + r02 * sz,
+                    r10 * sx + r11 * sy + r12 * sz,
+                    r00 * ax + r01 * ay + r02 * az,
+                    r10 * ax + r11 * ay + r12 * az,
+                )
+                for (sx, sy, sz), (ax, ay, az) in zip(self.positions, self.directions, strict=True)
             ),
         )
 
@@ -244,42 +250,47 @@ def _spread_across_3d(points: list[Vec3], beams: list[Vec3], m: int) -> bool:
 def fit_levelled(levelled: Levelled, distances: Sequence[float]) -> PlaneFit | None:
     """The vertical-wall fit of ranges (m, NaN = invalid) from mounts already in the levelled
     frame; the result is expressed in body FRD."""
-    used = tuple(_valid(r) for r in distances)
-    m = sum(used)
-    if m < 2:
-        return None
-    points, bx, by = [], 0.0, 0.0
-    for (sx, sy, _), (ax, ay, _), r, ok in zip(
-        levelled.mounts.positions, levelled.mounts.directions, distances, used, strict=True
-    ):
+    points, used = [], []
+    bx = by = 0.0
+    # Normal equations (A^T A) x = A^T 1 (eq. 9) for the line x0 X + x1 Y = 1.
+    a = b = d = r0 = r1 = 0.0
+    for (sx, sy, ax, ay), r in zip(levelled.horizontal, distances, strict=True):
+        ok = 0.0 < r < math.inf
+        used.append(ok)
         if ok:
-            points.append((sx + r * ax, sy + r * ay))
+            x, y = sx + r * ax, sy + r * ay
+            points.append((x, y))
             bx += ax
             by += ay
+            a += x * x
+            b += x * y
+            d += y * y
+            r0 += x
+            r1 += y
+    m = len(points)
+    if m < 2:
+        return None
     # The line needs a sideways baseline: the points' RMS spread across the mean beam.
     length = math.hypot(bx, by)
     if length == 0.0:
         return None
-    cx, cy = -by / length, bx / length
-    mx, my = (sum(col) / m for col in zip(*points, strict=True))
-    if sum(((x - mx) * cx + (y - my) * cy) ** 2 for x, y in points) / m < _MIN_SPREAD2:
-        return None
-    # Normal equations (A^T A) x = A^T 1 (eq. 9) for the line x0 X + x1 Y = 1.
-    a = b = d = r0 = r1 = 0.0
+    cx, cy, mx, my = -by / length, bx / length, r0 / m, r1 / m
+    spread = 0.0
     for x, y in points:
-        a += x * x
-        b += x * y
-        d += y * y
-        r0 += x
-        r1 += y
+        across = (x - mx) * cx + (y - my) * cy
+        spread += across * across
     det = a * d - b * b
-    if det == 0.0:  # the line passes through the origin
+    if spread / m < _MIN_SPREAD2 or det == 0.0:  # det 0: the line passes through the origin
         return None
     x0, x1 = (d * r0 - b * r1) / det, (a * r1 - b * r0) / det
-    residual2 = sum((x * x0 + y * x1 - 1.0) ** 2 for x, y in points)
+    residual2 = 0.0
+    for x, y in points:
+        residual = x * x0 + y * x1 - 1.0
+        residual2 += residual * residual
     norm = math.hypot(x0, x1)
     normal = _mul_transposed(levelled.rotation, (x0 / norm, x1 / norm, 0.0))
-    return PlaneFit(normal, 1.0 / norm, _sigma(residual2, norm, used, 2), used, 2)
+    sigma = math.sqrt(residual2) / norm if m > 2 else math.nan
+    return PlaneFit(normal, 1.0 / norm, sigma, tuple(used), 2)
 
 
 def wall_offsets(mounts: Mounts, distances: Sequence[float], normal: Sequence[float]) -> list:
@@ -287,7 +298,9 @@ def wall_offsets(mounts: Mounts, distances: Sequence[float], normal: Sequence[fl
     range is invalid."""
     nx, ny, nz = normal
     return [
-        sx * nx + sy * ny + sz * nz + r * (ax * nx + ay * ny + az * nz) if _valid(r) else math.nan
+        sx * nx + sy * ny + sz * nz + r * (ax * nx + ay * ny + az * nz)
+        if 0.0 < r < math.inf
+        else math.nan
         for (sx, sy, sz), (ax, ay, az), r in zip(
             mounts.positions, mounts.directions, distances, strict=True
         )
@@ -298,14 +311,16 @@ def fit_with_normal(
     mounts: Mounts, distances: Sequence[float], normal: Sequence[float]
 ) -> PlaneFit | None:
     """The wall offset for a known normal (unit, body FRD): D = mean of n . p_i."""
-    nx, ny, nz = normal
     offsets = [o for o in wall_offsets(mounts, distances, normal) if o == o]
-    if not offsets:
+    m = len(offsets)
+    if not m:
         return None
-    distance = sum(offsets) / len(offsets)
-    sigma = math.sqrt(sum((o - distance) ** 2 for o in offsets)) if len(offsets) > 1 else math.nan
-    used = tuple(_valid(r) for r in distances)
-    return PlaneFit((float(nx), float(ny), float(nz)), distance, sigma, used, 1)
+    distance = sum(offsets) / m
+    sigma = math.nan
+    if m > 1:
+        sigma = math.sqrt(sum([(o - distance) * (o - distance) for o in offsets]))
+    used = tuple([0.0 < r < math.inf for r in distances])
+    return PlaneFit(tuple(map(float, normal)), distance, sigma, used, 1)
 
 
 def fit_plane_lsq(positions, directions, distances) -> PlaneFit | None:
@@ -401,11 +416,10 @@ def faces_beams(fit: PlaneFit, directions, max_incidence_rad: float) -> bool:
     so a fit claiming one is wrong (e.g. a beam through an opening taken for the wall)."""
     nx, ny, nz = fit.normal
     limit = math.cos(max_incidence_rad)
-    return all(
-        ax * nx + ay * ny + az * nz >= limit
-        for (ax, ay, az), ok in zip(directions, fit.used, strict=True)
-        if ok
-    )
+    for (ax, ay, az), ok in zip(directions, fit.used, strict=True):
+        if ok and not ax * nx + ay * ny + az * nz >= limit:
+            return False
+    return True
 
 
 Fit = Callable[[list[float]], "PlaneFit | None"]
