@@ -84,6 +84,15 @@ class Recording:
                 f.write(",".join(row) + "\n")
 
 
+@dataclass(frozen=True)
+class SensorModels:
+    """How record() builds its sensors from the run's generator; a sensitivity study passes
+    e.g. functools.partial(TfminiModel, sigma_near_m=0.04)."""
+
+    lidar: Callable[[np.random.Generator], TfminiModel] = TfminiModel
+    uwb: Callable[[np.random.Generator], UwbModel] = UwbModel
+
+
 Trajectory = Callable[[float], tuple[np.ndarray, np.ndarray]]  # t -> (position NED, rpy)
 
 
@@ -125,14 +134,15 @@ def record(
     world: World | None = None,
     dead_lidars: tuple[int, ...] = (),
     heading_error_rad: float = 0.05,
+    models: SensorModels = SensorModels(),
 ) -> Recording:
     """Simulate the sensors along a body-origin path position(t) (world NED, m)."""
     rng = np.random.default_rng(seed)
     world = world or paper_lab()
     wall = world.wall()
     rules = MODELS["tfmini"]
-    lidars = [TfminiModel(rng) for _ in config.lidars]
-    uwb = UwbModel(rng)
+    lidars = [models.lidar(rng) for _ in config.lidars]
+    uwb = models.uwb(rng)
     rpy_of = _wobble(rng, yaw_rad)
     mounts = [(np.array(m.position_m), np.array(m.direction)) for m in config.lidars]
     tag_offset = np.array(config.uwb.tag_offset_m)
@@ -179,7 +189,13 @@ def _at(north: float) -> np.ndarray:
     return np.array([north, 0.0, -HEIGHT_M])
 
 
-def static(config: Config, distance_m: float, samples: int = 5000, seed: int = 0) -> Recording:
+def static(
+    config: Config,
+    distance_m: float,
+    samples: int = 5000,
+    seed: int = 0,
+    models: SensorModels = SensorModels(),
+) -> Recording:
     """The vehicle still, square to the wall at distance_m, for `samples` LIDAR cycles."""
     return record(
         f"static {distance_m:.1f} m",
@@ -187,6 +203,7 @@ def static(config: Config, distance_m: float, samples: int = 5000, seed: int = 0
         lambda t: _at(-distance_m),
         samples / LIDAR_HZ,
         seed=seed,
+        models=models,
     )
 
 
@@ -218,11 +235,18 @@ def approach_path(
     return (lambda t: _at(-start_m + travelled(t))), moving_s + 2 * hold_s
 
 
-def approach(config: Config, speed_mps: float, yaw_deg: float = 0.0, seed: int = 0) -> Recording:
+def approach(
+    config: Config,
+    speed_mps: float,
+    yaw_deg: float = 0.0,
+    seed: int = 0,
+    models: SensorModels = SensorModels(),
+) -> Recording:
     """The paper's dynamic test: approach from 3 m to 1 m at speed_mps, yawed yaw_deg."""
     path, duration = approach_path(speed_mps)
     name = f"approach {speed_mps:.1f} m/s {yaw_deg:.0f} deg"
-    return record(name, config, path, duration, yaw_rad=math.radians(yaw_deg), seed=seed)
+    yaw = math.radians(yaw_deg)
+    return record(name, config, path, duration, yaw_rad=yaw, seed=seed, models=models)
 
 
 def faults(config: Config, speed_mps: float = 0.3, seed: int = 0) -> Recording:

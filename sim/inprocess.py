@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.config import Config
+from sim.aero import X930_AERO, AeroParams
 from sim.interfaces import RotorCommand, TruthState
 from sim.pilot import DEFAULT_CHANNELS, REST, ChannelMap, from_channels, to_channels
 from sim.scenario import Scenario
@@ -73,6 +74,7 @@ def run_inprocess(
     control_rate_hz: float = 50.0,
     dt: float = 0.002,
     on_progress: Callable[[float], None] | None = None,
+    aero: AeroParams = X930_AERO,
 ) -> RunResult:
     """Run a scenario to its end. A conveyor scenario moves the truth itself and only logs
     what the controller (which may be None) returns; a flight needs a controller."""
@@ -89,6 +91,7 @@ def run_inprocess(
         initial_position_ned=scenario.initial_position_ned,
         initial_yaw=scenario.initial_yaw_rad,
         wind=scenario.wind,
+        aero=aero,
     )
     log = _Log(scenario.world, config)
     ticks = int(scenario.duration_s * control_rate_hz + 1e-9)
