@@ -15,18 +15,18 @@ import argparse
 import csv
 import dataclasses
 import math
+import operator
 import sys
 import time
-
-import numpy as np
 
 from companion.cli import UsageError
 from companion.config import ConfigError, load_config
 from sensors.estimator import (
     OUTPUT_COLUMNS,
     Estimator,
+    Event,
     parse_estimator_settings,
-    run_rows,
+    run_events,
 )
 from sensors.fusion import FUSIONS
 
@@ -37,33 +37,50 @@ INPUT_COLUMNS = ("t", *LIDAR_COLUMNS, *UWB_COLUMNS, *ATTITUDE_COLUMNS)
 
 
 class Log:
-    """A parsed input log: arrays as sensors.estimator.run_rows takes them."""
+    """A parsed input log: the rows as sensors.estimator.run_events takes them."""
 
-    def __init__(self, n: int):
-        self.t = np.empty(n)
-        self.lidar_m = np.full((n, 4), math.nan)
-        self.lidar_present = np.zeros((n, 4), bool)
-        self.uwb_ned = np.full((n, 3), math.nan)
-        self.attitude = np.full((n, 3), math.nan)
+    def __init__(self):
+        self.events: list[Event] = []
         self.dropped = {"uwb_invalid": 0, "attitude_invalid": 0}  # LIDAR: the estimator counts
 
 
-def _number(cell: str, where: str, column: str) -> float:
-    try:
-        return float(cell)
-    except ValueError:
-        raise UsageError(f"{where}, column {column}: {cell!r} is not a number") from None
+def _filled(cell: str) -> bool:
+    return bool(cell) and not cell.isspace()
 
 
-def _group(cells: list[str], where: str, columns: tuple[str, ...]) -> list[float] | None:
-    """A UWB fix or attitude: all cells or none."""
-    filled = [c.strip() != "" for c in cells]
+class _PartialGroup(ValueError):
+    pass
+
+
+def _group(cells: tuple[str, str, str], columns: tuple[str, ...]) -> tuple | None:
+    """A UWB fix or attitude: all cells or none (_PartialGroup naming the empty ones)."""
+    filled = [_filled(c) for c in cells]
     if not any(filled):
         return None
     if not all(filled):
         missing = ", ".join(c for c, f in zip(columns, filled, strict=True) if not f)
-        raise UsageError(f"{where}: {missing} empty while the rest of the group is given")
-    return [_number(c, where, col) for c, col in zip(cells, columns, strict=True)]
+        raise _PartialGroup(f"{missing} empty while the rest of the group is given")
+    return float(cells[0]), float(cells[1]), float(cells[2])
+
+
+def _samples(cells: tuple[str, ...]) -> tuple:
+    """The LIDAR, UWB and attitude samples of a row's cells (INPUT_COLUMNS order); ValueError
+    on a bad cell."""
+    lidars = [(i, float(c)) for i, c in enumerate(cells[1:5]) if _filled(c)]
+    uwb = _group(cells[5:8], UWB_COLUMNS) if cells[5] or cells[6] or cells[7] else None
+    attitude = _group(cells[8:11], ATTITUDE_COLUMNS) if cells[8] or cells[9] or cells[10] else None
+    return lidars, uwb, attitude
+
+
+def _not_a_number(cells: tuple[str, ...]) -> str:
+    """The first sample cell of a row that failed to parse that is not a number."""
+    for column, cell in zip(INPUT_COLUMNS[1:], cells[1:], strict=True):
+        if _filled(cell):
+            try:
+                float(cell)
+            except ValueError:
+                return f"column {column}: {cell!r} is not a number"
+    return "a cell is not a number"
 
 
 def read_log(path: str) -> Log:
@@ -79,43 +96,49 @@ def read_log(path: str) -> Log:
     missing = [c for c in INPUT_COLUMNS if c not in header]
     if missing:
         raise UsageError(f"{path}: missing column(s) {', '.join(missing)}")
-    index = [header.index(c) for c in INPUT_COLUMNS]
-    log = Log(len(rows) - 1)
+    pick = operator.itemgetter(*(header.index(c) for c in INPUT_COLUMNS))
+    width = len(header)
+    log = Log()
+    events, dropped = log.events, log.dropped
     previous_t = -math.inf
     for k, row in enumerate(rows[1:]):
-        where = f"{path}: row {k + 2}"
-        if len(row) < len(header):
-            raise UsageError(f"{where}: {len(row)} cells, the header has {len(header)}")
-        cells = [row[i] for i in index]
-        t = _number(cells[0], where, "t")
-        if not math.isfinite(t) or t < previous_t:
-            raise UsageError(f"{where}, column t: {cells[0]!r} (must be finite, not decreasing)")
-        log.t[k] = previous_t = t
-        for i, cell in enumerate(cells[1:5]):
-            if cell.strip():
-                log.lidar_m[k, i] = _number(cell, where, LIDAR_COLUMNS[i])
-                log.lidar_present[k, i] = True
-        for values, target, name in (
-            (_group(cells[5:8], where, UWB_COLUMNS), log.uwb_ned, "uwb_invalid"),
-            (_group(cells[8:11], where, ATTITUDE_COLUMNS), log.attitude, "attitude_invalid"),
-        ):
-            if values is not None:
-                if all(math.isfinite(v) for v in values):
-                    target[k] = values
-                else:
-                    log.dropped[name] += 1
+        if len(row) < width:
+            raise UsageError(f"{path}: row {k + 2}: {len(row)} cells, the header has {width}")
+        cells = pick(row)
+        try:
+            t = float(cells[0])
+        except ValueError:
+            raise UsageError(
+                f"{path}: row {k + 2}, column t: {cells[0]!r} is not a number"
+            ) from None
+        if not (math.isfinite(t) and t >= previous_t):
+            raise UsageError(
+                f"{path}: row {k + 2}, column t: {cells[0]!r} (must be finite, not decreasing)"
+            )
+        previous_t = t
+        try:
+            lidars, uwb, attitude = _samples(cells)
+        except _PartialGroup as e:
+            raise UsageError(f"{path}: row {k + 2}: {e}") from None
+        except ValueError:
+            raise UsageError(f"{path}: row {k + 2}, {_not_a_number(cells)}") from None
+        if uwb is not None and not all(map(math.isfinite, uwb)):
+            uwb, dropped["uwb_invalid"] = None, dropped["uwb_invalid"] + 1
+        if attitude is not None and not all(map(math.isfinite, attitude)):
+            attitude, dropped["attitude_invalid"] = None, dropped["attitude_invalid"] + 1
+        events.append((t, lidars, uwb, attitude))
     return log
 
 
-def write_output(path: str, out: np.ndarray) -> None:
+_ROW_FORMAT = "%r,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%d\n"  # OUTPUT_COLUMNS
+
+
+def write_output(path: str, out: list[tuple]) -> None:
+    """Rows of OUTPUT_COLUMNS (estimator.replay_row) as CSV: t exact, the rest to 1 um / urad."""
     try:
         with open(path, "w") as f:
             f.write(",".join(OUTPUT_COLUMNS) + "\n")
-            f.writelines(
-                f"{r[0]!r},{r[1]:.6f},{r[2]:.6f},{r[3]:.6f},{r[4]:.6f},{r[5]:.6f},{r[6]:.6f},"
-                f"{int(r[7])}\n"
-                for r in out.tolist()
-            )
+            f.write("".join([_ROW_FORMAT % row for row in out]))
     except OSError as e:
         raise UsageError(f"cannot write {path}: {e}") from None
 
@@ -143,16 +166,14 @@ def main(argv: list[str]) -> int:
 
     log = read_log(args.input)
     estimator = Estimator(config, settings)
-    n = len(log.t)
+    n = len(log.events)
 
     def progress(k: int) -> None:
         if n >= 100_000:
             print(f"nwps replay: {k}/{n} rows ({100 * k // n} %)", file=sys.stderr)
 
     start = time.process_time()
-    out = run_rows(
-        estimator, log.t, log.lidar_m, log.lidar_present, log.uwb_ned, log.attitude, progress
-    )
+    out = run_events(estimator, log.events, progress)
     elapsed = time.process_time() - start
     write_output(args.out, out)
     counts = {**log.dropped, **estimator.counts}

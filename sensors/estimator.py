@@ -213,19 +213,17 @@ class Estimator:
 
     def _drop_stuck(self, d: list[float]) -> None:
         previous, unchanged, limit = self._previous, self._unchanged, self.settings.stuck_cycles
-        changed = [r == r and r != p for r, p in zip(d, previous, strict=True)]
-        moved = sum(changed)
+        changed = [r == r and r != p for r, p in zip(d, previous, strict=True)]  # r == r: valid
+        moved = any(changed)
         for i, r in enumerate(d):
-            if r != r:  # invalid
-                continue
-            if changed[i]:
-                unchanged[i] = 0
-            elif moved:
-                unchanged[i] += 1
-            previous[i] = r
-        for i, count in enumerate(unchanged):
-            if count >= limit:
-                if d[i] == d[i]:
+            if r == r:
+                if changed[i]:
+                    unchanged[i] = 0
+                elif moved:
+                    unchanged[i] += 1
+                previous[i] = r
+            if unchanged[i] >= limit:
+                if r == r:
                     self.counts["lidar_stuck"] += 1
                 d[i] = math.nan
 
@@ -427,6 +425,32 @@ OUTPUT_COLUMNS = (
 )
 
 
+# One replay row: t (s), the LIDAR samples [(sensor, range m)] (NaN/inf/<= 0: invalid), the
+# UWB tag position (world NED, m) or None, the attitude (roll, pitch, yaw, rad) or None.
+Event = tuple[float, list[tuple[int, float]], "tuple[float, float, float] | None", "tuple | None"]
+
+
+def run_events(estimator: Estimator, events: list[Event], progress=None) -> list[tuple]:
+    """Feed replay rows to the estimator; one output row (OUTPUT_COLUMNS) per input row.
+
+    progress(k) is called every 10000 rows.
+    """
+    on_attitude, on_uwb = estimator.on_attitude, estimator.on_uwb
+    on_range, replay_row = estimator._on_range, estimator.replay_row
+    out = []
+    for k, (t, lidars, uwb, attitude) in enumerate(events):
+        if attitude is not None:
+            on_attitude(AttitudeSample(t, *attitude))
+        if uwb is not None:
+            on_uwb(UwbFix(t, uwb))
+        for i, r in lidars:
+            on_range(t, i, r)
+        out.append(replay_row(t))
+        if progress is not None and k % 10000 == 0:
+            progress(k)
+    return out
+
+
 def run_rows(
     estimator: Estimator,
     t: np.ndarray,
@@ -436,30 +460,31 @@ def run_rows(
     attitude: np.ndarray,
     progress=None,
 ) -> np.ndarray:
-    """Feed replay rows to the estimator; one output row (OUTPUT_COLUMNS) per input row.
+    """run_events on arrays: one output row (OUTPUT_COLUMNS) per input row.
 
     t (n,) s; lidar_m (n, m) ranges with NaN/inf/<= 0 an invalid sample; lidar_present (n, m)
     whether the row carries a sample of that sensor; uwb_ned (n, 3) tag positions (world NED)
-    and attitude (n, 3) roll, pitch, yaw (rad), rows of NaN where absent. progress(k) is
-    called every 10000 rows.
+    and attitude (n, 3) roll, pitch, yaw (rad), rows of NaN where absent.
     """
     has_uwb = (~np.isnan(uwb_ned).any(axis=1)).tolist()
     has_attitude = (~np.isnan(attitude).any(axis=1)).tolist()
-    lidars = [
-        [(i, r) for i, (r, here) in enumerate(zip(ranges, present, strict=True)) if here]
-        for ranges, present in zip(lidar_m.tolist(), lidar_present.tolist(), strict=True)
+    events = [
+        (
+            tk,
+            [(i, r) for i, (r, here) in enumerate(zip(ranges, present, strict=True)) if here],
+            tuple(uwb) if with_uwb else None,
+            tuple(angles) if with_attitude else None,
+        )
+        for tk, ranges, present, uwb, with_uwb, angles, with_attitude in zip(
+            t.tolist(),
+            lidar_m.tolist(),
+            lidar_present.tolist(),
+            uwb_ned.tolist(),
+            has_uwb,
+            attitude.tolist(),
+            has_attitude,
+            strict=True,
+        )
     ]
-    uwb, angles = uwb_ned.tolist(), attitude.tolist()
-    on_range, replay_row = estimator._on_range, estimator.replay_row
-    out = []
-    for k, tk in enumerate(t.tolist()):
-        if has_attitude[k]:
-            estimator.on_attitude(AttitudeSample(tk, *angles[k]))
-        if has_uwb[k]:
-            estimator.on_uwb(UwbFix(tk, tuple(uwb[k])))
-        for i, r in lidars[k]:
-            on_range(tk, i, r)
-        out.append(replay_row(tk))
-        if progress is not None and k % 10000 == 0:
-            progress(k)
+    out = run_events(estimator, events, progress)
     return np.array(out, float).reshape(-1, len(OUTPUT_COLUMNS))

@@ -307,20 +307,18 @@ def wall_offsets(mounts: Mounts, distances: Sequence[float], normal: Sequence[fl
     ]
 
 
-def fit_with_normal(
-    mounts: Mounts, distances: Sequence[float], normal: Sequence[float]
-) -> PlaneFit | None:
+def fit_with_normal(mounts: Mounts, distances: Sequence[float], normal: Vec3) -> PlaneFit | None:
     """The wall offset for a known normal (unit, body FRD): D = mean of n . p_i."""
-    offsets = [o for o in wall_offsets(mounts, distances, normal) if o == o]
-    m = len(offsets)
+    offsets = wall_offsets(mounts, distances, normal)
+    used = tuple([o == o for o in offsets])
+    m = sum(used)
     if not m:
         return None
-    distance = sum(offsets) / m
+    distance = sum([o for o in offsets if o == o]) / m
     sigma = math.nan
     if m > 1:
-        sigma = math.sqrt(sum([(o - distance) * (o - distance) for o in offsets]))
-    used = tuple([0.0 < r < math.inf for r in distances])
-    return PlaneFit(tuple(map(float, normal)), distance, sigma, used, 1)
+        sigma = math.sqrt(sum([(o - distance) * (o - distance) for o in offsets if o == o]))
+    return PlaneFit(normal, distance, sigma, used, 1)
 
 
 def fit_plane_lsq(positions, directions, distances) -> PlaneFit | None:
@@ -351,7 +349,8 @@ def fit_plane_with_normal(positions, directions, distances, normal) -> PlaneFit 
     For sensors whose fit is degenerate (e.g. two stacked beams) but whose normal the estimator
     already knows from history. None without a valid range.
     """
-    return fit_with_normal(Mounts.of(positions, directions), _floats(distances), _floats(normal))
+    normal = tuple(_floats(normal))
+    return fit_with_normal(Mounts.of(positions, directions), _floats(distances), normal)
 
 
 def fit_plane_closed_form(
