@@ -24,7 +24,9 @@ from companion.param_files import (
     parse_parm,
     parse_qgc_params,
 )
+from companion.settings import LinkSettings
 from companion.thruster_output import parse_thruster_output
+from sim.mock_autopilot import DEFAULT_PARAMS as MOCK_PX4_PARAMS
 
 CONFIGS = Path(__file__).resolve().parent.parent / "sitl_configs"
 KNOWN = {".params": "px4.txt", ".parm": "ardupilot.txt"}
@@ -85,6 +87,21 @@ def test_px4_values_the_companion_depends_on():
     for i in range(1, 5):
         neutral = (v[f"PWM_AUX_MIN{i}"] + v[f"PWM_AUX_MAX{i}"]) / 2
         assert v[f"PWM_AUX_DIS{i}"] == v[f"PWM_AUX_FAIL{i}"] == neutral
+
+
+def test_the_mock_px4_uses_real_px4_names_and_types():
+    types = known(".params").types
+    for name, value in MOCK_PX4_PARAMS.items():
+        assert name in types, f"mock PX4 parameter {name} is not a known PX4 name"
+        assert types[name] == ("INT32" if isinstance(value, int) else "FLOAT"), name
+
+
+def test_companion_link_baud_matches_both_autopilots():
+    """The companion's default URL (serial://PORT:BAUD) and the autopilots' TELEM 2 agree;
+    ArduPilot writes 921600 baud as 921."""
+    baud = int(LinkSettings().url.rsplit(":", 1)[1])
+    assert values(CONFIGS / "px4_nwps.params")["SER_TEL2_BAUD"] == baud
+    assert values(CONFIGS / "ardupilot_nwps.parm")["SERIAL2_BAUD"] == baud // 1000
 
 
 def test_collision_prevention_distance_clears_the_tool():
