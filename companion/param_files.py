@@ -104,8 +104,8 @@ def parse_parm(text: str, source: str = "<parm>") -> list[Param]:
     """MAVProxy / Mission Planner ``.parm``: ``NAME value`` (or ``NAME,value``) lines."""
 
     def entry(number: int, body: str, comment: str) -> Param:
-        fields = body.replace(",", " ", 1).split() if body.count(",") <= 1 else [body]
-        if len(fields) != 2:
+        fields = body.replace(",", " ").split()
+        if len(fields) != 2 or body.count(",") > 1:
             _fail(source, number, f"expected 'NAME value', got {body!r}")
         name = _name(source, number, fields[0])
         return Param(name, _number(source, number, name, fields[1]), number, comment)
