@@ -5,7 +5,9 @@ On generated data (sim/estimator_data.py, truth beside it):
   estimator, of the paper's free 3-D fit, of the fuzzy blend and of the UWB alone;
 - approach at 0.2 to 0.5 m/s, square and at 20 deg: p95 and max error;
 - faults (s4 dead, s2 through an opening): p95 and max;
-- CPU time of one LIDAR cycle (4 samples, fit, filter update) and of a UWB update, in us;
+- CPU time of one LIDAR cycle (4 samples, fit, filter update), of a UWB update and of
+  estimate(), in us, and of a whole flight's stream per LIDAR cycle (with its share of the
+  50 Hz attitude and 25 Hz UWB, and one estimate() per cycle);
 - replay throughput (parse, estimate, write) in rows/s.
 CPU time is process time, so other jobs on the machine slow it less than wall time.
 """
@@ -24,7 +26,7 @@ import numpy as np
 from companion import replay
 from companion.config import load_config
 from sensors.estimator import Estimator, EstimatorSettings
-from sensors.readings import LidarSample, UwbFix
+from sensors.readings import AttitudeSample, LidarSample, UwbFix
 from sim import estimator_data
 
 VARIANTS = {
@@ -72,7 +74,9 @@ def dynamic_results(config, recordings: list, seed: int) -> list[dict]:
 
 
 def cpu_cost(config, recording) -> dict:
-    """Process time per LIDAR cycle and per UWB fix, fed one by one as the companion does."""
+    """Process time per LIDAR cycle and per UWB fix, fed one by one as the companion does, and
+    of a whole flight's stream (the recording's attitude, UWB and LIDAR samples, and one
+    estimate() per LIDAR cycle) per LIDAR cycle: what 10 ms of flight costs."""
     estimator = Estimator(config)
     recording.replay(estimator)  # warm the filter up
     lidar_rows = np.flatnonzero(recording.has_lidar)
@@ -94,7 +98,37 @@ def cpu_cost(config, recording) -> dict:
     for k in range(2000):
         estimator.estimate(102.0 + k * 1e-3)
     estimate_us = (time.process_time() - start) / 2000 * 1e6
-    return {"lidar_cycle_us": lidar_us, "uwb_fix_us": uwb_us, "estimate_us": estimate_us}
+    return {
+        "lidar_cycle_us": lidar_us,
+        "uwb_fix_us": uwb_us,
+        "estimate_us": estimate_us,
+        "flight_us_per_cycle": _flight_cost(config, recording),
+    }
+
+
+def _flight_cost(config, recording) -> float:
+    """CPU (us) per LIDAR cycle of feeding a recording as the companion would."""
+    stream = []  # (method name, argument), in the recording's order
+    for k, t in enumerate(recording.t.tolist()):
+        if not np.isnan(recording.attitude[k, 0]):
+            stream.append(("on_attitude", AttitudeSample(t, *recording.attitude[k].tolist())))
+        if not np.isnan(recording.uwb_ned[k, 0]):
+            stream.append(("on_uwb", UwbFix(t, tuple(recording.uwb_ned[k].tolist()))))
+        if recording.has_lidar[k]:
+            for i, r in enumerate(recording.lidar_m[k].tolist()):
+                sample = (
+                    LidarSample(t, i, r, 100, True)
+                    if r == r
+                    else LidarSample.invalid(t, i, 0, "weak")
+                )
+                stream.append(("on_lidar", sample))
+            stream.append(("estimate", t))
+    estimator = Estimator(config)
+    calls = [(getattr(estimator, name), argument) for name, argument in stream]
+    start = time.process_time()
+    for call, argument in calls:
+        call(argument)
+    return (time.process_time() - start) / int(recording.has_lidar.sum()) * 1e6
 
 
 def replay_rate(recording) -> float:
@@ -125,7 +159,9 @@ def _table(results: dict) -> str:
     c = results["cpu"]
     lines.append(
         f"cpu: LIDAR cycle {c['lidar_cycle_us']:.0f} us, UWB fix {c['uwb_fix_us']:.0f} us, "
-        f"estimate() {c['estimate_us']:.0f} us; replay {results['replay_rows_per_s']:,.0f} rows/s"
+        f"estimate() {c['estimate_us']:.0f} us; a flight's stream "
+        f"{c['flight_us_per_cycle']:.0f} us per LIDAR cycle; "
+        f"replay {results['replay_rows_per_s']:,.0f} rows/s"
     )
     return "\n".join(lines)
 
@@ -142,7 +178,10 @@ def _verdict(results: dict) -> dict:
         "approach_p95_le_3cm": all(r["nwps_p95_m"] <= TARGETS["p95_m"] for r in dynamic),
         "approach_max_le_6cm": all(r["nwps_max_m"] <= TARGETS["max_m"] for r in dynamic),
         "faults_p95_le_3cm": all(r["nwps_p95_m"] <= TARGETS["p95_m"] for r in faults),
-        "update_under_100us": results["cpu"]["lidar_cycle_us"] < 100,
+        "update_under_100us": max(
+            results["cpu"]["lidar_cycle_us"], results["cpu"]["flight_us_per_cycle"]
+        )
+        < 100,
         "replay_ge_100k_rows_per_s": results["replay_rows_per_s"] >= 100_000,
     }
 
