@@ -56,6 +56,7 @@ class Companion:
         self.stop = asyncio.Event()
         self._request_task: asyncio.Task | None = None
         self._next_request_t = -math.inf
+        self._last_send_error = ""
         self._last_tick = -math.inf
         self._newest_lidar_t = -math.inf
         self._attitude_t = -math.inf
@@ -114,7 +115,7 @@ class Companion:
             if (
                 fresh_lidar and since >= period - LIDAR_FRAME_S / 2
             ) or since >= period + LIDAR_FRAME_S:
-                self._tick(now)
+                self._tick(now, on_lidar=fresh_lidar)
             await asyncio.sleep(self.settings.poll_period_s)
 
     def _link_heard_fully(self) -> bool:
@@ -146,7 +147,7 @@ class Companion:
 
     # --- one control tick -----------------------------------------------------------------
 
-    def _tick(self, now: float, *, stopping: bool = False) -> TickResult:
+    def _tick(self, now: float, *, on_lidar: bool = False, stopping: bool = False) -> TickResult:
         s = self.link.state
         inputs = LinkInputs(
             t=now,
@@ -162,9 +163,13 @@ class Companion:
         )
         result = self.core.tick(inputs)
         self._apply(result, now)
+        if s.last_send_error != self._last_send_error:  # log the first of each new kind
+            self._last_send_error = s.last_send_error
+            self.events.write(now, "send_error", message=s.last_send_error, counts=s.send_errors)
         self._last_tick = now
-        latency = self.clock() - self._newest_lidar_t
-        self.ticks.write({**result.log_row, "loop_latency_ms": 1000.0 * latency})
+        # Frame-to-command latency, for ticks a LIDAR frame triggered (timer ticks have none).
+        latency_ms = 1000.0 * (self.clock() - self._newest_lidar_t) if on_lidar else math.nan
+        self.ticks.write({**result.log_row, "loop_latency_ms": latency_ms})
         return result
 
     def _apply(self, result: TickResult, now: float) -> None:
@@ -173,7 +178,7 @@ class Companion:
         if result.attitude_setpoint is not None:
             link.send_attitude_setpoint(*result.attitude_setpoint)
         e = result.estimate
-        if e.healthy:
+        if result.vision_ok:
             link.send_vision(
                 int(e.t * 1e6), e.position_ned, e.yaw_rad, e.covariance_ned, e.reset_counter
             )
@@ -206,14 +211,28 @@ class Companion:
                 self.link.send_named_float(name, value, boot_ms)
 
     async def _request(self, kind: str, restore_mode: str) -> None:
+        if kind == "enter_offboard":
+            modes = ()
+        else:  # a position mode is refused without a position estimate: fall back to ALTCTL
+            modes = (restore_mode,) + (("ALTCTL",) if restore_mode != "ALTCTL" else ())
         try:
             if kind == "enter_offboard":
                 await self.link.start_offboard()
             else:
-                await self.link.set_mode(restore_mode)
+                await self._set_first_accepted(modes)
             self.events.write(self.clock(), "request", request=kind, restore=restore_mode, ok=True)
         except LinkError as e:
             self.events.write(self.clock(), "request", request=kind, ok=False, message=str(e))
+
+    async def _set_first_accepted(self, modes: tuple[str, ...]) -> str:
+        """DO_SET_MODE to the first of modes the autopilot accepts; LinkError if none."""
+        for mode in modes:
+            try:
+                await self.link.set_mode(mode)
+                return mode
+            except LinkError as e:
+                self.events.write(self.clock(), "mode_refused", mode=mode, message=str(e))
+        raise LinkError(f"no mode of {', '.join(modes)} accepted")
 
     # --- stopping -------------------------------------------------------------------------
 
@@ -229,8 +248,9 @@ class Companion:
             await asyncio.sleep(0.02)
         restore = self.core.restore_mode_if_offboard(self.link.state.flight_mode)
         if restore:
+            modes = (restore, "ALTCTL") if restore != "ALTCTL" else (restore,)
             with contextlib.suppress(LinkError, asyncio.TimeoutError):
-                await asyncio.wait_for(self.link.set_mode(restore), timeout=3.0)
+                restore = await asyncio.wait_for(self._set_first_accepted(modes), timeout=5.0)
             self.events.write(self.clock(), "left_offboard", mode=restore)
         self.output.close()
         self.events.write(self.clock(), "stopped", ticks=self.ticks.rows)

@@ -54,6 +54,8 @@ from sensors.pozyx import anchors_ned
 from sensors.readings import AttitudeSample, LidarSample, UwbFix, UwbRanges
 
 AUTOPILOT_STATE_MAX_AGE_S = 0.2
+VISION_MAX_AGE_S = 0.2
+VISION_MAX_VARIANCE_M2 = 0.5**2  # worse than 0.5 m (1 sigma): no external vision at all
 NO_WALL_DISTANCE_M = 50.0  # manual-horizontal with no wall in sight: far beyond any clearance
 
 LOG_COLUMNS = [
@@ -94,6 +96,7 @@ class TickResult:
     statustexts: tuple[StatusText, ...]
     failsafes: tuple[str, ...]
     lidar_ranges_m: tuple[float, ...]
+    vision_ok: bool  # the position is good enough to feed the autopilot as external vision
     log_row: dict
 
 
@@ -194,6 +197,7 @@ class CompanionCore:
             statustexts=out.statustexts,
             failsafes=out.failsafes,
             lidar_ranges_m=tuple(self._ranges),
+            vision_ok=_vision_ok(estimate, t),
             log_row={},
         )
         return _with_log(result, inputs, out, mpc_command, self._uwb)
@@ -281,6 +285,15 @@ class VelocityBlend:
         self.bias += gain * (autopilot_velocity - nwps_velocity - self.bias)
         self.t = t
         return autopilot_velocity - self.bias
+
+
+def _vision_ok(e: NwpsEstimate, t: float) -> bool:
+    """Feed the autopilot whenever the world position is known, even with the wall lost: with
+    the UWB alone (a larger covariance) its position modes, which the pilot gets back, still
+    work. Not when the position is stale or its uncertainty beyond VISION_MAX_VARIANCE_M2."""
+    variances = [e.covariance_ned[i][i] for i in range(3)]
+    finite = all(math.isfinite(v) for v in (*e.position_ned, *variances))
+    return finite and t - e.t <= VISION_MAX_AGE_S and max(variances) <= VISION_MAX_VARIANCE_M2
 
 
 def _mpc_reference(ref: Reference) -> MpcReference:

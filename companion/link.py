@@ -65,6 +65,8 @@ class LinkState:
     local_ned: tuple[float, float, float, float, float, float] | None = None
     local_t: float = -math.inf
     counters: dict = field(default_factory=lambda: {"rc": 0, "heartbeat": 0, "attitude": 0})
+    send_errors: dict = field(default_factory=dict)  # per-tick sends MAVSDK refused, by kind
+    last_send_error: str = ""
 
 
 class AutopilotLink:
@@ -154,14 +156,16 @@ class AutopilotLink:
             pose_covariance=Covariance(upper),
             reset_counter=reset_counter % 256,
         )
-        self._mocap.set_vision_position_estimate(estimate)
+        self._guarded("vision", self._mocap.set_vision_position_estimate, estimate)
 
     def send_attitude_setpoint(
         self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float
     ):
         """SET_ATTITUDE_TARGET (FRD w.r.t. NED), thrust 0..1; MAVSDK re-sends it at 20 Hz."""
         degrees = (math.degrees(roll_rad), math.degrees(pitch_rad), math.degrees(yaw_rad))
-        self._offboard_sync.set_attitude(Attitude(*degrees, float(thrust)))
+        self._guarded(
+            "attitude", self._offboard_sync.set_attitude, Attitude(*degrees, float(thrust))
+        )
 
     def send_actuators(self, fields: dict) -> None:
         """A COMMAND_LONG (MAV_CMD_DO_SET_ACTUATOR, built by companion.thruster_output) streamed
@@ -215,7 +219,17 @@ class AutopilotLink:
             target_component_id=1 if targeted else 0,
             fields_json=json.dumps(fields, allow_nan=True),
         )
-        self._direct_sync.send_message(message)
+        self._guarded(name, self._direct_sync.send_message, message)
+
+    def _guarded(self, what: str, send, *args) -> None:
+        """A per-tick send: MAVSDK raises when it has no system (the link is down). That is
+        the heartbeat watchdog's business, not the control loop's: count it and go on."""
+        try:
+            send(*args)
+        except Exception as e:  # MocapError, OffboardError, MavlinkDirectError, ...
+            errors = self.state.send_errors
+            errors[what] = errors.get(what, 0) + 1
+            self.state.last_send_error = f"{what}: {type(e).__name__}: {str(e).splitlines()[0]}"
 
     # --- requests that wait for an ack ----------------------------------------------------
 
