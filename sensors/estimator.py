@@ -181,10 +181,12 @@ class Estimator:
         # Before the first stale time every sensor counts as alive; later, a silent one does
         # not hold the cycle back.
         since = t - self.settings.lidar_stale_s
-        if self._first_t < since and all(
-            i in pending or heard < since for i, heard in enumerate(self._heard)
-        ):
-            self._fit_cycle()
+        if self._first_t >= since:
+            return
+        for i, heard in enumerate(self._heard):
+            if heard >= since and i not in pending:
+                return
+        self._fit_cycle()
 
     # --- the LIDAR cycle --------------------------------------------------------------
 
