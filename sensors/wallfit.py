@@ -171,9 +171,9 @@ def beam_points(positions: np.ndarray, directions: np.ndarray, distances: np.nda
     )
 
 
-def _sigma(residual2: float, norm: float, used: tuple[bool, ...], parameters: int) -> float:
+def _sigma(residual2: float, norm: float, sensors: int, parameters: int) -> float:
     """Eq. 11 from the summed squared residuals of A x* = 1 and |x*|; NaN without redundancy."""
-    return math.sqrt(residual2) / norm if sum(used) > parameters else math.nan
+    return math.sqrt(residual2) / norm if sensors > parameters else math.nan
 
 
 def fit_free(mounts: Mounts, distances: Sequence[float]) -> PlaneFit | None:
@@ -214,7 +214,7 @@ def fit_free(mounts: Mounts, distances: Sequence[float]) -> PlaneFit | None:
     residual2 = sum((x * x0 + y * x1 + z * x2 - 1.0) ** 2 for x, y, z in points)
     norm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
     return PlaneFit(
-        (x0 / norm, x1 / norm, x2 / norm), 1.0 / norm, _sigma(residual2, norm, used, 3), used, 3
+        (x0 / norm, x1 / norm, x2 / norm), 1.0 / norm, _sigma(residual2, norm, m, 3), used, 3
     )
 
 
@@ -289,8 +289,7 @@ def fit_levelled(levelled: Levelled, distances: Sequence[float]) -> PlaneFit | N
         residual2 += residual * residual
     norm = math.hypot(x0, x1)
     normal = _mul_transposed(levelled.rotation, (x0 / norm, x1 / norm, 0.0))
-    sigma = math.sqrt(residual2) / norm if m > 2 else math.nan
-    return PlaneFit(normal, 1.0 / norm, sigma, tuple(used), 2)
+    return PlaneFit(normal, 1.0 / norm, _sigma(residual2, norm, m, 2), tuple(used), 2)
 
 
 def wall_offsets(mounts: Mounts, distances: Sequence[float], normal: Sequence[float]) -> list:
@@ -370,7 +369,7 @@ def fit_plane_closed_form(
     return PlaneFit(
         (x[0] / norm, x[1] / norm, x[2] / norm),
         1.0 / norm,
-        _sigma(residual2, norm, used, 3),
+        _sigma(residual2, norm, 4, 3),
         used,
         3,
     )
