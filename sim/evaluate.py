@@ -44,6 +44,7 @@ from sim.inprocess import ReferenceController, run_inprocess
 from sim.scenario import load_scenario
 from sim.sensor_models import TfminiModel, UwbModel
 from sim.sitl import SitlError
+from sim.summary import read_csv
 
 # The paper's numbers (section 5), for the tables beside ours.
 PAPER = {
@@ -488,7 +489,7 @@ def run_campaign(config: Config, plan: Plan, out: Path, workers: int = 2) -> Cam
     if plan.sitl:
         from sim.sitl_command import run_sitl
 
-        sitl = run_sitl("final_test", out / "final")
+        sitl = sitl_results(run_sitl("final_test", out / "final"), out / "final")
     static, dynamic, sensitivity, flown = (
         static_tests(plan),
         dynamic_tests(plan),
@@ -623,12 +624,21 @@ SITL_KEYS = (
 )
 
 
+def sitl_results(summary: dict, run_dir: Path) -> dict:
+    """The SITL summary's figures, and the distance the companion held (its reference)."""
+    ticks = read_csv(run_dir / "companion" / "ticks.csv")
+    hold = hold_rows(ticks["t"], ticks["ref_distance_m"])
+    held = float(np.median(ticks["ref_distance_m"][hold])) if hold.any() else math.nan
+    return {k: summary.get(k) for k in SITL_KEYS} | {
+        "failsafes": len(summary.get("failsafes", [])),
+        "hold_distance_m": held,
+    }
+
+
 def final_results(sitl: dict | None, flight: dict[str, np.ndarray], series: list[Series]) -> dict:
     return {
         "source": "sitl" if sitl is not None else "inprocess",
-        "sitl": None
-        if sitl is None
-        else {k: sitl.get(k) for k in SITL_KEYS} | {"failsafes": len(sitl.get("failsafes", []))},
+        "sitl": sitl,
         "inprocess": {
             "flight": hold_metrics(flight),
             "estimators": _per_estimator([[s] for s in series]),

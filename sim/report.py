@@ -164,13 +164,16 @@ def fig_traverse(c: Campaign, out: Path) -> Path:
 
 
 def _sitl_distance(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Truth, UWB and the companion's NWPS on the scenario's clock (the companion's ticks
+    mapped through the monotonic clock both logs carry)."""
     truth = read_csv(run_dir / "truth.csv")
     ticks = read_csv(run_dir / "companion" / "ticks.csv")
-    t0 = truth["t_mono"][0]
+    t, tick_t = truth["t"], np.interp(ticks["t"], truth["t_mono"], truth["t"])
+    run, ticking = t >= 0, tick_t >= 0  # t < 0: waiting for the companion
     return {
-        "truth": (truth["t_mono"] - t0, truth["wall_distance_m"]),
-        UWB: (truth["t_mono"] - t0, truth["uwb_wall_distance_m"]),
-        NWPS: (ticks["t"] - t0, ticks["wall_distance_m"]),
+        "truth": (t[run], truth["wall_distance_m"][run]),
+        UWB: (t[run], truth["uwb_wall_distance_m"][run]),
+        NWPS: (tick_t[ticking], ticks["wall_distance_m"][ticking]),
     }
 
 
@@ -266,9 +269,11 @@ def traverse_table(results: dict) -> str:
         for k, leg in enumerate(legs):
 
             def cell(key, scale=1.0, leg=leg):
-                ci = leg[key]["ci95"]
-                text = f"{scale * leg[key]['mean']:.2f}"
-                return text if not ci else f"{text} [{scale * ci[0]:.2f}, {scale * ci[1]:.2f}]"
+                ci, digits = leg[key]["ci95"], 1 if scale == 1000 else 2
+                text = f"{scale * leg[key]['mean']:.{digits}f}"
+                if not ci:
+                    return text
+                return f"{text} [{scale * ci[0]:.{digits}f}, {scale * ci[1]:.{digits}f}]"
 
             lines.append(
                 f"| {name} | {'out' if k == 0 else 'back'} | {cell('speed_mps')} | "
@@ -319,6 +324,7 @@ def _final_figures(results: dict) -> dict:
             "source": "SITL, real companion",
             "nwps": s["wall_distance_error_nwps_m"],
             "uwb": s["wall_distance_error_uwb_m"],
+            "hold_m": s["hold_distance_m"],
             "hold_rms_m": s["hold_distance_error_m"]["rms"],
             "tool_m": s["min_tool_clearance_m"],
             "tilt_deg": s["max_tilt_deg"],
@@ -328,6 +334,7 @@ def _final_figures(results: dict) -> dict:
         "source": "in process, reference controller (no SITL)",
         "nwps": estimators[NWPS],
         "uwb": estimators[UWB],
+        "hold_m": flight["hold_distance_m"],
         "hold_rms_m": flight["hold_error_rms_m"],
         "tool_m": flight["min_tool_gap_m"],
         "tilt_deg": flight["max_tilt_horizontal_deg"],
@@ -385,7 +392,7 @@ def headline_table(results: dict, plan: Plan) -> str:
         (
             "Final test: hold at 1 m, tool 0.2 m (5.6)",
             "held (Figs. 8-9)",
-            f"hold RMS error {_mm(fin['hold_rms_m'])} mm, closest tool gap "
+            f"held {fin['hold_m']:.3f} m, RMS error {_mm(fin['hold_rms_m'])} mm, closest tool gap "
             f"{_mm(fin['tool_m'])} mm, max tilt {_deg(fin['tilt_deg'])} deg ({fin['source']})",
         ),
         (
@@ -524,8 +531,11 @@ in-process final test's hold, flown by the reference controller from the truth:
   (sim/estimator_data.approach).
 - The traverse pitch with the thrusters comes out 0 deg: the model's wind makes no moments
   and the autopilot holds level exactly; the paper measured 1 deg outdoors.
+- The models have no latency or clock offset between the sensors, so the error hardly grows
+  with the speed; the paper saw it grow (Fig. 7).
 - The in-process flights are flown from the truth by a reference controller, not by the
   companion; only the SITL final test runs the real companion (its NWPS closes the loop).
+  Its hold distance is the companion's own reference, which the pitch stick moves.
 """
     path = out / "report.md"
     path.write_text(text)
@@ -544,7 +554,8 @@ def _final_text(final: dict) -> str:
     if s is not None:
         nwps, uwb = s["wall_distance_error_nwps_m"], s["wall_distance_error_uwb_m"]
         lines.append(
-            f"SITL (real companion): wall-distance error NWPS mean {_mm(nwps['mean'])} mm, p95 "
+            f"SITL (real companion): held {_mm(s['hold_distance_m'])} mm from the wall; "
+            f"wall-distance error NWPS mean {_mm(nwps['mean'])} mm, p95 "
             f"{_mm(nwps['p95'])} mm, max {_mm(nwps['max'])} mm; UWB mean {_mm(uwb['mean'])} mm, "
             f"p95 {_mm(uwb['p95'])} mm, max {_mm(uwb['max'])} mm; hold RMS "
             f"{_mm(s['hold_distance_error_m']['rms'])} mm, max "
