@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("companion.run", "run the companion on a vehicle (--config FILE)"),
     "sim": ("sim.sitl_command", "run the companion against the simulator in real time"),
     "demo": ("sim.sitl_command:demo", "the paper's final test in SITL, with a summary"),
+    "plot": ("sim.plots", "PNG plots of a run directory or a companion ticks.csv"),
     "mock-autopilot": ("sim.mock_autopilot", "the mock PX4 with the simulated vehicle on UDP"),
     "evaluate": ("sim.evaluate", "reproduce the paper's section 5: nwps evaluate paper --out DIR"),
 }

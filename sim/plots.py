@@ -44,8 +44,9 @@ def plot_run(result: RunResult, out_dir: str | Path) -> list[Path]:
     )
 
 
-def plot_sitl(run_dir: str | Path) -> list[Path]:
-    """The same figures from a SITL run directory; missing columns are left out."""
+def plot_sitl(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
+    """The same figures from a SITL run directory (into it, or out_dir); missing columns are
+    left out."""
     run_dir = Path(run_dir)
     truth = _read_csv(run_dir / "truth.csv")
     ticks_path = run_dir / "companion" / "ticks.csv"
@@ -64,13 +65,65 @@ def plot_sitl(run_dir: str | Path) -> list[Path]:
         (label, tt, np.degrees(truth[k])) for label, k in (("roll", "roll"), ("pitch", "pitch"))
     ]
     return _draw(
-        run_dir,
+        Path(out_dir) if out_dir is not None else run_dir,
         run_dir.name,
         distance=distance,
         tilt=tilt,
         thrusters=pick(truth, tt, [(f"thruster {i}", f"f{i}") for i in range(1, 5)]),
         modes=pick(truth, tt, [("autopilot", "mode")]) + pick(ticks, tc, [("companion", "mode")]),
     )
+
+
+def plot_ticks(ticks_path: str | Path, out_dir: str | Path) -> list[Path]:
+    """The figures from a companion's ticks.csv alone (a flight log: no truth): the NWPS
+    distance and its reference, the attitude setpoints, the thruster forces, the modes."""
+    ticks = _read_csv(Path(ticks_path))
+    if "t" not in ticks or not len(ticks["t"]):
+        raise ValueError(f"{ticks_path}: not a companion tick log (no rows or no 't' column)")
+    t = ticks["t"] - ticks["t"][0]
+
+    def pick(names):
+        return [(label, t, ticks[key]) for label, key in names if key in ticks]
+
+    setpoints = [
+        (label, t, np.degrees(ticks[k]))
+        for label, k in (("roll setpoint", "sp_roll"), ("pitch setpoint", "sp_pitch"))
+        if k in ticks
+    ]
+    return _draw(
+        Path(out_dir),
+        Path(ticks_path).parent.name,
+        distance=pick([("NWPS", "wall_distance_m"), ("reference", "ref_distance_m")]),
+        tilt=setpoints,
+        thrusters=pick([(f"thruster {i}", f"f{i}") for i in range(1, 5)]),
+        modes=pick([("companion", "mode"), ("autopilot", "px4_mode")]),
+    )
+
+
+def main(argv: list[str]) -> int:
+    """`nwps plot LOG --out DIR`: PNGs of a SITL run directory or of a companion ticks.csv."""
+    import argparse
+
+    from companion.cli import UsageError
+
+    parser = argparse.ArgumentParser(prog="nwps plot", description=main.__doc__)
+    parser.add_argument("log", help="a `nwps sim` output directory, or a ticks.csv")
+    parser.add_argument("--out", required=True, help="directory for the PNGs")
+    args = parser.parse_args(argv)
+    log = Path(args.log)
+    try:
+        if log.is_dir() and (log / "truth.csv").exists():
+            drawn = plot_sitl(log, args.out)
+        elif log.is_dir() and (log / "ticks.csv").exists():
+            drawn = plot_ticks(log / "ticks.csv", args.out)
+        elif log.is_file():
+            drawn = plot_ticks(log, args.out)
+        else:
+            raise UsageError(f"{log}: no truth.csv or ticks.csv there")
+    except (ValueError, IndexError, OSError) as e:
+        raise UsageError(str(e).splitlines()[0]) from None
+    print("\n".join(str(p) for p in drawn))
+    return 0
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:

@@ -21,6 +21,7 @@ from pymavlink import mavutil
 from companion.config import Config, dump_toml
 from companion.logger import TickLog
 from companion.thruster_output import parse_thruster_output
+from sensors.pozyx import anchors_ned
 from sim.devices import PozyxDevice, TfminiDevice
 from sim.interfaces import RotorCommand, TruthState
 from sim.mock_autopilot import MockPx4
@@ -81,6 +82,7 @@ class SitlWorld:
         self.uwb_period_s = 1.0 / config.uwb.rate_hz
         self._mounts = [(np.array(m.position_m), np.array(m.direction)) for m in config.lidars]
         self._tag = np.array(config.uwb.tag_offset_m)
+        self._anchors = anchors_ned(config.uwb)
         self._tool = np.array(config.vehicle.tool_tip_m)
         self.truth_log = TickLog(out_dir / "truth.csv", TRUTH_COLUMNS)
         self.uwb_wall_distance = math.nan
@@ -208,8 +210,12 @@ class SitlWorld:
     def _emit_uwb(self, truth: TruthState, t: float) -> None:
         rotation = rotation_from_rpy(*truth.attitude_rpy)
         tag = np.array(truth.position_ned) + rotation @ self._tag
-        fix = None if self._active("uwb_outage") else self.uwb_model.measure(tag, self.wall, t)
+        out = self._active("uwb_outage")
+        fix = None if out else self.uwb_model.measure(tag, self.wall, t)
         self.pozyx.set_position_ned(fix)
+        if self.config.uwb.mode == "ranges":  # the tag's two-way ranges, for our multilateration
+            ranges = {} if out else self.uwb_model.measure_ranges(tag, self._anchors, self.wall, t)
+            self.pozyx.set_ranges(ranges)
         if fix is not None:
             self.uwb_wall_distance = self.wall.signed_distance(fix - rotation @ self._tag)
 

@@ -75,6 +75,10 @@ def test_an_exception_in_the_loop_zeroes_the_thrusters_and_exits_cleanly(tmp_pat
     assert autopilot.actuator_commands == (0.0, 0.0, 0.0, 0.0)  # the safe stop's zeros arrived
     rows = (tmp_path / "log" / "ticks.csv").read_text().splitlines()
     assert len(rows) == 1 + 19 + 1  # header, 19 good ticks, the last tick of the safe stop
+    assert nwps(["plot", str(tmp_path / "log"), "--out", str(tmp_path / "png")]) == 0
+    assert sorted(p.name for p in (tmp_path / "png").iterdir()) == [
+        "distance.png", "modes.png", "thrusters.png", "tilt.png",
+    ]  # fmt: skip
 
 
 def test_no_autopilot_is_one_line(tmp_path, capsys):
