@@ -92,7 +92,28 @@ def summarise(run_dir: Path, scenario: str, events: list[dict], extra: dict) -> 
         **{k: v for k, v in extra.items() if k != "vision_rate_hz"},
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
+    write_log(run_dir / "log.csv", truth, ticks)
     return summary
+
+
+def write_log(path: Path, truth: dict, ticks: dict) -> None:
+    """One table of the run: every companion tick (sensor data, estimate, mode, reference,
+    commands) beside the truth at that instant (`truth_*`: interpolated, modes the latest)."""
+    t = ticks["t"]
+    columns = dict(ticks)
+    latest = np.clip(np.searchsorted(truth["t_mono"], t, side="right") - 1, 0, None)
+    for name, values in truth.items():
+        if name == "t_mono":
+            continue
+        if isinstance(values, np.ndarray):
+            columns[f"truth_{name}"] = np.interp(t, truth["t_mono"], values)
+        else:
+            columns[f"truth_{name}"] = [values[i] for i in latest]
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(columns)
+        for row in zip(*columns.values(), strict=True):
+            writer.writerow("" if isinstance(v, float) and math.isnan(v) else v for v in row)
 
 
 def in_flight_at(t: np.ndarray, truth: dict, in_flight: np.ndarray) -> np.ndarray:
