@@ -342,15 +342,19 @@ def parse_config(data: dict, source: str = "<config>") -> Config:
 def load_config(path: str | Path | None = None) -> Config:
     """Read and validate a TOML file (default: the paper's X930 in sitl_configs/)."""
     path = Path(path) if path is not None else DEFAULT_CONFIG
+    return parse_config(read_toml(path), str(path))
+
+
+def read_toml(path: Path) -> dict:
+    """A TOML file's tables; ConfigError (one line) when it is absent, unreadable or not TOML."""
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise ConfigError(str(path), ["file not found"]) from None
     except (OSError, UnicodeDecodeError) as e:
         raise ConfigError(str(path), [f"cannot read: {e}"]) from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(str(path), [f"not valid TOML: {e}"]) from None
-    return parse_config(data, str(path))
 
 
 def dump_toml(data: dict) -> str:

@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from companion.config import Config, ConfigError, Section, load_config
+from companion.config import Config, ConfigError, Section, load_config, read_toml
 from sensors.pozyx import anchors_ned
 from sim.aero import WindParams
 from sim.interfaces import TruthState
@@ -151,7 +150,7 @@ def scenario_names() -> list[str]:
     """Every scenario under sim/scenarios/, variants by their own names."""
     names = []
     for path in sorted(SCENARIO_DIR.glob("*.toml")):
-        variants = _read_toml(path).get("variants")
+        variants = read_toml(path).get("variants")
         if isinstance(variants, list) and variants:
             names += [v.get("name", "?") for v in variants if isinstance(v, dict)]
         else:
@@ -167,7 +166,7 @@ def load_scenario(path_or_name: str | Path, config: Config | None = None) -> Sce
     """
     config = config if config is not None else load_config()
     path, variant = _locate(str(path_or_name))
-    data = _read_toml(path)
+    data = read_toml(path)
     variants = data.pop("variants", None)
     if variants is not None:
         data, variant = _pick_variant(path, data, variants, variant)
@@ -184,21 +183,10 @@ def _locate(text: str) -> tuple[Path, str | None]:
     if (SCENARIO_DIR / f"{file}.toml").exists():
         return SCENARIO_DIR / f"{file}.toml", variant or None
     for candidate in sorted(SCENARIO_DIR.glob("*.toml")):
-        variants = _read_toml(candidate).get("variants") or []
+        variants = read_toml(candidate).get("variants") or []
         if any(isinstance(v, dict) and v.get("name") == file for v in variants):
             return candidate, file
     raise ConfigError(file, [f"no such scenario; known: {', '.join(scenario_names())}"])
-
-
-def _read_toml(path: Path) -> dict:
-    try:
-        return tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(str(path), ["file not found"]) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConfigError(str(path), [f"cannot read: {e}"]) from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(str(path), [f"not valid TOML: {e}"]) from None
 
 
 def _pick_variant(path: Path, data: dict, variants, name: str | None) -> tuple[dict, str]:
