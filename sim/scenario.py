@@ -88,8 +88,18 @@ FAULT_KINDS = (
     "rc_lost",  # the transmitter falls silent (no RC_CHANNELS)
     "link_lost",  # the autopilot sends nothing (its link to the companion died)
     "lidar_dead",  # LIDAR `index` stops sending frames
+    "lidar_stuck",  # LIDAR `index` repeats the last frame it sent before the fault
+    "lidar_noisy",  # LIDAR `index` gets extra Gaussian noise, sigma `magnitude` m
+    "lidar_opening",  # LIDAR `index` reads through an opening: `magnitude` m further
+    "lidar_port_lost",  # LIDAR `index`'s serial device vanishes, back on the same path at the end
+    "lidar_garbage",  # LIDAR `index`: a corrupt and a truncated frame before every good one
     "uwb_outage",  # the Pozyx tag fails every positioning
+    "uwb_spikes",  # UWB fixes jump `magnitude` m (random direction) at `rate_hz` on average
+    "uwb_bias_step",  # every UWB fix moves `magnitude` m towards the wall
+    "mode_switch_glitch",  # the mode switch flickers to the other positions (sim.faults)
     "pilot_takeover",  # the autopilot leaves OFFBOARD on its own (the pilot switched)
+    "thruster_stuck",  # thruster `index` gives no force whatever its command
+    "gust",  # a force of `magnitude` N pushes the vehicle towards the wall
     "companion_sigterm",  # the companion process is told to stop
     "companion_sigkill",  # the companion process is killed outright
 )
@@ -102,7 +112,9 @@ class Fault:
     t: float
     kind: str  # one of FAULT_KINDS
     duration_s: float = math.inf
-    index: int = 0  # lidar_dead: which LIDAR (configuration order)
+    index: int = 0  # lidar_* faults: which LIDAR, thruster_stuck: which thruster (config order)
+    magnitude: float = 0.0  # m (lidar_noisy, lidar_opening, uwb_*) or N (gust)
+    rate_hz: float = 0.0  # uwb_spikes: mean spikes per second
 
     def active(self, t: float) -> bool:
         return self.t <= t < self.t + self.duration_s
@@ -224,7 +236,7 @@ def _parse(data: dict, source: str, name: str, config: Config) -> Scenario:
     pilot = _pilot(root.table("pilot")) if root.has("pilot") else None
     conveyor = _conveyor(root.table("conveyor")) if root.has("conveyor") else None
     actions = _actions(root.tables("actions"))
-    faults = tuple(_read_fault(f, len(config.lidars)) for f in root.tables("faults"))
+    faults = tuple(_read_fault(f, config) for f in root.tables("faults"))
     if conveyor is not None and world.find("wall") is None:
         problems.append("[conveyor]: needs a world with a wall (kind = 'paper_lab')")
     elif conveyor is not None:
@@ -269,15 +281,19 @@ def _actions(sections: list[Section]) -> tuple[GcsAction, ...]:
     return tuple(actions)
 
 
-def _read_fault(s: Section, n_lidars: int) -> Fault:
+def _read_fault(s: Section, config: Config) -> Fault:
     fault = Fault(
         t=s.number("t", min=0.0),
         kind=s.string("kind", choices=FAULT_KINDS),
         duration_s=s.number("duration_s", positive=True) if s.has("duration_s") else math.inf,
         index=s.integer("index", 0, min=0),
+        magnitude=s.number("magnitude", 0.0, min=0.0),
+        rate_hz=s.number("rate_hz", 0.0, min=0.0),
     )
-    if fault.index >= n_lidars:
-        s._fail("index", f"expected a LIDAR index below {n_lidars}, got {fault.index}")
+    things = "thruster" if fault.kind == "thruster_stuck" else "LIDAR"
+    count = len(config.vehicle.thrusters) if things == "thruster" else len(config.lidars)
+    if fault.index >= count:
+        s._fail("index", f"expected a {things} index below {count}, got {fault.index}")
     s.finish()
     return fault
 
