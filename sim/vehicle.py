@@ -211,6 +211,7 @@ class VehicleSim:
         self.thruster_forces = np.zeros(len(vehicle.thrusters))
         self.contacts: tuple[Contact, ...] = ()
         self._contact_speed = 0.0
+        self.external_force_ned = np.zeros(3)  # N, world NED: set by the caller (gust faults)
         self._inertia = np.array(airframe.inertia_kg_m2)
         self._normals = np.array([pl.normal for pl in world.planes]).reshape(-1, 3)
         self._offsets = np.array([pl.offset for pl in world.planes])
@@ -257,7 +258,8 @@ class VehicleSim:
         body_f = body_f + np.array([0.0, 0.0, -thrust]) + self._drag(wind)
         contact_f, contact_m = self._contacts()
 
-        force = self.rot @ body_f + aero_f + contact_f + np.array([0.0, 0.0, self.mass * GRAVITY])
+        gravity = np.array([0.0, 0.0, self.mass * GRAVITY])
+        force = self.rot @ body_f + aero_f + contact_f + gravity + self.external_force_ned
         torque = (
             self._control_torque(rotor) + body_m + self.rot.T @ (aero_m + contact_m)
         ) - _cross(self.w, self._inertia * self.w)
