@@ -82,6 +82,12 @@ REPLAY_ROWS_PER_S = 8000.0  # progress weights: estimator replay rate on this ma
 SIM_SECONDS_PER_S = 9.0  # and the in-process flight's
 
 
+def replay_cost_s(duration_s: float, estimators: int) -> float:
+    """Expected CPU time of replaying a recording of duration_s through the estimators."""
+    hz = estimator_data.LIDAR_HZ + estimator_data.UWB_HZ + estimator_data.ATTITUDE_HZ
+    return duration_s * hz * estimators / REPLAY_ROWS_PER_S
+
+
 @dataclass(frozen=True)
 class Plan:
     """What a campaign runs. The default is the paper's; QUICK is the reduced one of the tests."""
@@ -186,7 +192,7 @@ class SensorTest:
             duration = self.samples / estimator_data.LIDAR_HZ
         else:
             duration = estimator_data.approach_path(self.speed_mps)[1]
-        return duration * 175 * len(self.variants) / REPLAY_ROWS_PER_S
+        return replay_cost_s(duration, len(self.variants))
 
 
 @dataclass
@@ -502,7 +508,7 @@ def run_campaign(config: Config, plan: Plan, out: Path, workers: int = 2) -> Cam
     ]
     jobs += [Job(_label(t), t.cost_s(), run_sensor_test, (config, t)) for t in tests]
     final_duration = load_scenario("final_test", config).duration_s
-    replay_cost = final_duration * 175 * len(VARIANTS) / REPLAY_ROWS_PER_S
+    replay_cost = replay_cost_s(final_duration, len(VARIANTS))
     progress = Progress(sum(j.cost_s for j in jobs) + plan.seeds * replay_cost)
     done = iter(run_jobs(jobs, workers, progress))
     columns = [next(done) for _ in flown]

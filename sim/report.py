@@ -113,9 +113,7 @@ def fig_dynamic_boxes(c: Campaign, out: Path) -> Path:
         data = []
         for speed in speeds:
             runs = [s for yaw in c.plan.yaws_deg for seed in c.dynamic[(yaw, speed)] for s in seed]
-            data.append(
-                np.maximum(1000 * np.abs(np.concatenate([s.errors(v) for s in runs])), 0.01)
-            )
+            data.append(1000 * np.abs(np.concatenate([s.errors(v) for s in runs])))
         positions = np.arange(len(speeds)) + (k - (len(SHOWN) - 1) / 2) * width
         boxes = axes.boxplot(
             data,
@@ -130,7 +128,7 @@ def fig_dynamic_boxes(c: Campaign, out: Path) -> Path:
             patch.set_alpha(0.6)
         axes.plot([], [], "s", color=COLOURS[v], label=LABELS[v])
     axes.set_xticks(range(len(speeds)), [f"{v:g}" for v in speeds])
-    axes.set(xlabel="speed (m/s)", ylabel="|error| (mm)", yscale="log")
+    axes.set(xlabel="speed (m/s)", ylabel="|error| (mm)", yscale="log", ylim=(0.1, None))
     axes.set_title("dynamic tests: wall-distance error against the conveyor truth")
     axes.grid(True, alpha=0.3, axis="y")
     axes.legend(fontsize=8)
@@ -529,6 +527,9 @@ in-process final test's hold, flown by the reference controller from the truth:
   model's order of magnitude rather than an independent reproduction.
 - The 20 deg approach yaws the vehicle 20 deg with the belt along the wall normal
   (sim/estimator_data.approach).
+- The pitch at the start of the tilting traverse is the reference controller's: it ramps the
+  velocity setpoint at 1 m/s^2, so the end of the ramp needs atan((m a + drag(v)) / m g),
+  about 12 deg, where the paper's autopilot took 8 deg.
 - The traverse pitch with the thrusters comes out 0 deg: the model's wind makes no moments
   and the autopilot holds level exactly; the paper measured 1 deg outdoors.
 - The models have no latency or clock offset between the sensors, so the error hardly grows
