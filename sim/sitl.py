@@ -21,16 +21,13 @@ from pymavlink import mavutil
 from companion.config import Config, dump_toml
 from companion.logger import TickLog
 from companion.thruster_output import parse_thruster_output
-from sensors.pozyx import anchors_ned
-from sim.devices import PozyxDevice, TfminiDevice
 from sim.interfaces import RotorCommand, TruthState
 from sim.mock_autopilot import MockPx4
 from sim.scenario import Scenario
-from sim.sensor_models import TfminiModel, UwbModel
+from sim.sensor_rig import LIDAR_PERIOD_S, SensorRig
 from sim.thruster_board_device import SimulatedThrusterBoard
-from sim.vehicle import VehicleSim, rng_for, rotation_from_rpy
+from sim.vehicle import VehicleSim
 
-LIDAR_PERIOD_S = 0.01  # TFMini: 100 Hz
 TRUTH_LOG_PERIOD_S = 0.02
 
 TRUTH_COLUMNS = [
@@ -45,8 +42,17 @@ class SitlError(Exception):
 
 
 class SitlWorld:
+    """``sensors=False`` leaves the LIDARs and the UWB out: the companion's virtual-world
+    bridge (``nwps run --virtual-world``) synthesises them from the autopilot's telemetry."""
+
     def __init__(
-        self, scenario: Scenario, config: Config, out_dir: Path, *, seed: int | None = None
+        self,
+        scenario: Scenario,
+        config: Config,
+        out_dir: Path,
+        *,
+        seed: int | None = None,
+        sensors: bool = True,
     ):
         self.scenario, self.config = scenario, config
         seed = scenario.seed if seed is None else seed
@@ -73,16 +79,7 @@ class SitlWorld:
             rest_height_m=self.vehicle.airframe.rest_height_m,
             seed=seed,
         )
-        self.lidar_devices = [TfminiDevice(m.model) for m in config.lidars]
-        self.lidar_models = [
-            TfminiModel(rng_for(seed, f"lidar{i}")) for i in range(len(config.lidars))
-        ]
-        self.pozyx = PozyxDevice(config.uwb)
-        self.uwb_model = UwbModel(rng_for(seed, "uwb"))
-        self.uwb_period_s = 1.0 / config.uwb.rate_hz
-        self._mounts = [(np.array(m.position_m), np.array(m.direction)) for m in config.lidars]
-        self._tag = np.array(config.uwb.tag_offset_m)
-        self._anchors = anchors_ned(config.uwb)
+        self.sensors = SensorRig(config, self.world, seed) if sensors else None
         self._tool = np.array(config.vehicle.tool_tip_m)
         self.truth_log = TickLog(out_dir / "truth.csv", TRUTH_COLUMNS)
         self.uwb_wall_distance = math.nan
@@ -96,9 +93,10 @@ class SitlWorld:
     def runtime_config(self, base_path: Path, log_url_port: int | None = None) -> str:
         """The vehicle's configuration with the ptys and the mock's port swapped in (TOML)."""
         data = tomllib.loads(Path(base_path).read_text())
-        for lidar, device in zip(data["lidars"], self.lidar_devices, strict=True):
-            lidar["port"] = device.path
-        data["uwb"]["port"] = self.pozyx.path
+        if self.sensors is not None:
+            for lidar, path in zip(data["lidars"], self.sensors.lidar_paths, strict=True):
+                lidar["port"] = path
+            data["uwb"]["port"] = self.sensors.pozyx.path
         data.setdefault("link", {})["url"] = f"udpout://127.0.0.1:{self.autopilot.port}"
         if self.board is not None:
             data["thruster_output"]["board_port"] = self.board.path
@@ -128,6 +126,7 @@ class SitlWorld:
         )
         self.scenario_start = None
         deadline = start + wait_for_vision_s
+        sensors = self.sensors
         next_lidar = next_uwb = next_log = next_rc = next_heartbeat = 0.0
         actions = list(self.scenario.actions)
         while not stop.is_set():
@@ -146,12 +145,15 @@ class SitlWorld:
             if scenario_t >= self.scenario.duration_s:
                 break
             self._apply_faults(scenario_t, on_fault)
-            if t >= next_lidar:
-                self._emit_lidars(truth)
+            if sensors is not None and t >= next_lidar:
+                dead = frozenset(f.index for f in self._faults if f.kind == "lidar_dead")
+                sensors.emit_lidars(truth.position_ned, truth.attitude_rpy, dead)
                 next_lidar += LIDAR_PERIOD_S
-            if t >= next_uwb:
-                self._emit_uwb(truth, t)
-                next_uwb += self.uwb_period_s
+            if sensors is not None and t >= next_uwb:
+                outage = self._active("uwb_outage")
+                uwb = sensors.emit_uwb(truth.position_ned, truth.attitude_rpy, t, outage)
+                self.uwb_wall_distance = self.uwb_wall_distance if math.isnan(uwb) else uwb
+                next_uwb += sensors.uwb_period_s
             if t >= next_rc and self.scenario.pilot is not None and not self._active("rc_lost"):
                 self.autopilot.set_rc_channels(
                     t, self.scenario.pilot.channels_at(max(scenario_t, 0.0))
@@ -195,30 +197,6 @@ class SitlWorld:
         self._vision_since = self._vision_since or t
         return t - self._vision_since >= 1.0
 
-    def _emit_lidars(self, truth: TruthState) -> None:
-        rotation = rotation_from_rpy(*truth.attitude_rpy)
-        p = np.array(truth.position_ned)
-        for i, ((s, a), model, device) in enumerate(
-            zip(self._mounts, self.lidar_models, self.lidar_devices, strict=True)
-        ):
-            if self._active("lidar_dead", i):
-                continue
-            hit = self.world.raycast(p + rotation @ s, rotation @ a)
-            true_range, cos_incidence = (hit.range_m, hit.cos_incidence) if hit else (math.inf, 0.0)
-            device.send(*model.measure(true_range, cos_incidence))
-
-    def _emit_uwb(self, truth: TruthState, t: float) -> None:
-        rotation = rotation_from_rpy(*truth.attitude_rpy)
-        tag = np.array(truth.position_ned) + rotation @ self._tag
-        out = self._active("uwb_outage")
-        fix = None if out else self.uwb_model.measure(tag, self.wall, t)
-        self.pozyx.set_position_ned(fix)
-        if self.config.uwb.mode == "ranges":  # the tag's two-way ranges, for our multilateration
-            ranges = {} if out else self.uwb_model.measure_ranges(tag, self._anchors, self.wall, t)
-            self.pozyx.set_ranges(ranges)
-        if fix is not None:
-            self.uwb_wall_distance = self.wall.signed_distance(fix - rotation @ self._tag)
-
     def _gcs_action(self, action) -> None:
         mav = mavutil.mavlink
         commands = {
@@ -254,8 +232,8 @@ class SitlWorld:
         )
 
     def close(self) -> None:
-        for device in (*self.lidar_devices, self.pozyx):
-            device.close()
+        if self.sensors is not None:
+            self.sensors.close()
         if self.board is not None:
             self.board.close()
         self.autopilot.close()
