@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.logging import LogLevel, log_subscribe
-from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
+from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
 from mavsdk.plugins.mocap import (
     AngleBody,
     Covariance,
@@ -78,6 +78,7 @@ class AutopilotLink:
         self.state = LinkState()
         self._mavsdk: Mavsdk | None = None
         self._system = None
+        self._raw_subscriptions: list[tuple[str, object]] = []
 
     async def connect(self, timeout_s: float = 10.0) -> None:
         log_subscribe(_quiet_mavsdk_log)
@@ -140,6 +141,25 @@ class AutopilotLink:
         self._telemetry.subscribe_armed(on_armed)
         self._direct_sync.subscribe_message("HEARTBEAT", on_heartbeat)
         self._direct_sync.subscribe_message("RC_CHANNELS", on_rc)
+        for name, callback in self._raw_subscriptions:
+            self._subscribe_raw_now(name, callback)
+
+    def subscribe_raw(self, name: str, callback) -> None:
+        """Every MAVLink message ``name`` from the autopilot to ``callback(fields, t)``: its
+        fields as a dict and its arrival time (this link's clock), on MAVSDK's callback thread,
+        which must not be held up (store the newest value, as LinkState does). May be called
+        before ``connect``: the subscription then starts with the connection."""
+        if self._system is None:
+            self._raw_subscriptions.append((name, callback))
+        else:
+            self._subscribe_raw_now(name, callback)
+
+    def _subscribe_raw_now(self, name: str, callback) -> None:
+        def on_message(message, _):
+            if message.system_id == 1 and message.component_id == 1:
+                callback(json.loads(message.fields_json), self.clock())
+
+        self._direct_sync.subscribe_message(name, on_message)
 
     # --- per-tick sends (non-blocking) ----------------------------------------------------
 
@@ -255,7 +275,10 @@ class AutopilotLink:
             **{f"param{i}": 0.0 for i in range(4, 8)},
         }
         command = MavlinkMessage("COMMAND_LONG", 0, 0, 1, 1, json.dumps(fields))
-        ack = await self._direct.send_command(command)
+        try:
+            ack = await self._direct.send_command(command)
+        except MavlinkDirectError as e:  # no ack (TIMEOUT), no system, ...
+            raise LinkError(f"mode {mode} not acknowledged: {str(e).split(';')[0]}") from None
         result = json.loads(ack.fields_json or "{}").get("result") if ack is not None else None
         if result != 0:
             raise LinkError(f"mode {mode} refused (MAV_RESULT {result})")
