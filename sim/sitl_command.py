@@ -34,8 +34,19 @@ from sim.summary import summarise
 COMPANION_STOP_TIMEOUT_S = 10.0
 
 
-def run_sitl(scenario: str | Scenario, out: Path, *, seed: int | None = None, config_path=None):
-    """One SITL run (a scenario by name, file or object); returns the summary dict."""
+def run_sitl(
+    scenario: str | Scenario,
+    out: Path,
+    *,
+    seed: int | None = None,
+    config_path=None,
+    virtual_world: bool = False,
+):
+    """One SITL run (a scenario by name, file or object); returns the summary dict.
+
+    ``virtual_world``: the simulator makes no sensors; the companion runs with
+    ``--virtual-world`` and synthesises them from the mock PX4's telemetry (a named scenario).
+    """
     config_path = Path(config_path or DEFAULT_CONFIG)
     config = load_config(config_path)
     if not isinstance(scenario, Scenario):
@@ -43,11 +54,12 @@ def run_sitl(scenario: str | Scenario, out: Path, *, seed: int | None = None, co
     if scenario.pilot is None:
         raise UsageError(f"{scenario.name} is a conveyor run: it has no flight to fly in SITL")
     out.mkdir(parents=True, exist_ok=True)
-    world = SitlWorld(scenario, config, out, seed=seed)
+    world = SitlWorld(scenario, config, out, seed=seed, sensors=not virtual_world)
     runtime = out / "companion.toml"
     runtime.write_text(world.runtime_config(config_path))
     command = [sys.executable, "-m", "companion.cli", "run", "--config", str(runtime)]
     command += ["--log-dir", str(out / "companion")]
+    command += ["--virtual-world", scenario.name] if virtual_world else []
     with open(out / "companion.out", "w") as companion_log:
         companion = subprocess.Popen(command, stdout=companion_log, stderr=subprocess.STDOUT)
         started = time.monotonic()
@@ -158,9 +170,21 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--seed", type=int, help="override the scenario's seed")
     parser.add_argument("--config", help="vehicle configuration (default: sitl_configs/x930.toml)")
+    parser.add_argument(
+        "--virtual-world",
+        action="store_true",
+        help="the companion synthesises its sensors from the mock PX4's pose (nwps run "
+        '--virtual-world; needs propulsion = "tilt")',
+    )
     args = parser.parse_args(argv)
     out = Path(args.out)
-    summary = run_sitl(args.scenario, out, seed=args.seed, config_path=args.config)
+    summary = run_sitl(
+        args.scenario,
+        out,
+        seed=args.seed,
+        config_path=args.config,
+        virtual_world=args.virtual_world,
+    )
     print_summary(summary, out)
     return 0 if summary.get("companion_exit_code") == 0 else 1
 

@@ -1,0 +1,189 @@
+"""The virtual-world bridge of `nwps run --virtual-world SCENARIO`: the companion flies an
+autopilot's own SITL (PX4 SIH, Gazebo, ArduPilot, or the mock PX4) beside a wall that exists
+only in the simulator's world.
+
+A thread in the companion's process feeds the companion's four TFMini ports and its Pozyx
+port, which are pseudo-terminals (``sim.sensor_rig``), with frames synthesised from the
+scenario's world (walls, anchors) and the vehicle pose that the autopilot itself reports:
+
+- HIL_STATE_QUATERNION (the simulator's ground truth: PX4 SIH publishes it, so does the mock)
+  when it arrives; its lat/lon/alt are placed in the world by the first sample, which is where
+  the scenario starts the vehicle (``[initial]``): start the companion before take-off;
+- otherwise LOCAL_POSITION_NED + ATTITUDE, taken as world NED (the autopilot's local origin
+  is the world's). This is a loop: the autopilot's local position is itself fed by the vision
+  estimate that the companion makes from these very sensors, so an error in it is seen back
+  as truth and never corrected; the ground truth has no such loop.
+
+Frames: world local NED (that of the scenario, ``sim/world.py``), body FRD; SI units.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+import time
+from pathlib import Path
+
+from companion.config import Config
+from companion.link import AutopilotLink
+from companion.logger import TickLog
+from sim.scenario import Scenario
+from sim.sensor_rig import LIDAR_PERIOD_S, SensorRig
+
+EARTH_RADIUS_M = 6_371_000.0  # PX4's CONSTANTS_RADIUS_OF_EARTH
+POSE_MAX_AGE_S = 0.2  # an older pose is not used: the sensors fall silent instead
+LOG_EVERY = 2  # one row of virtual_world.csv per 2 LIDAR frames (50 Hz)
+LOG_COLUMNS = ["t_mono", "source", "n", "e", "d", "roll", "pitch", "yaw", "wall_distance_m"]
+
+
+class VirtualWorldError(Exception):
+    """The virtual world cannot be used with this configuration; the message says why."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Pose:
+    """A body pose: position world NED (m), roll, pitch, yaw (rad, FRD w.r.t. NED)."""
+
+    position_ned: tuple[float, float, float]
+    attitude_rpy: tuple[float, float, float]
+    source: str  # "hil" (HIL_STATE_QUATERNION) | "local" (LOCAL_POSITION_NED + ATTITUDE)
+
+
+def rpy_from_quaternion(q) -> tuple[float, float, float]:
+    """Quaternion [w, x, y, z] (body FRD w.r.t. NED) -> ZYX Euler roll, pitch, yaw (rad)."""
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+@dataclasses.dataclass(frozen=True)
+class GeoAnchor:
+    """Ties HIL_STATE_QUATERNION's lat/lon/alt to world NED: the geodetic point (degE7, degE7,
+    mm, as the message carries them) that is at ``ned`` (m), on a flat Earth around it."""
+
+    lat_e7: int
+    lon_e7: int
+    alt_mm: int
+    ned: tuple[float, float, float]
+
+    def to_ned(self, lat_e7: int, lon_e7: int, alt_mm: int) -> tuple[float, float, float]:
+        to_rad = math.radians(1e-7)
+        north = (lat_e7 - self.lat_e7) * to_rad * EARTH_RADIUS_M
+        east = (lon_e7 - self.lon_e7) * to_rad * EARTH_RADIUS_M * math.cos(self.lat_e7 * to_rad)
+        down = -(alt_mm - self.alt_mm) / 1000.0
+        n0, e0, d0 = self.ned
+        return n0 + north, e0 + east, d0 + down
+
+
+class PoseSource:
+    """The newest pose the autopilot reports (see the module docstring for which, and why).
+
+    HIL_STATE_QUATERNION comes through the link's raw subscription (its callback only stores
+    the newest message); LOCAL_POSITION_NED and ATTITUDE are the link's own LinkState.
+    """
+
+    def __init__(self, link: AutopilotLink, start_ned):
+        self.link = link
+        self.start_ned = tuple(float(v) for v in start_ned)
+        self.anchor: GeoAnchor | None = None
+        self._hil: tuple[dict, float] | None = None
+        link.subscribe_raw("HIL_STATE_QUATERNION", self._on_hil)
+
+    def _on_hil(self, fields: dict, t: float) -> None:
+        self._hil = (fields, t)
+
+    def pose(self, now: float) -> Pose | None:
+        hil = self._hil
+        if hil is not None and now - hil[1] <= POSE_MAX_AGE_S:
+            return self._from_hil(hil[0])
+        s = self.link.state
+        fresh = now - s.local_t <= POSE_MAX_AGE_S and now - s.attitude_t <= POSE_MAX_AGE_S
+        if fresh and s.local_ned is not None and s.attitude is not None:
+            return Pose(tuple(s.local_ned[:3]), tuple(s.attitude), "local")
+        return None
+
+    def _from_hil(self, fields: dict) -> Pose:
+        geodetic = int(fields["lat"]), int(fields["lon"]), int(fields["alt"])
+        if self.anchor is None:
+            self.anchor = GeoAnchor(*geodetic, self.start_ned)
+        attitude = rpy_from_quaternion([float(v) for v in fields["attitude_quaternion"]])
+        return Pose(self.anchor.to_ned(*geodetic), attitude, "hil")
+
+
+class VirtualWorld:
+    """The bridge: a SensorRig in the scenario's world, fed from a PoseSource by a thread."""
+
+    def __init__(self, scenario: Scenario, config: Config, *, clock=time.monotonic):
+        if config.vehicle.propulsion != "tilt":
+            raise VirtualWorldError(
+                f'--virtual-world needs [vehicle].propulsion = "tilt" (an autopilot SITL has no '
+                f'side thrusters), {config.source} has "{config.vehicle.propulsion}"'
+            )
+        self.scenario = scenario
+        self.clock = clock
+        self.rig = SensorRig(config, scenario.world, scenario.seed)
+        self.frames = {"hil": 0, "local": 0}  # LIDAR frame sets sent, by pose source
+        self.source: PoseSource | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._log: TickLog | None = None
+
+    def companion_config(self, config: Config) -> Config:
+        """``config`` with the bridge's pseudo-terminals as the LIDAR and Pozyx ports."""
+        lidars = tuple(
+            dataclasses.replace(m, port=path)
+            for m, path in zip(config.lidars, self.rig.lidar_paths, strict=True)
+        )
+        uwb = dataclasses.replace(config.uwb, port=self.rig.pozyx.path)
+        return dataclasses.replace(config, lidars=lidars, uwb=uwb)
+
+    def start(self, link: AutopilotLink, log_dir: Path) -> None:
+        """Subscribe to the pose on ``link`` (before or after it connects) and start feeding
+        the sensors; the pose used is logged to ``log_dir/virtual_world.csv``."""
+        self.source = PoseSource(link, self.scenario.initial_position_ned)
+        self._log = TickLog(Path(log_dir) / "virtual_world.csv", LOG_COLUMNS)
+        self._thread = threading.Thread(target=self._run, name="virtual-world", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        next_frame = next_uwb = self.clock()
+        frame = 0
+        while not self._stop.is_set():
+            now = self.clock()
+            pose = self.source.pose(now)
+            if pose is not None:
+                self.rig.emit_lidars(pose.position_ned, pose.attitude_rpy)
+                self.frames[pose.source] += 1
+                if now >= next_uwb:
+                    self.rig.emit_uwb(pose.position_ned, pose.attitude_rpy, now)
+                    next_uwb = now + self.rig.uwb_period_s
+                if frame % LOG_EVERY == 0:
+                    self._write(now, pose)
+                frame += 1
+            next_frame += LIDAR_PERIOD_S
+            self._stop.wait(max(0.0, next_frame - self.clock()))
+
+    def _write(self, now: float, pose: Pose) -> None:
+        n, e, d = pose.position_ned
+        roll, pitch, yaw = pose.attitude_rpy
+        wall = self.rig.wall.signed_distance(pose.position_ned)
+        self._log.write({
+            "t_mono": now, "source": pose.source, "n": n, "e": e, "d": d,
+            "roll": roll, "pitch": pitch, "yaw": yaw, "wall_distance_m": wall,
+        })  # fmt: skip
+
+    def stop(self) -> str:
+        """Stop feeding, close the ports; returns a one-line account of the poses used."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        self.rig.close()
+        if self._log is not None:
+            self._log.close()
+        return (
+            f"virtual world {self.scenario.name}: {self.frames['hil']} LIDAR frames from "
+            f"HIL_STATE_QUATERNION, {self.frames['local']} from LOCAL_POSITION_NED + ATTITUDE"
+        )

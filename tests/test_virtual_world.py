@@ -1,0 +1,258 @@
+"""The virtual-world bridge (`nwps run --virtual-world`): sensors synthesised in the companion's
+process from the pose the autopilot reports.
+
+The flight runs the companion (`nwps run --virtual-world hold_near_wall`, its own process)
+against the mock PX4 and the simulated vehicle in real time, with NO simulated sensors on the
+simulator's side (SitlWorld(sensors=False)): the only way the companion can see the wall is
+through the bridge, from the mock's HIL_STATE_QUATERNION. Tolerances are said where asserted.
+
+`external_sitl`: the same against a real PX4 SIH, when NWPS_PX4_SITL names it (a MAVLink URL
+of a running SIH such as udpin://0.0.0.0:14540, or a PX4-Autopilot checkout to start it in).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from pymavlink import mavutil
+from pymavlink.quaternion import Quaternion
+
+from companion.config import DEFAULT_CONFIG, dump_toml, load_config
+from companion.link import LinkState
+from sim.mock_autopilot import EARTH_RADIUS_M, REF_ALT_M, REF_LAT_DEG, REF_LON_DEG
+from sim.scenario import load_scenario
+from sim.sitl_command import run_sitl
+from sim.summary import read_csv
+from sim.virtual_world import POSE_MAX_AGE_S, GeoAnchor, PoseSource, rpy_from_quaternion
+
+NWPS = str(Path(sys.executable).parent / "nwps")
+MAX_TILT_DEG = load_config().extra["modes"]["max_tilt_deg"]
+
+
+def tilt_config(tmp_path: Path, link: dict | None = None) -> Path:
+    data = tomllib.loads(DEFAULT_CONFIG.read_text())
+    data["vehicle"]["propulsion"] = "tilt"
+    data.setdefault("link", {}).update(link or {})
+    path = tmp_path / "tilt.toml"
+    path.write_text(dump_toml(data))
+    return path
+
+
+# --- the pose: pure conversions -------------------------------------------------------------
+
+
+@given(
+    st.floats(-math.pi + 1e-3, math.pi - 1e-3),
+    st.floats(-1.5, 1.5),
+    st.floats(-math.pi + 1e-3, math.pi - 1e-3),
+)
+def test_quaternion_to_euler_inverts_pymavlinks_euler_to_quaternion(roll, pitch, yaw):
+    back = rpy_from_quaternion(Quaternion([roll, pitch, yaw]).q)
+    wrapped = [
+        math.remainder(b - a, 2 * math.pi) for a, b in zip((roll, pitch, yaw), back, strict=True)
+    ]
+    assert np.allclose(wrapped, 0.0, atol=1e-6)
+
+
+@given(st.tuples(*[st.floats(-50.0, 50.0)] * 3), st.tuples(*[st.floats(-50.0, 50.0)] * 3))
+def test_hil_lat_lon_alt_come_back_as_world_ned(start, position):
+    """Encoded as the mock PX4 (and PX4 SIH) encode HIL_STATE_QUATERNION: degE7 and mm,
+    truncated. One degE7 of latitude is 1.1 cm and the anchor is truncated too: two of them,
+    and 2 mm in height, are the tolerance."""
+
+    def encode(ned):
+        n, e, d = ned
+        lat = REF_LAT_DEG + math.degrees(n / EARTH_RADIUS_M)
+        lon = REF_LON_DEG + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(REF_LAT_DEG))))
+        return int(lat * 1e7), int(lon * 1e7), int((REF_ALT_M - d) * 1000)
+
+    anchor = GeoAnchor(*encode(start), start)
+    got = anchor.to_ned(*encode(position))
+    assert np.allclose(got[:2], position[:2], atol=0.023)
+    assert got[2] == pytest.approx(position[2], abs=0.0021)
+
+
+class FakeLink:
+    def __init__(self):
+        self.state = LinkState()
+        self.subscriptions = {}
+
+    def subscribe_raw(self, name, callback):
+        self.subscriptions[name] = callback
+
+
+def test_the_pose_is_the_ground_truth_when_fresh_else_local_position_and_attitude():
+    link = FakeLink()
+    source = PoseSource(link, start_ned=(-2.5, 0.0, -0.3))
+    assert source.pose(10.0) is None  # nothing heard: the sensors stay silent
+    link.state.local_ned, link.state.local_t = (-2.0, 0.5, -1.0, 0.0, 0.0, 0.0), 10.0
+    link.state.attitude, link.state.attitude_t = (0.0, 0.1, 0.2), 10.0
+    local = source.pose(10.05)
+    assert local.source == "local"
+    assert local.position_ned == (-2.0, 0.5, -1.0) and local.attitude_rpy == (0.0, 0.1, 0.2)
+    hil = {"lat": 433336000, "lon": -84115000, "alt": 300, "attitude_quaternion": [1, 0, 0, 0]}
+    link.subscriptions["HIL_STATE_QUATERNION"](hil, 10.06)
+    truth = source.pose(10.07)
+    assert truth.source == "hil" and truth.position_ned == (-2.5, 0.0, -0.3)  # the anchor
+    higher = {**hil, "alt": 1300}
+    link.subscriptions["HIL_STATE_QUATERNION"](higher, 10.08)
+    assert source.pose(10.09).position_ned == pytest.approx((-2.5, 0.0, -1.3))
+    stale = 10.08 + POSE_MAX_AGE_S + 0.01
+    link.state.local_t = link.state.attitude_t = stale
+    assert source.pose(stale).source == "local"  # the truth went silent: fall back
+    assert source.pose(stale + POSE_MAX_AGE_S + 0.01) is None
+
+
+# --- the command line -------------------------------------------------------------------------
+
+
+def test_thruster_propulsion_is_refused_in_one_line(tmp_path):
+    command = [NWPS, "run", "--virtual-world", "hold_near_wall"]
+    done = subprocess.run(command + ["--log-dir", str(tmp_path)], capture_output=True, text=True)
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and 'propulsion = "tilt"' in done.stderr
+
+
+# --- a flight against the mock PX4 ------------------------------------------------------------
+
+
+def interpolate(t, source_t, values):
+    return np.interp(t, source_t, values, left=np.nan, right=np.nan)
+
+
+@pytest.mark.sitl
+def test_flies_the_mock_px4_from_its_reported_pose(tmp_path):
+    summary = run_sitl(
+        "hold_near_wall", tmp_path, config_path=tilt_config(tmp_path), virtual_world=True
+    )
+    out = (tmp_path / "companion.out").read_text()
+    assert summary["companion_exit_code"] == 0, out
+    frames = [line for line in out.splitlines() if "LIDAR frames from" in line][0]
+    hil, local = (int(w) for w in frames.split() if w.isdigit())
+    assert local == 0 and hil > 1000  # a 15 s flight at 100 Hz, all of it from the truth
+
+    # The bridge's pose against the simulator's truth: HIL positions are whole degE7 (1.1 cm,
+    # the anchor's and the sample's: 2.2 cm) and up to 20 ms old (50 Hz) at up to 0.5 m/s
+    # (1 cm): 3.5 cm bounds them.
+    truth = read_csv(tmp_path / "truth.csv")
+    bridge = read_csv(tmp_path / "companion" / "virtual_world.csv")
+    truth_distance = interpolate(bridge["t_mono"], truth["t_mono"], truth["wall_distance_m"])
+    seen = np.isfinite(truth_distance)
+    assert seen.sum() > 500
+    assert np.max(np.abs(bridge["wall_distance_m"][seen] - truth_distance[seen])) < 0.035
+
+    # The companion's logged estimate follows the truth as with the simulator's own sensors:
+    # p95 within issue 2's 3 cm approach target (TFMini sigma 2 cm per beam, four beams fused).
+    assert summary["wall_distance_error_nwps_m"]["p95"] <= 0.03
+    assert summary["wall_distance_error_nwps_m"]["samples"] > 300
+    assert summary["modes"][:2] == ["manual", "auto_horizontal"]
+    hold = truth["t"] >= 10.0  # hold_near_wall holds 1.5 m from the wall from about 8 s
+    assert {m for m, keep in zip(truth["mode"], hold, strict=True) if keep} == {"OFFBOARD"}
+    assert summary["hold_distance_error_m"]["rms"] <= 0.05  # as the tilt SITL test
+    assert 0.2 < summary["max_tilt_deg"] <= MAX_TILT_DEG + 0.5  # it holds by tilting, bounded
+    commands = np.column_stack([truth[f"u{i}"] for i in range(1, 5)])
+    assert np.max(np.abs(commands[truth["t"] >= 0])) < 1e-9  # no thrusters are driven
+
+
+# --- a flight against a real PX4 SIH ------------------------------------------------------------
+
+PX4_SITL = os.environ.get("NWPS_PX4_SITL", "")
+PX4_GCS_PORT = 18570  # PX4 SITL's ground-station link listens here (it sends to 14550)
+
+
+@contextlib.contextmanager
+def px4_sih(location: str):
+    """The MAVLink URL of a PX4 SIH: the one given, or one started in a PX4 checkout with the
+    documented command (its own process group, ended at the end)."""
+    if not Path(location).is_dir():
+        yield location
+        return
+    env = os.environ | {"HEADLESS": "1"}
+    px4 = subprocess.Popen(
+        ["make", "px4_sitl", "sihsim_quadx"],
+        cwd=location,
+        env=env,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        yield "udpin://0.0.0.0:14540"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(px4.pid, signal.SIGINT)
+        px4.wait(timeout=10)
+
+
+@pytest.mark.external_sitl
+@pytest.mark.skipif(not PX4_SITL, reason="NWPS_PX4_SITL does not name a PX4 SITL (URL or dir)")
+def test_flies_a_virtual_wall_with_px4_sih(tmp_path):
+    scenario = load_scenario("hold_near_wall")
+    with px4_sih(PX4_SITL) as url:
+        config = tilt_config(tmp_path, {"url": url, "connect_timeout_s": 30.0})
+        command = [NWPS, "run", "--config", str(config)]
+        command += ["--virtual-world", scenario.name, "--log-dir", str(tmp_path / "companion")]
+        with open(tmp_path / "companion.out", "w") as log:
+            companion = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+            try:
+                fly_as_ground_station(scenario, tmp_path / "companion" / "virtual_world.csv")
+            finally:
+                companion.send_signal(signal.SIGINT)
+                companion.wait(timeout=15)
+    bridge = read_csv(tmp_path / "companion" / "virtual_world.csv")
+    assert len(bridge["source"]) > 100 and set(bridge["source"]) == {"hil"}  # SIH's truth
+    ticks = read_csv(tmp_path / "companion" / "ticks.csv")
+    estimate = ticks["wall_distance_m"]  # both logs are on the monotonic clock
+    truth = interpolate(ticks["t"], bridge["t_mono"], bridge["wall_distance_m"])
+    ok = np.isfinite(truth) & np.isfinite(estimate)
+    assert ok.sum() > 100
+    assert np.percentile(np.abs(estimate[ok] - truth[ok]), 95) <= 0.03  # as with the mock
+    assert "auto_horizontal" in set(ticks["mode"])
+
+
+def fly_as_ground_station(scenario, bridge_log: Path) -> None:
+    """The scenario's pilot as RC_CHANNELS_OVERRIDE and its actions as commands, over PX4's
+    ground-station link; the scenario's clock starts once the bridge has SIH's pose."""
+    gcs = mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{PX4_GCS_PORT}", source_system=255, source_component=190
+    )
+    deadline = time.monotonic() + 30.0
+    while not (bridge_log.exists() and bridge_log.read_text().count("\n") > 50):
+        assert time.monotonic() < deadline, "no HIL_STATE_QUATERNION pose within 30 s"
+        gcs.mav.heartbeat_send(
+            mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+        )
+        time.sleep(0.5)
+    mav = mavutil.mavlink
+    commands = {
+        "arm": (mav.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0]),
+        "disarm": (mav.MAV_CMD_COMPONENT_ARM_DISARM, [0, 0, 0, 0, 0, 0, 0]),
+        "takeoff": (
+            mav.MAV_CMD_NAV_TAKEOFF,
+            [0, 0, 0, math.nan, 0, 0, math.nan],
+        ),  # MIS_TAKEOFF_ALT
+        "land": (mav.MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, 0, 0, 0]),
+    }
+    actions = list(scenario.actions)
+    start = time.monotonic()
+    while (t := time.monotonic() - start) < scenario.duration_s:
+        channels = list(scenario.pilot.channels_at(t))
+        gcs.mav.rc_channels_override_send(1, 1, *channels)
+        while actions and t >= actions[0].t:
+            command, params = commands[actions.pop(0).command]
+            gcs.mav.command_long_send(1, 1, command, 0, *params)
+        time.sleep(0.05)
+    gcs.close()
