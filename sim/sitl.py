@@ -21,6 +21,7 @@ from pymavlink import mavutil
 from companion.config import Config, dump_toml
 from companion.logger import TickLog
 from companion.thruster_output import parse_thruster_output
+from sim.faults import FaultInjector
 from sim.interfaces import RotorCommand, TruthState
 from sim.mock_autopilot import MockPx4
 from sim.scenario import Scenario
@@ -80,6 +81,7 @@ class SitlWorld:
             seed=seed,
         )
         self.sensors = SensorRig(config, self.world, seed) if sensors else None
+        self.injector = FaultInjector(self.world, self.vehicle, self.sensors, out_dir / "dev", seed)
         self._tool = np.array(config.vehicle.tool_tip_m)
         self.truth_log = TickLog(out_dir / "truth.csv", TRUTH_COLUMNS)
         self.uwb_wall_distance = math.nan
@@ -106,7 +108,7 @@ class SitlWorld:
         """The thrusters follow the board when there is one, else the autopilot's actuator
         outputs (MAV_CMD_DO_SET_ACTUATOR); the mock zeroes those while disarmed."""
         thrusters = actuators if self.board is None else list(self.board.commands)
-        return self.vehicle.step(rotor, thrusters)
+        return self.vehicle.step(rotor, self.injector.thrusters(thrusters))
 
     # --- the simulation ---------------------------------------------------------------------
 
@@ -155,9 +157,8 @@ class SitlWorld:
                 self.uwb_wall_distance = self.uwb_wall_distance if math.isnan(uwb) else uwb
                 next_uwb += sensors.uwb_period_s
             if t >= next_rc and self.scenario.pilot is not None and not self._active("rc_lost"):
-                self.autopilot.set_rc_channels(
-                    t, self.scenario.pilot.channels_at(max(scenario_t, 0.0))
-                )
+                channels = self.scenario.pilot.channels_at(max(scenario_t, 0.0))
+                self.autopilot.set_rc_channels(t, self.injector.rc_channels(channels, scenario_t))
                 next_rc += 0.02
             if t >= next_heartbeat:
                 self.gcs.mav.heartbeat_send(
@@ -186,6 +187,7 @@ class SitlWorld:
                 elif fault.kind.startswith("companion_") and on_fault is not None:
                     on_fault(fault.kind)
         self._faults = active
+        self.injector.update(active, t)
         self.autopilot.set_link_muted(self._active("link_lost"))
 
     def _vision_flowing(self, t: float) -> bool:
