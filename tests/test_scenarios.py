@@ -258,6 +258,7 @@ def test_channels_round_trip_to_the_microsecond(mode, roll, pitch, yaw, throttle
     assert all(1000 <= us <= 2000 for us in channels[:5]) and set(channels[5:]) == {65535}
     back = from_channels(channels, DEFAULT_CHANNELS)
     assert back.mode_switch == mode
-    # One microsecond is 1/500 of a stick's half travel, 1/1000 of the throttle's.
-    assert (back.roll, back.pitch, back.yaw) == pytest.approx((roll, pitch, yaw), abs=1 / 1000)
-    assert back.throttle == pytest.approx(throttle, abs=1 / 2000)
+    # One microsecond is 1/500 of a stick's half travel, 1/1000 of the throttle's; rounding
+    # to the microsecond loses at most half of one (plus the float error of the arithmetic).
+    assert (back.roll, back.pitch, back.yaw) == pytest.approx((roll, pitch, yaw), abs=1e-3 + 1e-12)
+    assert back.throttle == pytest.approx(throttle, abs=5e-4 + 1e-12)
