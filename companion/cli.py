@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("sim.sitl_command:demo", "the paper's final test in SITL, with a summary"),
     "plot": ("sim.plots", "PNG plots of a run directory or a companion ticks.csv"),
     "mock-autopilot": ("sim.mock_autopilot", "the mock PX4 with the simulated vehicle on UDP"),
+    "pilot": ("sim.ground_station", "fly a scenario's RC and GCS actions against a SITL"),
     "evaluate": ("sim.evaluate", "reproduce the paper's section 5: nwps evaluate paper --out DIR"),
 }
 

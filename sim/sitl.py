@@ -16,12 +16,12 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
-from pymavlink import mavutil
 
 from companion.config import Config, dump_toml
 from companion.logger import TickLog
 from companion.thruster_output import parse_thruster_output
 from sim.faults import FaultInjector
+from sim.ground_station import GroundStation
 from sim.interfaces import RotorCommand, TruthState
 from sim.mock_autopilot import MockPx4
 from sim.scenario import Scenario
@@ -123,9 +123,7 @@ class SitlWorld:
         Faults the world cannot inject itself (signals to the companion) go to ``on_fault``.
         """
         start = time.monotonic()
-        self.gcs = mavutil.mavlink_connection(
-            f"udpout:127.0.0.1:{self.autopilot.port}", source_system=255, source_component=190
-        )
+        self.gcs = GroundStation(f"udpout:127.0.0.1:{self.autopilot.port}")
         self.scenario_start = None
         deadline = start + wait_for_vision_s
         sensors = self.sensors
@@ -161,12 +159,10 @@ class SitlWorld:
                 self.autopilot.set_rc_channels(t, self.injector.rc_channels(channels, scenario_t))
                 next_rc += 0.02
             if t >= next_heartbeat:
-                self.gcs.mav.heartbeat_send(
-                    mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
-                )
+                self.gcs.heartbeat()
                 next_heartbeat += 1.0
             while actions and scenario_t >= actions[0].t:
-                self._gcs_action(actions.pop(0))
+                self.gcs.send_action(actions.pop(0))
             if t >= next_log:
                 self._log(truth, now, scenario_t)
                 next_log += TRUTH_LOG_PERIOD_S
@@ -198,17 +194,6 @@ class SitlWorld:
             return False
         self._vision_since = self._vision_since or t
         return t - self._vision_since >= 1.0
-
-    def _gcs_action(self, action) -> None:
-        mav = mavutil.mavlink
-        commands = {
-            "arm": (mav.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0]),
-            "disarm": (mav.MAV_CMD_COMPONENT_ARM_DISARM, [0, 0, 0, 0, 0, 0, 0]),
-            "takeoff": (mav.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, math.nan, 0, 0, action.altitude_m]),
-            "land": (mav.MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, 0, 0, 0]),
-        }
-        command, params = commands[action.command]
-        self.gcs.mav.command_long_send(1, 1, command, 0, *params)
 
     def _log(self, truth: TruthState, t_mono: float, scenario_t: float) -> None:
         p = np.array(truth.position_ned)

@@ -16,6 +16,7 @@ import contextlib
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -26,11 +27,11 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from pymavlink import mavutil
 from pymavlink.quaternion import Quaternion
 
 from companion.config import DEFAULT_CONFIG, dump_toml, load_config
 from companion.link import LinkState
+from sim.ground_station import PX4_GCS_URL, GroundStation, play
 from sim.mock_autopilot import EARTH_RADIUS_M, REF_ALT_M, REF_LAT_DEG, REF_LON_DEG
 from sim.scenario import load_scenario
 from sim.sitl_command import run_sitl
@@ -166,31 +167,99 @@ def test_flies_the_mock_px4_from_its_reported_pose(tmp_path):
     assert np.max(np.abs(commands[truth["t"] >= 0])) < 1e-9  # no thrusters are driven
 
 
-# --- a flight against a real PX4 SIH ------------------------------------------------------------
+# --- as a user flies a SITL: autopilot, `nwps run --virtual-world`, `nwps pilot` -----------------
 
 PX4_SITL = os.environ.get("NWPS_PX4_SITL", "")
-PX4_GCS_PORT = 18570  # PX4 SITL's ground-station link listens here (it sends to 14550)
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def fly_beside(tmp_path: Path, url: str, gcs_url: str, scenario: str = "hold_near_wall"):
+    """The companion with the bridge on ``url``; once its estimate is healthy (so vision
+    reaches the autopilot, which arms only with a position), `nwps pilot`'s ``play`` flies the
+    scenario over ``gcs_url``. Returns the bridge's pose log and the companion's ticks."""
+    logs = tmp_path / "companion"
+    config = tilt_config(tmp_path, {"url": url, "connect_timeout_s": 30.0})
+    command = [NWPS, "run", "--config", str(config), "--virtual-world", scenario]
+    with open(tmp_path / "companion.out", "w") as out:
+        companion = subprocess.Popen(command + ["--log-dir", str(logs)], stdout=out, stderr=out)
+        try:
+            wait_for_healthy(logs / "ticks.csv", companion)
+            station = GroundStation(gcs_url, takeoff_amsl=False)
+            try:
+                play(load_scenario(scenario), station)
+            finally:
+                station.close()
+        finally:
+            companion.send_signal(signal.SIGINT)
+            companion.wait(timeout=15)
+    assert companion.returncode == 0, (tmp_path / "companion.out").read_text()
+    return read_csv(logs / "virtual_world.csv"), read_csv(logs / "ticks.csv")
+
+
+def wait_for_healthy(ticks: Path, companion: subprocess.Popen, timeout_s: float = 30.0) -> None:
+    """Half a second of healthy ticks (the last row may be half written: it is left out)."""
+    deadline = time.monotonic() + timeout_s
+    while not ticks.exists() or not all(h in (1, "1") for h in read_csv(ticks)["healthy"][-26:-1]):
+        assert companion.poll() is None and time.monotonic() < deadline, "never healthy"
+        time.sleep(0.2)
+
+
+def assert_flew_the_virtual_wall(bridge: dict, ticks: dict) -> None:
+    assert len(bridge["source"]) > 500 and set(bridge["source"]) == {"hil"}  # ground truth
+    truth = interpolate(ticks["t"], bridge["t_mono"], bridge["wall_distance_m"])  # one clock
+    estimate = ticks["wall_distance_m"]
+    ok = np.isfinite(truth) & np.isfinite(estimate)
+    assert ok.sum() > 300
+    # The companion against the pose the bridge fed it (the autopilot's truth): issue 2's 3 cm
+    # approach target, as in the flight above.
+    assert np.percentile(np.abs(estimate[ok] - truth[ok]), 95) <= 0.03
+    assert "auto_horizontal" in set(ticks["mode"]) and "OFFBOARD" in set(ticks["px4_mode"])
+
+
+@pytest.mark.sitl
+def test_a_user_flies_the_mock_px4_over_the_network_with_nwps_pilot(tmp_path):
+    """The PX4 SIH procedure of docs/virtual_world.md with the mock PX4 in PX4's place: it
+    sends to the companion's port as PX4 sends to 14540, and gets the RC as overrides."""
+    port, companion_port = free_udp_port(), free_udp_port()
+    mock = subprocess.Popen(
+        [NWPS, "mock-autopilot", "--port", str(port), "--companion-port", str(companion_port)]
+        + ["--config", str(tilt_config(tmp_path))],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        bridge, ticks = fly_beside(
+            tmp_path, f"udpin://0.0.0.0:{companion_port}", f"udpout:127.0.0.1:{port}"
+        )
+    finally:
+        mock.send_signal(signal.SIGINT)
+        mock.wait(timeout=10)
+    assert_flew_the_virtual_wall(bridge, ticks)
 
 
 @contextlib.contextmanager
 def px4_sih(location: str):
-    """The MAVLink URL of a PX4 SIH: the one given, or one started in a PX4 checkout with the
-    documented command (its own process group, ended at the end)."""
+    """The (companion URL, ground-station URL) of a PX4 SIH: the one given (a running SIH), or
+    one started in a PX4 checkout with the documented command, in its own process group."""
     if not Path(location).is_dir():
-        yield location
+        yield location, PX4_GCS_URL
         return
-    env = os.environ | {"HEADLESS": "1"}
     px4 = subprocess.Popen(
         ["make", "px4_sitl", "sihsim_quadx"],
         cwd=location,
-        env=env,
+        env=os.environ | {"HEADLESS": "1"},
         stdin=subprocess.PIPE,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         start_new_session=True,
     )
     try:
-        yield "udpin://0.0.0.0:14540"
+        yield "udpin://0.0.0.0:14540", PX4_GCS_URL
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(px4.pid, signal.SIGINT)
@@ -198,61 +267,10 @@ def px4_sih(location: str):
 
 
 @pytest.mark.external_sitl
-@pytest.mark.skipif(not PX4_SITL, reason="NWPS_PX4_SITL does not name a PX4 SITL (URL or dir)")
+@pytest.mark.skipif(
+    not PX4_SITL, reason="NWPS_PX4_SITL names no PX4 SIH (a MAVLink URL or a PX4 checkout)"
+)
 def test_flies_a_virtual_wall_with_px4_sih(tmp_path):
-    scenario = load_scenario("hold_near_wall")
-    with px4_sih(PX4_SITL) as url:
-        config = tilt_config(tmp_path, {"url": url, "connect_timeout_s": 30.0})
-        command = [NWPS, "run", "--config", str(config)]
-        command += ["--virtual-world", scenario.name, "--log-dir", str(tmp_path / "companion")]
-        with open(tmp_path / "companion.out", "w") as log:
-            companion = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
-            try:
-                fly_as_ground_station(scenario, tmp_path / "companion" / "virtual_world.csv")
-            finally:
-                companion.send_signal(signal.SIGINT)
-                companion.wait(timeout=15)
-    bridge = read_csv(tmp_path / "companion" / "virtual_world.csv")
-    assert len(bridge["source"]) > 100 and set(bridge["source"]) == {"hil"}  # SIH's truth
-    ticks = read_csv(tmp_path / "companion" / "ticks.csv")
-    estimate = ticks["wall_distance_m"]  # both logs are on the monotonic clock
-    truth = interpolate(ticks["t"], bridge["t_mono"], bridge["wall_distance_m"])
-    ok = np.isfinite(truth) & np.isfinite(estimate)
-    assert ok.sum() > 100
-    assert np.percentile(np.abs(estimate[ok] - truth[ok]), 95) <= 0.03  # as with the mock
-    assert "auto_horizontal" in set(ticks["mode"])
-
-
-def fly_as_ground_station(scenario, bridge_log: Path) -> None:
-    """The scenario's pilot as RC_CHANNELS_OVERRIDE and its actions as commands, over PX4's
-    ground-station link; the scenario's clock starts once the bridge has SIH's pose."""
-    gcs = mavutil.mavlink_connection(
-        f"udpout:127.0.0.1:{PX4_GCS_PORT}", source_system=255, source_component=190
-    )
-    deadline = time.monotonic() + 30.0
-    while not (bridge_log.exists() and bridge_log.read_text().count("\n") > 50):
-        assert time.monotonic() < deadline, "no HIL_STATE_QUATERNION pose within 30 s"
-        gcs.mav.heartbeat_send(
-            mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
-        )
-        time.sleep(0.5)
-    mav = mavutil.mavlink
-    commands = {
-        "arm": (mav.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0]),
-        "disarm": (mav.MAV_CMD_COMPONENT_ARM_DISARM, [0, 0, 0, 0, 0, 0, 0]),
-        "takeoff": (
-            mav.MAV_CMD_NAV_TAKEOFF,
-            [0, 0, 0, math.nan, 0, 0, math.nan],
-        ),  # MIS_TAKEOFF_ALT
-        "land": (mav.MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, 0, 0, 0]),
-    }
-    actions = list(scenario.actions)
-    start = time.monotonic()
-    while (t := time.monotonic() - start) < scenario.duration_s:
-        channels = list(scenario.pilot.channels_at(t))
-        gcs.mav.rc_channels_override_send(1, 1, *channels)
-        while actions and t >= actions[0].t:
-            command, params = commands[actions.pop(0).command]
-            gcs.mav.command_long_send(1, 1, command, 0, *params)
-        time.sleep(0.05)
-    gcs.close()
+    with px4_sih(PX4_SITL) as (url, gcs_url):
+        bridge, ticks = fly_beside(tmp_path, url, gcs_url)
+    assert_flew_the_virtual_wall(bridge, ticks)
