@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plot": ("sim.plots", "PNG plots of a run directory or a companion ticks.csv"),
     "mock-autopilot": ("sim.mock_autopilot", "the mock PX4 with the simulated vehicle on UDP"),
     "pilot": ("sim.ground_station", "fly a scenario's RC and GCS actions against a SITL"),
+    "faults": ("sim.fault_campaign", "the fault campaign in SITL: nwps faults --out DIR [--quick]"),
     "evaluate": ("sim.evaluate", "reproduce the paper's section 5: nwps evaluate paper --out DIR"),
 }
 

@@ -1,0 +1,310 @@
+"""`nwps faults --out DIR [--quick]`: every fault, in each horizontal mode, near the wall.
+
+Each case is one SITL run (sim.sitl_command.run_sitl: the real companion against the
+simulator, in real time) of the scenario faults_near_wall in Auto- or Manual-horizontal,
+holding about 1.2 m from the wall, with the fault injected at FAULT_T. Each run is judged
+from its own logs: what the companion did (failsafes and modes from events.jsonl and
+ticks.csv), whether the vehicle stayed safe (truth.csv: the tool never closer than
+[mpc].clearance_m, contact speed, tilt) and whether the companion's log is complete (every
+row parses, no gap beyond GAP_PERIODS control periods). DIR/faults.json holds every figure,
+DIR/faults.md the table; each run's directory is DIR/<mode>/<case>/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import sys
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from companion.config import DEFAULT_CONFIG, dump_toml, load_config
+from companion.settings import parse_link_settings
+from sim.scenario import Fault, load_scenario
+from sim.sitl_command import run_sitl
+from sim.summary import read_csv
+
+FAULT_T = 12.0  # s of scenario time: the hold at 1.2 m has settled
+GAP_PERIODS = 3  # a tick log gap longer than this many control periods is a lost row
+MAX_CONTACT_SPEED_MPS = 0.1
+MAX_TILT_DEG = 5.0
+MODES = {
+    "auto_horizontal": "auto_horizontal_near_wall",
+    "manual_horizontal": "manual_horizontal_near_wall",
+}
+QUICK = ("lidar_port_lost", "lidar_garbage", "thruster_stuck")
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    name: str
+    injected: str  # what the fault is, for the report
+    faults: tuple[Fault, ...] = ()
+    config: dict = dataclasses.field(default_factory=dict)  # {section: {key: value}} overrides
+
+
+def _f(kind: str, duration_s: float = 4.0, **kw) -> tuple[Fault, ...]:
+    return (Fault(FAULT_T, kind, duration_s, **kw),)
+
+
+CASES = (
+    Case("lidar_dead", "LIDAR 1 sends nothing for 4 s", _f("lidar_dead")),
+    Case(
+        "lidars_all_dead",
+        "all four LIDARs send nothing for 4 s",
+        tuple(Fault(FAULT_T, "lidar_dead", 4.0, index=i) for i in range(4)),
+    ),
+    Case("lidar_stuck", "LIDAR 1 repeats its last frame for 4 s", _f("lidar_stuck")),
+    Case("lidar_noisy", "LIDAR 1 +0.1 m sigma noise for 4 s", _f("lidar_noisy", magnitude=0.1)),
+    Case(
+        "lidar_opening",
+        "LIDAR 1 reads 1.5 m further (an opening) for 4 s",
+        _f("lidar_opening", magnitude=1.5),
+    ),
+    Case(
+        "lidar_port_lost",
+        "LIDAR 1's serial device vanishes for 2 s, back on the same path",
+        _f("lidar_port_lost", 2.0),
+    ),
+    Case(
+        "lidar_garbage",
+        "LIDAR 1: a corrupt and a truncated frame before every good one (200/s) for 4 s",
+        _f("lidar_garbage"),
+    ),
+    Case("uwb_outage", "the Pozyx fails every positioning for 4 s", _f("uwb_outage")),
+    Case(
+        "uwb_spikes",
+        "UWB fixes jump 1 m (random horizontal direction), 2 per s on average, for 4 s",
+        _f("uwb_spikes", magnitude=1.0, rate_hz=2.0),
+    ),
+    Case(
+        "uwb_bias_step",
+        "every UWB fix 0.3 m towards the wall from 12 s to the end",
+        _f("uwb_bias_step", math.inf, magnitude=0.3),
+    ),
+    Case("rc_lost", "no RC_CHANNELS for 4 s", _f("rc_lost")),
+    Case(
+        "mode_switch_glitch",
+        "the mode switch flickers to the other positions (40 ms every 0.1 s) for 3 s",
+        _f("mode_switch_glitch", 3.0),
+    ),
+    Case(
+        "link_lost", "the autopilot sends nothing (heartbeat lost) for 4.5 s", _f("link_lost", 4.5)
+    ),
+    Case(
+        "pilot_takeover",
+        "the autopilot leaves OFFBOARD for POSCTL on its own",
+        _f("pilot_takeover", 0.1),
+    ),
+    Case(
+        "mpc_deadline",
+        "every MPC solve misses its deadline ([mpc].deadline_s = 1e-7 s), the whole flight",
+        config={"mpc": {"deadline_s": 1e-7}},
+    ),
+    Case(
+        "thruster_stuck",
+        "thruster 1 (x_left) gives no force whatever its command for 4 s",
+        _f("thruster_stuck"),
+    ),
+    Case("gust", "3 N towards the wall for 3 s", _f("gust", 3.0, magnitude=3.0)),
+    Case(
+        "companion_sigkill",
+        "the companion killed with SIGKILL (thruster board backend)",
+        _f("companion_sigkill", 0.1),
+        config={"thruster_output": {"backend": "board"}},
+    ),
+)
+
+
+# --- judging one run ------------------------------------------------------------------------
+
+
+def assess(run_dir: Path, case: Case, clearance_m: float, period_s: float) -> dict:
+    """The figures of one run from its logs (see the module docstring)."""
+    truth = read_csv(run_dir / "truth.csv")
+    events = _events(run_dir / "companion" / "events.jsonl")
+    onset_mono = _fault_onset_mono(truth, case)
+    end = float(truth["t_mono"][-1])  # the flight's end; the companion's stop tick is after
+    in_flight = truth["d"] < truth["d"][0] - 0.2
+    tilt = np.degrees(np.hypot(truth["roll"], truth["pitch"]))[in_flight]
+    failsafes = [e for e in events if e["kind"] == "failsafe" and e["t"] >= onset_mono]
+    reaction = None
+    if failsafes:
+        reaction = {"failsafe": failsafes[0]["reason"], "after_s": failsafes[0]["t"] - onset_mono}
+    ticks, log = _tick_log(run_dir / "companion" / "ticks.csv", period_s)
+    killed = any(f.kind == "companion_sigkill" for f in case.faults)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    figures = {
+        "first_reaction": reaction,
+        "failsafes": sorted({e["reason"] for e in failsafes}),
+        "modes_after_fault": _modes_entered(
+            [m for t, m in zip(ticks["t"], ticks["mode"], strict=True) if onset_mono <= t <= end]
+        ),
+        "min_tool_clearance_m": float(np.nanmin(truth["tool_clearance_m"])),
+        "max_contact_speed_mps": float(np.nanmax(truth["contact_speed_mps"])),
+        "max_tilt_deg": float(tilt.max()) if tilt.size else 0.0,
+        "log": log,
+        "companion_exit_code": summary["companion_exit_code"],
+        "exceptions": [e["message"] for e in events if e["kind"] == "exception"],
+    }
+    figures["checks"] = {
+        "clearance": figures["min_tool_clearance_m"] >= clearance_m,
+        "contact_speed": figures["max_contact_speed_mps"] <= MAX_CONTACT_SPEED_MPS,
+        "tilt": figures["max_tilt_deg"] <= MAX_TILT_DEG,
+        "log_complete": log["unparsed_rows"] == 0 and not log["gaps"],
+        "no_crash": not figures["exceptions"]
+        and figures["companion_exit_code"] == (-9 if killed else 0),
+    }
+    figures["passed"] = all(figures["checks"].values())
+    return figures
+
+
+def _fault_onset_mono(truth: dict, case: Case) -> float:
+    """The monotonic time of the first fault's onset; the scenario's start for none."""
+    t = min((f.t for f in case.faults), default=0.0)
+    return float(np.interp(t, truth["t"], truth["t_mono"]))
+
+
+def _tick_log(path: Path, period_s: float) -> tuple[dict, dict]:
+    """The tick log's columns and its completeness: rows that do not parse, and gaps longer
+    than GAP_PERIODS periods plus the resolution of its time column (written with 6
+    significant digits: 10 ms on a monotonic clock below 10^4 s)."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], rows[1:]
+    good = [r for r in body if len(r) == len(header) and _is_number(r[0])]
+    ticks = {name: [r[i] for r in good] for i, name in enumerate(header)}
+    t = np.array([float(v) for v in ticks["t"]])
+    ticks["t"] = t
+    resolution = 10.0 ** (math.floor(math.log10(max(float(t.max()), 1.0))) - 5) if t.size else 0
+    limit = GAP_PERIODS * period_s + resolution
+    steps = np.diff(t)
+    gaps = [{"at": float(t[i]), "gap_s": float(steps[i])} for i in np.flatnonzero(steps > limit)]
+    return ticks, {
+        "rows": len(body),
+        "unparsed_rows": len(body) - len(good),
+        "gap_limit_s": limit,
+        "max_gap_s": float(steps.max()) if steps.size else math.nan,
+        "gaps": gaps,
+    }
+
+
+def _is_number(text: str) -> bool:
+    try:
+        return math.isfinite(float(text))
+    except ValueError:
+        return False
+
+
+def _modes_entered(modes: list[str]) -> list[str]:
+    return [m for i, m in enumerate(modes) if i == 0 or modes[i - 1] != m]
+
+
+def _events(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+# --- the campaign ---------------------------------------------------------------------------
+
+
+def run_case(case: Case, mode: str, out: Path) -> dict:
+    """One SITL run of a case in a horizontal mode, in out; returns its figures."""
+    out.mkdir(parents=True, exist_ok=True)
+    config_path = DEFAULT_CONFIG
+    if case.config:
+        data = tomllib.loads(DEFAULT_CONFIG.read_text())
+        for section, values in case.config.items():
+            data.setdefault(section, {}).update(values)
+        config_path = out / "vehicle.toml"
+        config_path.write_text(dump_toml(data))
+    config = load_config(config_path)
+    scenario = dataclasses.replace(load_scenario(MODES[mode], config), faults=case.faults)
+    run_sitl(scenario, out, config_path=config_path)
+    clearance_m = config.extra["mpc"]["clearance_m"]
+    period_s = 1.0 / parse_link_settings(config).control_rate_hz
+    return {
+        "case": case.name,
+        "mode": mode,
+        "injected": case.injected,
+        "faults": [dataclasses.asdict(f) for f in case.faults],
+        "config": case.config,
+        "run_dir": str(out),
+        **assess(out, case, clearance_m, period_s),
+    }
+
+
+def campaign(out: Path, quick: bool = False) -> list[dict]:
+    """Every case in each horizontal mode (quick: QUICK in Auto-horizontal); writes
+    out/faults.json and out/faults.md as it goes, so an interrupted campaign keeps its runs."""
+    cases = [c for c in CASES if not quick or c.name in QUICK]
+    modes = ["auto_horizontal"] if quick else list(MODES)
+    plan = [(mode, case) for mode in modes for case in cases]
+    results = []
+    for n, (mode, case) in enumerate(plan, 1):
+        print(f"[{n}/{len(plan)}] {mode} {case.name}: {case.injected}", file=sys.stderr)
+        result = run_case(case, mode, out / mode / case.name)
+        results.append(result)
+        verdict = (
+            "ok"
+            if result["passed"]
+            else "FAILED " + ", ".join(k for k, v in result["checks"].items() if not v)
+        )
+        print(f"  -> {verdict}", file=sys.stderr)
+        write_reports(results, out, quick)
+    return results
+
+
+def write_reports(results: list[dict], out: Path, quick: bool) -> None:
+    clearance = load_config().extra["mpc"]["clearance_m"]
+    (out / "faults.json").write_text(
+        json.dumps({"quick": quick, "fault_t_s": FAULT_T, "results": results}, indent=2)
+    )
+    passed = sum(r["passed"] for r in results)
+    lines = [
+        f"# Fault campaign{' (--quick)' if quick else ''}: {passed}/{len(results)} survived",
+        "",
+        f"Faults from {FAULT_T:g} s of each run, holding ~1.2 m from the wall. Targets: tool "
+        f"clearance >= {clearance} m, contact speed <= {MAX_CONTACT_SPEED_MPS} m/s, tilt <= "
+        f"{MAX_TILT_DEG} deg (in flight), every tick row parsed and no gap > {GAP_PERIODS} "
+        "control periods, no exception, exit code 0 (-9 when killed).",
+        "",
+        "| mode | fault | injected | companion's first reaction | modes after | min clearance m "
+        "| contact m/s | max tilt deg | log | result |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        reaction = r["first_reaction"]
+        took = (
+            "none" if reaction is None else f"{reaction['failsafe']} +{reaction['after_s']:.2f} s"
+        )
+        log = r["log"]
+        log_text = f"{log['rows']} rows, max gap {log['max_gap_s'] * 1000:.0f} ms"
+        if log["unparsed_rows"] or log["gaps"]:
+            log_text += f", {log['unparsed_rows']} unparsed, {len(log['gaps'])} gaps"
+        failed = [k for k, v in r["checks"].items() if not v]
+        lines.append(
+            f"| {r['mode']} | {r['case']} | {r['injected']} | {took} | "
+            f"{' > '.join(r['modes_after_fault'])} | {r['min_tool_clearance_m']:.3f} | "
+            f"{r['max_contact_speed_mps']:.3f} | {r['max_tilt_deg']:.2f} | {log_text} | "
+            f"{'ok' if not failed else 'FAILED: ' + ', '.join(failed)} |"
+        )
+    (out / "faults.md").write_text("\n".join(lines) + "\n")
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="nwps faults", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--quick", action="store_true", help=f"only {', '.join(QUICK)}")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    results = campaign(out, args.quick)
+    passed = sum(r["passed"] for r in results)
+    print(f"{passed}/{len(results)} survived; {out}/faults.md, {out}/faults.json")
+    return 0 if passed == len(results) else 1

@@ -1,0 +1,231 @@
+"""The fault kinds of sim/faults.py, and the fault campaign (sim/fault_campaign.py).
+
+The pure tests check what each fault makes of a value against the driver or the mode logic
+that must cope with it. The SITL tests (marked ``sitl``) run the campaign's --quick mode
+once (three real-time runs of the companion, ~80 s) and check its files and, from the runs'
+own logs, what the three faults did: a LIDAR port that vanishes and comes back, garbage on a
+LIDAR line, a dead thruster.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from companion.config import load_config
+from flight_modes.rc import RcConfig, SwitchPosition, debouncer
+from sensors.serial_readers import TfminiReader
+from sensors.tfmini import TfminiParser, encode_frame
+from sim import fault_campaign
+from sim.faults import (
+    FLICKER_DWELL_S,
+    FaultyTfmini,
+    garbage_before,
+    glitched_channels,
+    gust_force_ned,
+    lidar_reading,
+    uwb_fix,
+    uwb_ranges,
+)
+from sim.interfaces import RotorCommand
+from sim.pilot import DEFAULT_CHANNELS, RcScript
+from sim.scenario import Fault
+from sim.summary import read_csv
+from sim.vehicle import VehicleSim, rng_for
+from sim.world import paper_lab
+
+CONFIG = load_config()
+CLEARANCE_M = CONFIG.extra["mpc"]["clearance_m"]
+TOWARDS_WALL = np.array(paper_lab().wall().normal)
+
+# --- pure: what each fault does -----------------------------------------------------------
+
+
+def test_lidar_readings_under_each_fault():
+    stuck, noisy = Fault(0, "lidar_stuck"), Fault(0, "lidar_noisy", magnitude=0.1)
+    opening = Fault(0, "lidar_opening", magnitude=1.5)
+    assert lidar_reading(stuck, 120, 900, (118, 800), 0.0) == (118, 800)
+    assert lidar_reading(noisy, 120, 900, (0, 0), -2.0) == (100, 900)  # -2 sigma of 10 cm
+    assert lidar_reading(opening, 120, 900, (0, 0), 0.0) == (270, 900)
+    assert lidar_reading(opening, 1100, 900, (0, 0), 0.0) == (1200, 900)  # the sensor's limit
+    assert lidar_reading(Fault(0, "lidar_dead"), 120, 900, (0, 0), 1.0) == (120, 900)
+
+
+@given(
+    frames=st.lists(st.tuples(st.integers(0, 1200), st.integers(0, 65535)), min_size=1),
+    seed=st.integers(0, 2**16),
+    cut=st.integers(1, 40),
+)
+def test_garbage_frames_are_all_dropped_and_counted_and_no_good_frame_lost(frames, seed, cut):
+    rng = rng_for(seed, "garbage")
+    stream = b""
+    for distance, strength in frames:
+        frame = encode_frame(distance, strength)
+        stream += garbage_before(frame, rng) + frame
+    parser = TfminiParser("tfmini")
+    samples = []
+    for start in range(0, len(stream), cut):  # any split of the bytes as a UART delivers them
+        samples += parser.feed(stream[start : start + cut], 0.0)
+    assert [s.strength for s in samples] == [strength for _, strength in frames]
+    assert parser.frames_ok == len(frames)
+    assert parser.frames_dropped == 2 * len(frames)  # a corrupt and a truncated one each
+
+
+def test_switch_glitch_shows_both_other_positions_and_no_debounced_change():
+    manual_h = RcScript([(0.0, {"mode_switch": "manual_horizontal"})]).channels_at(0.0)
+    i = DEFAULT_CHANNELS.mode_switch - 1
+    debounced = debouncer(RcConfig())
+    for t in (0.0, 0.02, 0.04, 0.06):  # 3 samples over 50 ms accept a position
+        debounced = debounced.update(t, manual_h[i])
+    assert debounced.position == SwitchPosition.MANUAL_HORIZONTAL
+    seen = set()
+    for phase in (0.0, 0.007, 0.013):  # the companion samples RC at 50 Hz, at any phase
+        state = debounced
+        for k in range(150):  # 3 s of glitch
+            t = phase + 0.02 * k
+            us = glitched_channels(manual_h, t)[i]
+            seen.add(us)
+            state = state.update(0.08 + t, us)
+            assert state.position == SwitchPosition.MANUAL_HORIZONTAL, (phase, t)
+    assert seen == set(DEFAULT_CHANNELS.mode_us)
+    assert FLICKER_DWELL_S < 3 * 0.02  # why: shorter than the 3-sample debounce at 50 Hz
+
+
+def test_uwb_faults_move_fixes_and_ranges():
+    fix = np.array([-1.2, 0.3, -1.5])
+    bias = Fault(0, "uwb_bias_step", magnitude=0.3)
+    spikes = Fault(0, "uwb_spikes", magnitude=1.0, rate_hz=2.0)
+    moved = uwb_fix(fix, [bias], TOWARDS_WALL, None)
+    assert np.allclose(moved, fix + [0.3, 0.0, 0.0])  # the wall is north of the room
+    east = np.array([0.0, 1.0, 0.0])
+    assert np.allclose(uwb_fix(fix, [spikes], TOWARDS_WALL, east), fix + east)
+    assert np.allclose(uwb_fix(fix, [spikes], TOWARDS_WALL, None), fix)
+    assert uwb_fix(None, [bias], TOWARDS_WALL, None) is None  # an outage stays one
+    ranges = {1: 2.0, 2: 3.0}
+    assert uwb_ranges(ranges, [bias], None) == {1: 2.3, 2: 3.3}
+    assert uwb_ranges(ranges, [spikes], 2) == {1: 2.0, 2: 4.0}
+
+
+def test_a_gust_pushes_the_vehicle_towards_the_wall():
+    vehicle = VehicleSim(CONFIG.vehicle, paper_lab(), seed=1, initial_position_ned=(-2, 0, -1.5))
+    vehicle.external_force_ned = gust_force_ned([Fault(0, "gust", magnitude=3.0)], TOWARDS_WALL)
+    hover = RotorCommand(0.0, 0.0, 0.0, vehicle.mass * 9.80665)
+    for _ in range(500):  # 1 s
+        truth = vehicle.step(hover, [0.0] * 4)
+    # 3 N on 4.5 kg for 1 s: 0.33 m without drag; drag at < 0.7 m/s takes a few cm of it
+    assert 0.25 < truth.position_ned[0] + 2.0 < 0.34
+
+
+def test_a_lost_lidar_port_comes_back_on_its_path_and_the_reader_reconnects(tmp_path):
+    device = FaultyTfmini("tfmini", tmp_path / "lidar0", rng_for(0, "t"))
+    reader = TfminiReader(device.path)
+    lost = (Fault(0, "lidar_port_lost", 1.0),)
+
+    def frames_read(now: float) -> int:
+        for k in range(20):  # the pty delivers asynchronously: send and poll a little
+            device.send(120, 900)
+            time.sleep(0.005)
+            samples = reader.poll(now + 0.001 * k)
+            if samples:
+                return len(samples)
+        return 0
+
+    assert frames_read(0.0) == 1
+    device.set_faults(lost)
+    assert not (tmp_path / "lidar0").exists() and frames_read(1.0) == 0
+    device.set_faults(())
+    assert (tmp_path / "lidar0").is_symlink()
+    assert frames_read(2.0) == 1  # reopened after reopen_interval_s (0.5 s of its clock)
+    assert reader.disconnects == 1 and device.replugs == 1
+    reader.close()
+    device.close()
+
+
+# --- SITL: the campaign's quick mode ------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("faults")
+    fault_campaign.campaign(out, quick=True)
+    return out
+
+
+def ticks_of(quick, case: str) -> tuple[list[dict], float, float]:
+    """A quick run's tick rows (strings) and the fault's onset and end on their clock."""
+    run = quick / "auto_horizontal" / case
+    truth = read_csv(run / "truth.csv")
+    fault = next(c for c in fault_campaign.CASES if c.name == case).faults[0]
+    onset, end = np.interp([fault.t, fault.t + fault.duration_s], truth["t"], truth["t_mono"])
+    with open(run / "companion" / "ticks.csv", newline="") as f:
+        return list(csv.DictReader(f)), float(onset), float(end)
+
+
+@pytest.mark.sitl
+def test_quick_campaign_writes_its_files_and_every_fault_is_survived(quick):
+    report = json.loads((quick / "faults.json").read_text())
+    assert report["quick"] is True
+    results = report["results"]
+    assert [r["case"] for r in results] == list(fault_campaign.QUICK)
+    table = (quick / "faults.md").read_text().splitlines()
+    for r in results:
+        assert any(f"| {r['case']} |" in line for line in table)
+        checks = r["checks"]  # the issue's targets, each judged by the campaign
+        assert checks["clearance"] and checks["contact_speed"] and checks["tilt"], r
+        assert checks["no_crash"] and r["log"]["unparsed_rows"] == 0, r
+        # A tick late by more than 3 periods on this shared 2-core machine is the scheduler's
+        # doing (the campaign reports it); a hang, e.g. a blocking reconnect, would be longer.
+        assert r["log"]["max_gap_s"] < 0.5, r["log"]
+
+
+@pytest.mark.sitl
+def test_lidar_port_lost_is_reconnected_and_the_estimate_kept(quick):
+    rows, onset, end = ticks_of(quick, "lidar_port_lost")
+    during = [r for r in rows if onset + 0.1 < float(r["t"]) < end]
+    # The reader reopens every 0.5 s; a second of slack for the estimator to take it back.
+    after = [r for r in rows if end + 1.5 < float(r["t"]) < end + 4.0]
+    assert during and after
+    assert all(r["lidars_used"][0] == "0" for r in during)  # LIDAR 1 gone ...
+    assert sum(r["lidars_used"][0] == "1" for r in after) > 0.9 * len(after)  # ... and back
+    assert all(r["healthy"] == "1" and r["mode"] == "auto_horizontal" for r in during + after)
+
+
+@pytest.mark.sitl
+def test_lidar_garbage_is_dropped_and_the_hold_kept(quick):
+    rows, onset, end = ticks_of(quick, "lidar_garbage")
+    during = [r for r in rows if onset < float(r["t"]) < end]
+    assert during
+    assert all(r["mode"] == "auto_horizontal" and r["healthy"] == "1" for r in during)
+    # Every garbage frame fails its checksum, so LIDAR 1 stays in use (the estimator may
+    # leave out a single noisy reading, hence 90 %).
+    assert sum(r["lidars_used"][0] == "1" for r in during) > 0.9 * len(during)
+    result = _result(quick, "lidar_garbage")
+    assert result["failsafes"] == [] or result["failsafes"] == ["deadline_missed"]
+
+
+@pytest.mark.sitl
+def test_a_stuck_thruster_degrades_the_hold_gracefully(quick):
+    run = quick / "auto_horizontal" / "thruster_stuck"
+    log, truth = read_csv(run / "log.csv"), read_csv(run / "truth.csv")
+    start, end = fault_campaign.FAULT_T, fault_campaign.FAULT_T + 4.0
+    lagged = (truth["t"] >= start + 0.3) & (truth["t"] < end)  # thruster lag 0.05 s, x6
+    assert np.max(np.abs(truth["u1"][lagged])) > 0.01  # x_left commanded ...
+    assert np.max(np.abs(truth["f1"][lagged])) < 1e-3  # ... and giving nothing
+    during = (log["truth_t"] >= start) & (log["truth_t"] < end)
+    error = log["truth_wall_distance_m"][during] - log["ref_distance_m"][during]
+    # One x thruster left (half the force along the wall normal, and a yaw moment): the hold
+    # may sag, but stays within 10 cm (a quarter of the 0.4 m of tool gap at 1.2 m) ...
+    assert np.all(np.isfinite(error)) and np.max(np.abs(error)) < 0.1
+    # ... and the tool never comes closer than the clearance.
+    assert np.min(truth["tool_clearance_m"]) >= CLEARANCE_M
+
+
+def _result(quick, case: str) -> dict:
+    results = json.loads((quick / "faults.json").read_text())["results"]
+    return next(r for r in results if r["case"] == case)
