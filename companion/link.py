@@ -37,6 +37,7 @@ from mavsdk.plugins.telemetry import Telemetry
 from companion.px4 import PX4_MODES, mode_name_from_mavsdk
 
 MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_SENSOR_ROTATION_NONE = 0  # forward-facing
 MAV_DISTANCE_SENSOR_LASER = 0
 
@@ -78,6 +79,7 @@ class AutopilotLink:
         self.state = LinkState()
         self._mavsdk: Mavsdk | None = None
         self._system = None
+        self._direct_sync: MavlinkDirect | None = None  # set once connected
         self._raw_subscriptions: list[tuple[str, object]] = []
 
     async def connect(self, timeout_s: float = 10.0) -> None:
@@ -149,7 +151,7 @@ class AutopilotLink:
         fields as a dict and its arrival time (this link's clock), on MAVSDK's callback thread,
         which must not be held up (store the newest value, as LinkState does). May be called
         before ``connect``: the subscription then starts with the connection."""
-        if self._system is None:
+        if self._direct_sync is None:
             self._raw_subscriptions.append((name, callback))
         else:
             self._subscribe_raw_now(name, callback)
@@ -227,6 +229,16 @@ class AutopilotLink:
 
     def send_statustext(self, severity: int, text: str) -> None:
         self._send("STATUSTEXT", {"severity": int(severity), "text": text[:50]}, targeted=False)
+
+    def request_stream(self, message_id: int, rate_hz: float) -> None:
+        """Ask the autopilot to stream a message at rate_hz (MAV_CMD_SET_MESSAGE_INTERVAL),
+        without waiting for the ack: the caller asks again while the message does not come.
+        Nothing is sent before ``connect``; safe from any thread."""
+        if self._direct_sync is None:
+            return
+        fields = {"command": MAV_CMD_SET_MESSAGE_INTERVAL, "confirmation": 0}
+        params = (float(message_id), 1e6 / rate_hz, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._send("COMMAND_LONG", fields | {f"param{i}": v for i, v in enumerate(params, 1)})
 
     def _send(self, name: str, fields: dict, *, targeted: bool = True) -> None:
         if targeted:

@@ -33,6 +33,9 @@ from sim.sensor_rig import LIDAR_PERIOD_S, SensorRig
 
 EARTH_RADIUS_M = 6_371_000.0  # PX4's CONSTANTS_RADIUS_OF_EARTH
 POSE_MAX_AGE_S = 0.2  # an older pose is not used: the sensors fall silent instead
+HIL_STATE_QUATERNION_ID = 115
+HIL_RATE_HZ = 50.0  # as SIH publishes it; asked for again every HIL_REQUEST_S while it is silent
+HIL_REQUEST_S = 2.0
 LOG_EVERY = 2  # one row of virtual_world.csv per 2 LIDAR frames (50 Hz)
 LOG_COLUMNS = ["t_mono", "source", "n", "e", "d", "roll", "pitch", "yaw", "wall_distance_m"]
 
@@ -82,7 +85,8 @@ class PoseSource:
     """The newest pose the autopilot reports (see the module docstring for which, and why).
 
     HIL_STATE_QUATERNION comes through the link's raw subscription (its callback only stores
-    the newest message); LOCAL_POSITION_NED and ATTITUDE are the link's own LinkState.
+    the newest message), asked for while it does not come (PX4 streams it on request only);
+    LOCAL_POSITION_NED and ATTITUDE are the link's own LinkState.
     """
 
     def __init__(self, link: AutopilotLink, start_ned):
@@ -90,6 +94,7 @@ class PoseSource:
         self.start_ned = tuple(float(v) for v in start_ned)
         self.anchor: GeoAnchor | None = None
         self._hil: tuple[dict, float] | None = None
+        self._next_request = -math.inf
         link.subscribe_raw("HIL_STATE_QUATERNION", self._on_hil)
 
     def _on_hil(self, fields: dict, t: float) -> None:
@@ -99,6 +104,9 @@ class PoseSource:
         hil = self._hil
         if hil is not None and now - hil[1] <= POSE_MAX_AGE_S:
             return self._from_hil(hil[0])
+        if now >= self._next_request:
+            self.link.request_stream(HIL_STATE_QUATERNION_ID, HIL_RATE_HZ)
+            self._next_request = now + HIL_REQUEST_S
         s = self.link.state
         fresh = now - s.local_t <= POSE_MAX_AGE_S and now - s.attitude_t <= POSE_MAX_AGE_S
         if fresh and s.local_ned is not None and s.attitude is not None:

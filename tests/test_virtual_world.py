@@ -12,6 +12,7 @@ of a running SIH such as udpin://0.0.0.0:14540, or a PX4-Autopilot checkout to s
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import math
 import os
@@ -19,6 +20,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 from pathlib import Path
@@ -27,16 +29,24 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from pymavlink import mavutil
 from pymavlink.quaternion import Quaternion
 
 from companion.config import DEFAULT_CONFIG, dump_toml, load_config
-from companion.link import LinkState
+from companion.link import AutopilotLink, LinkState
 from sim.ground_station import PX4_GCS_URL, GroundStation, play
-from sim.mock_autopilot import EARTH_RADIUS_M, REF_ALT_M, REF_LAT_DEG, REF_LON_DEG
+from sim.mock_autopilot import EARTH_RADIUS_M, REF_ALT_M, REF_LAT_DEG, REF_LON_DEG, MockPx4
 from sim.scenario import load_scenario
 from sim.sitl_command import run_sitl
 from sim.summary import read_csv
-from sim.virtual_world import POSE_MAX_AGE_S, GeoAnchor, PoseSource, rpy_from_quaternion
+from sim.virtual_world import (
+    HIL_REQUEST_S,
+    HIL_STATE_QUATERNION_ID,
+    POSE_MAX_AGE_S,
+    GeoAnchor,
+    PoseSource,
+    rpy_from_quaternion,
+)
 
 NWPS = str(Path(sys.executable).parent / "nwps")
 MAX_TILT_DEG = load_config().extra["modes"]["max_tilt_deg"]
@@ -89,15 +99,20 @@ class FakeLink:
     def __init__(self):
         self.state = LinkState()
         self.subscriptions = {}
+        self.requests = []
 
     def subscribe_raw(self, name, callback):
         self.subscriptions[name] = callback
+
+    def request_stream(self, message_id, rate_hz):
+        self.requests.append((message_id, rate_hz))
 
 
 def test_the_pose_is_the_ground_truth_when_fresh_else_local_position_and_attitude():
     link = FakeLink()
     source = PoseSource(link, start_ned=(-2.5, 0.0, -0.3))
     assert source.pose(10.0) is None  # nothing heard: the sensors stay silent
+    assert link.requests == [(115, 50.0)]  # HIL_STATE_QUATERNION asked for (PX4: on request)
     link.state.local_ned, link.state.local_t = (-2.0, 0.5, -1.0, 0.0, 0.0, 0.0), 10.0
     link.state.attitude, link.state.attitude_t = (0.0, 0.1, 0.2), 10.0
     local = source.pose(10.05)
@@ -114,6 +129,47 @@ def test_the_pose_is_the_ground_truth_when_fresh_else_local_position_and_attitud
     link.state.local_t = link.state.attitude_t = stale
     assert source.pose(stale).source == "local"  # the truth went silent: fall back
     assert source.pose(stale + POSE_MAX_AGE_S + 0.01) is None
+    assert len(link.requests) == 1
+    assert source.pose(10.0 + HIL_REQUEST_S) is None
+    assert len(link.requests) == 2  # asked again after HIL_REQUEST_S of silence
+
+
+@pytest.mark.sitl
+def test_hil_is_asked_for_when_the_autopilot_does_not_stream_it():
+    """PX4 streams HIL_STATE_QUATERNION only on request: the mock with that stream turned off
+    (SET_MESSAGE_INTERVAL -1, from a ground station) must be asked for it over the link."""
+    mock = MockPx4(vehicle_step=None, listen_port=0)
+    stop = threading.Event()
+    thread = threading.Thread(target=mock.run_realtime, args=(stop,), daemon=True)
+    thread.start()
+    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{mock.port}", source_system=255)
+    off = [HIL_STATE_QUATERNION_ID, -1, 0, 0, 0, 0, 0]
+    gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, *off)
+
+    async def first_hil_pose():
+        link = AutopilotLink(f"udpout://127.0.0.1:{mock.port}")
+        source = PoseSource(link, start_ned=(-2.5, 0.0, -0.3))
+        await link.connect(10.0)
+        try:
+            for _ in range(100):
+                pose = source.pose(time.monotonic())
+                if pose is not None:
+                    return pose
+                await asyncio.sleep(0.05)
+        finally:
+            await link.close()
+
+    try:
+        pose = asyncio.run(first_hil_pose())
+    finally:
+        stop.set()
+        thread.join(timeout=2.0)
+        gcs.close()
+        mock.close()
+    interval_acks = [a for a in mock.acks if a[1] == mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
+    assert len(interval_acks) >= 2  # turned off by the ground station, back on by the bridge
+    assert pose is not None and pose.source == "hil"
+    assert pose.position_ned == (-2.5, 0.0, -0.3)  # the first sample is the scenario's start
 
 
 # --- the command line -------------------------------------------------------------------------
@@ -261,9 +317,12 @@ def px4_sih(location: str):
     try:
         yield "udpin://0.0.0.0:14540", PX4_GCS_URL
     finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(px4.pid, signal.SIGINT)
-        px4.wait(timeout=10)
+        for sig in (signal.SIGINT, signal.SIGKILL):  # SIGKILL only if it ignored SIGINT
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(px4.pid, sig)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                px4.wait(timeout=10)
+                break
 
 
 @pytest.mark.external_sitl
