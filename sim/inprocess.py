@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.config import Config
+from flight_modes.settings import parse_flight_modes
 from sim.aero import X930_AERO, AeroParams
 from sim.interfaces import RotorCommand, TruthState
 from sim.pilot import DEFAULT_CHANNELS, REST, ChannelMap, from_channels, to_channels
@@ -219,6 +220,7 @@ class ReferenceController:
 
     def __init__(self, config: Config, world: World, channel_map: ChannelMap = DEFAULT_CHANNELS):
         self.vehicle = config.vehicle
+        self.closest_hold_m = parse_flight_modes(config).modes.min_hold_m
         self.wall = world.find("wall")
         self.floors = [p for p in world.planes if p.normal[2] > 0.7]
         self.channel_map = channel_map
@@ -323,12 +325,16 @@ class ReferenceController:
         if self.wall_sp is None:
             self.wall_sp, self.wall_rate = here, np.zeros(2)
         target = self.approach_rate_mps * np.array([-forward, right])
+        # Never faster towards the wall than stops the setpoint at the floor at approach_accel.
+        room = max(self.wall_sp[0] - self.closest_hold_m, 0.0)
+        target[0] = max(target[0], -math.sqrt(2.0 * self.approach_accel * room))
         step = self.approach_accel * dt
         change = np.clip(target - self.wall_rate, -step, step)
         self.wall_rate = self.wall_rate + change
         self.accel_ff = (-change[0] * n + change[1] * along) / dt if dt > 0 else np.zeros(2)
         self.wall_sp = self.wall_sp + self.wall_rate * dt
-        self.wall_sp[0] = max(self.wall_sp[0], self.vehicle.tool_tip_m[0])
+        if self.wall_sp[0] <= self.closest_hold_m:  # the companion's floor, as its modes have it
+            self.wall_sp[0], self.wall_rate[0] = self.closest_hold_m, max(self.wall_rate[0], 0.0)
         rate = self.wall_rate + self.position_gain * (self.wall_sp - here)
         self.hold = None
         self.velocity_sp = -rate[0] * n + rate[1] * along  # distance falls moving along n
