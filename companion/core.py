@@ -4,8 +4,8 @@
     core.on_lidar(sample) / core.on_uwb(reading) / core.on_attitude(sample)   # as they arrive
     result = core.tick(LinkInputs(...))                                       # each control tick
 
-No I/O and no clock: the shell (companion/app.py) or the in-process simulator passes the
-time in and carries the result out. One tick: the NWPS estimate -> the RC sticks and switch
+No I/O and no clock: the shell (companion/app.py) passes the time in and carries the result
+out. One tick: the NWPS estimate -> the RC sticks and switch
 -> the mode machine -> the MPC (thrusters) or the tilt conversion -> thruster commands and
 the level-attitude setpoint that the autopilot holds.
 
@@ -16,6 +16,7 @@ outside OFFBOARD the autopilot ignores it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -337,4 +338,4 @@ def _with_log(result: TickResult, inputs: LinkInputs, out, mpc_command, uwb) -> 
             mpc_solve_ms=1000.0 * mpc_command.solve_time_s,
             mpc_fallback=mpc_command.fallback_used,
         )
-    return TickResult(**{**result.__dict__, "log_row": row})
+    return dataclasses.replace(result, log_row=row)
