@@ -30,6 +30,7 @@ from sim.plots import plot_sitl
 from sim.scenario import Scenario, load_scenario, scenario_names
 from sim.sitl import SitlWorld
 from sim.summary import summarise
+from sim.virtual_world import VirtualWorldError, require_tilt
 
 COMPANION_STOP_TIMEOUT_S = 10.0
 
@@ -53,6 +54,11 @@ def run_sitl(
         scenario = load_scenario(scenario, config)
     if scenario.pilot is None:
         raise UsageError(f"{scenario.name} is a conveyor run: it has no flight to fly in SITL")
+    if virtual_world:
+        try:
+            require_tilt(config)
+        except VirtualWorldError as e:
+            raise UsageError(str(e)) from None
     out.mkdir(parents=True, exist_ok=True)
     world = SitlWorld(scenario, config, out, seed=seed, sensors=not virtual_world)
     runtime = out / "companion.toml"

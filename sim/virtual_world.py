@@ -121,15 +121,20 @@ class PoseSource:
         return Pose(self.anchor.to_ned(*geodetic), attitude, "hil")
 
 
+def require_tilt(config: Config) -> None:
+    """An autopilot SITL has no side thrusters: VirtualWorldError unless propulsion = "tilt"."""
+    if config.vehicle.propulsion != "tilt":
+        raise VirtualWorldError(
+            f'--virtual-world needs [vehicle].propulsion = "tilt" (an autopilot SITL has no '
+            f'side thrusters), {config.source} has "{config.vehicle.propulsion}"'
+        )
+
+
 class VirtualWorld:
     """The bridge: a SensorRig in the scenario's world, fed from a PoseSource by a thread."""
 
     def __init__(self, scenario: Scenario, config: Config, *, clock=time.monotonic):
-        if config.vehicle.propulsion != "tilt":
-            raise VirtualWorldError(
-                f'--virtual-world needs [vehicle].propulsion = "tilt" (an autopilot SITL has no '
-                f'side thrusters), {config.source} has "{config.vehicle.propulsion}"'
-            )
+        require_tilt(config)
         self.scenario = scenario
         self.clock = clock
         self.rig = SensorRig(config, scenario.world, scenario.seed)

@@ -175,9 +175,13 @@ def test_hil_is_asked_for_when_the_autopilot_does_not_stream_it():
 # --- the command line -------------------------------------------------------------------------
 
 
-def test_thruster_propulsion_is_refused_in_one_line(tmp_path):
-    command = [NWPS, "run", "--virtual-world", "hold_near_wall"]
-    done = subprocess.run(command + ["--log-dir", str(tmp_path)], capture_output=True, text=True)
+@pytest.mark.parametrize(
+    "command",
+    [["run", "--virtual-world", "hold_near_wall"], ["sim", "hold_near_wall", "--virtual-world"]],
+)
+def test_thruster_propulsion_is_refused_in_one_line(tmp_path, command):
+    out = ["--log-dir" if command[0] == "run" else "--out", str(tmp_path)]
+    done = subprocess.run([NWPS, *command, *out], capture_output=True, text=True, timeout=30)
     assert done.returncode == 2
     assert done.stderr.count("\n") == 1 and 'propulsion = "tilt"' in done.stderr
 
