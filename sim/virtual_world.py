@@ -93,17 +93,28 @@ class PoseSource:
         self.link = link
         self.start_ned = tuple(float(v) for v in start_ned)
         self.anchor: GeoAnchor | None = None
-        self._hil: tuple[dict, float] | None = None
+        self.dropped = 0  # HIL_STATE_QUATERNION messages with missing or corrupt fields
+        self._hil: tuple[tuple, float] | None = None
         self._next_request = -math.inf
         link.subscribe_raw("HIL_STATE_QUATERNION", self._on_hil)
 
     def _on_hil(self, fields: dict, t: float) -> None:
-        self._hil = (fields, t)
+        """MAVSDK's thread: keep the newest sound sample (lat, lon, alt, quaternion)."""
+        try:
+            geodetic = tuple(int(fields[k]) for k in ("lat", "lon", "alt"))
+            q = tuple(float(v) for v in fields["attitude_quaternion"])
+        except (KeyError, TypeError, ValueError, OverflowError):
+            self.dropped += 1
+            return
+        if len(q) != 4 or not all(map(math.isfinite, q)) or abs(math.hypot(*q) - 1.0) > 0.01:
+            self.dropped += 1
+            return
+        self._hil = ((geodetic, q), t)
 
     def pose(self, now: float) -> Pose | None:
         hil = self._hil
         if hil is not None and now - hil[1] <= POSE_MAX_AGE_S:
-            return self._from_hil(hil[0])
+            return self._from_hil(*hil[0])
         if now >= self._next_request:
             self.link.request_stream(HIL_STATE_QUATERNION_ID, HIL_RATE_HZ)
             self._next_request = now + HIL_REQUEST_S
@@ -113,12 +124,10 @@ class PoseSource:
             return Pose(tuple(s.local_ned[:3]), tuple(s.attitude), "local")
         return None
 
-    def _from_hil(self, fields: dict) -> Pose:
-        geodetic = int(fields["lat"]), int(fields["lon"]), int(fields["alt"])
+    def _from_hil(self, geodetic: tuple[int, int, int], q: tuple) -> Pose:
         if self.anchor is None:
             self.anchor = GeoAnchor(*geodetic, self.start_ned)
-        attitude = rpy_from_quaternion([float(v) for v in fields["attitude_quaternion"]])
-        return Pose(self.anchor.to_ned(*geodetic), attitude, "hil")
+        return Pose(self.anchor.to_ned(*geodetic), rpy_from_quaternion(q), "hil")
 
 
 def require_tilt(config: Config) -> None:
@@ -196,7 +205,8 @@ class VirtualWorld:
         self.rig.close()
         if self._log is not None:
             self._log.close()
+        dropped = 0 if self.source is None else self.source.dropped
         return (
             f"virtual world {self.scenario.name}: {self.frames['hil']} LIDAR frames from "
             f"HIL_STATE_QUATERNION, {self.frames['local']} from LOCAL_POSITION_NED + ATTITUDE"
-        )
+        ) + (f"; {dropped} corrupt HIL_STATE_QUATERNION dropped" if dropped else "")

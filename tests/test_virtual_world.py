@@ -16,6 +16,7 @@ import asyncio
 import contextlib
 import math
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -27,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 from pymavlink import mavutil
 from pymavlink.quaternion import Quaternion
@@ -134,6 +135,26 @@ def test_the_pose_is_the_ground_truth_when_fresh_else_local_position_and_attitud
     assert len(link.requests) == 2  # asked again after HIL_REQUEST_S of silence
 
 
+SCALARS = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(), st.text(max_size=3))
+HIL_FIELDS = st.dictionaries(
+    st.sampled_from(["lat", "lon", "alt", "attitude_quaternion"]),
+    st.one_of(SCALARS, st.lists(SCALARS, max_size=5)),
+)
+
+
+@given(HIL_FIELDS)
+@example({"lat": 433336000, "lon": -84115000, "alt": 300, "attitude_quaternion": [1, 0, 0, 0]})
+@example({"lat": 433336000, "lon": -84115000, "alt": 300, "attitude_quaternion": [0, 0, 0, 0]})
+def test_corrupt_hil_messages_are_dropped_and_counted(fields):
+    link = FakeLink()
+    source = PoseSource(link, start_ned=(-2.5, 0.0, -0.3))
+    link.subscriptions["HIL_STATE_QUATERNION"](fields, 1.0)
+    pose = source.pose(1.0)  # never raises: a pose from sound fields, or none and a count
+    assert (pose is None) == (source.dropped == 1)
+    if pose is not None:
+        assert all(math.isfinite(v) for v in (*pose.position_ned, *pose.attitude_rpy))
+
+
 @pytest.mark.sitl
 def test_hil_is_asked_for_when_the_autopilot_does_not_stream_it():
     """PX4 streams HIL_STATE_QUATERNION only on request: the mock with that stream turned off
@@ -200,8 +221,9 @@ def test_flies_the_mock_px4_from_its_reported_pose(tmp_path):
     )
     out = (tmp_path / "companion.out").read_text()
     assert summary["companion_exit_code"] == 0, out
-    frames = [line for line in out.splitlines() if "LIDAR frames from" in line][0]
-    hil, local = (int(w) for w in frames.split() if w.isdigit())
+    hil, local = map(
+        int, re.search(r"(\d+) LIDAR frames from HIL.*, (\d+) from LOCAL", out).groups()
+    )
     assert local == 0 and hil > 1000  # a 15 s flight at 100 Hz, all of it from the truth
 
     # The bridge's pose against the simulator's truth: HIL positions are whole degE7 (1.1 cm,
