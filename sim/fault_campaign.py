@@ -6,8 +6,11 @@ holding about 1.2 m from the wall, with the fault injected at FAULT_T. Each run 
 from its own logs: what the companion did (failsafes and modes from events.jsonl and
 ticks.csv), whether the vehicle stayed safe (truth.csv: the tool never closer than
 [mpc].clearance_m, contact speed, tilt) and whether the companion's log is complete (every
-row parses, no gap beyond GAP_PERIODS control periods). DIR/faults.json holds every figure,
-DIR/faults.md the table; each run's directory is DIR/<mode>/<case>/.
+row parses, no gap beyond GAP_PERIODS control periods). A run in which the simulator itself
+fell behind real time (a truth.csv gap over SIM_MAX_GAP_S: a loaded machine starves it, and
+the autopilot then sees RC loss) tests nothing: it is run again, up to RETRIES times, and
+reported as invalid if it never keeps time. DIR/faults.json holds every figure, DIR/faults.md
+the table; each run's directory is DIR/<mode>/<case>/.
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ import csv
 import dataclasses
 import json
 import math
+import os
+import shutil
 import sys
 import tomllib
 from pathlib import Path
@@ -32,6 +37,8 @@ from sim.summary import read_csv
 FAULT_T = 12.0  # s of scenario time: the hold at 1.2 m has settled
 GAP_PERIODS = 3  # a tick log gap longer than this many control periods is a lost row
 MAX_CONTACT_SPEED_MPS = 0.1
+SIM_MAX_GAP_S = 0.1  # the simulator's own log (50 Hz) late by more: the run is invalid
+RETRIES = 1
 MAX_TILT_DEG = 5.0
 MODES = {
     "auto_horizontal": "auto_horizontal_near_wall",
@@ -161,6 +168,8 @@ def assess(run_dir: Path, case: Case, clearance_m: float, period_s: float) -> di
         and figures["companion_exit_code"] == (-9 if killed else 0),
     }
     figures["passed"] = all(figures["checks"].values())
+    figures["simulator_max_gap_s"] = float(np.max(np.diff(truth["t_mono"])))
+    figures["valid"] = figures["simulator_max_gap_s"] <= SIM_MAX_GAP_S
     return figures
 
 
@@ -215,8 +224,10 @@ def _events(path: Path) -> list[dict]:
 
 
 def run_case(case: Case, mode: str, out: Path) -> dict:
-    """One SITL run of a case in a horizontal mode, in out; returns its figures."""
-    out.mkdir(parents=True, exist_ok=True)
+    """One SITL run of a case in a horizontal mode, in out (emptied); returns its figures."""
+    shutil.rmtree(out, ignore_errors=True)  # the companion's event log appends
+    out.mkdir(parents=True)
+    load = os.getloadavg()[0]
     config_path = DEFAULT_CONFIG
     if case.config:
         data = tomllib.loads(DEFAULT_CONFIG.read_text())
@@ -236,6 +247,7 @@ def run_case(case: Case, mode: str, out: Path) -> dict:
         "faults": [dataclasses.asdict(f) for f in case.faults],
         "config": case.config,
         "run_dir": str(out),
+        "load_average_1min": load,
         **assess(out, case, clearance_m, period_s),
     }
 
@@ -249,16 +261,22 @@ def campaign(out: Path, quick: bool = False) -> list[dict]:
     results = []
     for n, (mode, case) in enumerate(plan, 1):
         print(f"[{n}/{len(plan)}] {mode} {case.name}: {case.injected}", file=sys.stderr)
-        result = run_case(case, mode, out / mode / case.name)
+        for attempt in range(1 + RETRIES):
+            result = run_case(case, mode, out / mode / case.name)
+            result["attempts"] = attempt + 1
+            print(f"  -> {verdict(result)}", file=sys.stderr)
+            if result["valid"]:
+                break
         results.append(result)
-        verdict = (
-            "ok"
-            if result["passed"]
-            else "FAILED " + ", ".join(k for k, v in result["checks"].items() if not v)
-        )
-        print(f"  -> {verdict}", file=sys.stderr)
         write_reports(results, out, quick)
     return results
+
+
+def verdict(result: dict) -> str:
+    if not result["valid"]:
+        return f"INVALID: the simulator fell {result['simulator_max_gap_s'] * 1000:.0f} ms behind"
+    failed = [k for k, v in result["checks"].items() if not v]
+    return "FAILED: " + ", ".join(failed) if failed else "ok"
 
 
 def write_reports(results: list[dict], out: Path, quick: bool) -> None:
@@ -266,14 +284,17 @@ def write_reports(results: list[dict], out: Path, quick: bool) -> None:
     (out / "faults.json").write_text(
         json.dumps({"quick": quick, "fault_t_s": FAULT_T, "results": results}, indent=2)
     )
-    passed = sum(r["passed"] for r in results)
+    valid = [r for r in results if r["valid"]]
+    passed = sum(r["passed"] for r in valid)
     lines = [
-        f"# Fault campaign{' (--quick)' if quick else ''}: {passed}/{len(results)} survived",
+        f"# Fault campaign{' (--quick)' if quick else ''}: {passed}/{len(valid)} survived"
+        f"{f', {len(results) - len(valid)} runs invalid' if len(valid) < len(results) else ''}",
         "",
         f"Faults from {FAULT_T:g} s of each run, holding ~1.2 m from the wall. Targets: tool "
         f"clearance >= {clearance} m, contact speed <= {MAX_CONTACT_SPEED_MPS} m/s, tilt <= "
         f"{MAX_TILT_DEG} deg (in flight), every tick row parsed and no gap > {GAP_PERIODS} "
-        "control periods, no exception, exit code 0 (-9 when killed).",
+        "control periods, no exception, exit code 0 (-9 when killed). A run is invalid when "
+        f"the simulator itself fell more than {SIM_MAX_GAP_S * 1000:.0f} ms behind real time.",
         "",
         "| mode | fault | injected | companion's first reaction | modes after | min clearance m "
         "| contact m/s | max tilt deg | log | result |",
@@ -288,12 +309,11 @@ def write_reports(results: list[dict], out: Path, quick: bool) -> None:
         log_text = f"{log['rows']} rows, max gap {log['max_gap_s'] * 1000:.0f} ms"
         if log["unparsed_rows"] or log["gaps"]:
             log_text += f", {log['unparsed_rows']} unparsed, {len(log['gaps'])} gaps"
-        failed = [k for k, v in r["checks"].items() if not v]
         lines.append(
             f"| {r['mode']} | {r['case']} | {r['injected']} | {took} | "
             f"{' > '.join(r['modes_after_fault'])} | {r['min_tool_clearance_m']:.3f} | "
             f"{r['max_contact_speed_mps']:.3f} | {r['max_tilt_deg']:.2f} | {log_text} | "
-            f"{'ok' if not failed else 'FAILED: ' + ', '.join(failed)} |"
+            f"{verdict(r)} |"
         )
     (out / "faults.md").write_text("\n".join(lines) + "\n")
 
@@ -305,6 +325,6 @@ def main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out)
     results = campaign(out, args.quick)
-    passed = sum(r["passed"] for r in results)
+    passed = sum(r["passed"] and r["valid"] for r in results)
     print(f"{passed}/{len(results)} survived; {out}/faults.md, {out}/faults.json")
     return 0 if passed == len(results) else 1

@@ -176,16 +176,20 @@ def test_quick_campaign_writes_its_files_and_every_fault_is_survived(quick):
     table = (quick / "faults.md").read_text().splitlines()
     for r in results:
         assert any(f"| {r['case']} |" in line for line in table)
+        if not r["valid"]:
+            continue  # skipped below: the simulator itself did not keep real time
         checks = r["checks"]  # the issue's targets, each judged by the campaign
         assert checks["clearance"] and checks["contact_speed"] and checks["tilt"], r
         assert checks["no_crash"] and r["log"]["unparsed_rows"] == 0, r
         # A tick late by more than 3 periods on this shared 2-core machine is the scheduler's
         # doing (the campaign reports it); a hang, e.g. a blocking reconnect, would be longer.
         assert r["log"]["max_gap_s"] < 0.5, r["log"]
+    _skip_invalid(results)
 
 
 @pytest.mark.sitl
 def test_lidar_port_lost_is_reconnected_and_the_estimate_kept(quick):
+    _skip_invalid([_result(quick, "lidar_port_lost")])
     rows, onset, end = ticks_of(quick, "lidar_port_lost")
     during = [r for r in rows if onset + 0.1 < float(r["t"]) < end]
     # The reader reopens every 0.5 s; a second of slack for the estimator to take it back.
@@ -198,6 +202,7 @@ def test_lidar_port_lost_is_reconnected_and_the_estimate_kept(quick):
 
 @pytest.mark.sitl
 def test_lidar_garbage_is_dropped_and_the_hold_kept(quick):
+    _skip_invalid([_result(quick, "lidar_garbage")])
     rows, onset, end = ticks_of(quick, "lidar_garbage")
     during = [r for r in rows if onset < float(r["t"]) < end]
     assert during
@@ -211,10 +216,12 @@ def test_lidar_garbage_is_dropped_and_the_hold_kept(quick):
 
 @pytest.mark.sitl
 def test_a_stuck_thruster_degrades_the_hold_gracefully(quick):
+    _skip_invalid([_result(quick, "thruster_stuck")])
     run = quick / "auto_horizontal" / "thruster_stuck"
     log, truth = read_csv(run / "log.csv"), read_csv(run / "truth.csv")
     start, end = fault_campaign.FAULT_T, fault_campaign.FAULT_T + 4.0
-    lagged = (truth["t"] >= start + 0.3) & (truth["t"] < end)  # thruster lag 0.05 s, x6
+    # The force decays with the thruster's 0.05 s lag: after 0.5 s, e^-10 of at most 5 N.
+    lagged = (truth["t"] >= start + 0.5) & (truth["t"] < end)
     assert np.max(np.abs(truth["u1"][lagged])) > 0.01  # x_left commanded ...
     assert np.max(np.abs(truth["f1"][lagged])) < 1e-3  # ... and giving nothing
     during = (log["truth_t"] >= start) & (log["truth_t"] < end)
@@ -229,3 +236,10 @@ def test_a_stuck_thruster_degrades_the_hold_gracefully(quick):
 def _result(quick, case: str) -> dict:
     results = json.loads((quick / "faults.json").read_text())["results"]
     return next(r for r in results if r["case"] == case)
+
+
+def _skip_invalid(results: list[dict]) -> None:
+    """A run whose simulator fell behind real time (an overloaded machine) tests nothing."""
+    invalid = [f"{r['case']} ({r['simulator_max_gap_s']:.2f} s)" for r in results if not r["valid"]]
+    if invalid:
+        pytest.skip(f"simulator not real-time in {', '.join(invalid)}: rerun on an idle machine")
