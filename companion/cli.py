@@ -64,4 +64,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Under `python -m companion.cli` this file is __main__ and companion.cli is a second copy:
+    # the subcommands raise companion.cli.UsageError, which only that copy's main() catches.
+    from companion.cli import main as cli_main
+
+    sys.exit(cli_main())
