@@ -210,3 +210,13 @@ def test_tilt_propulsion_flies_the_same_modes_by_tilting(tmp_path):
     max_tilt = CONFIG.extra["modes"]["max_tilt_deg"]
     assert 0.2 < run.summary["max_tilt_deg"] <= max_tilt + 0.5  # it moves by tilting, bounded
     assert run.max_thruster_command(run.truth_after(0.0)) < 1e-9
+
+
+def test_auto_horizontal_is_refused_without_a_wall_estimate(tmp_path):
+    blind = [Fault(0.0, "lidar_dead", index=i) for i in range(4)]  # no wall seen at all
+    run = fly(tmp_path, "hold_near_wall", faults=blind)
+    assert run.summary["modes"] == ["manual"]
+    refusals = [e["text"] for e in run.events if e["kind"] == "statustext" and e["severity"] == 4]
+    assert refusals and "AUTO" in refusals[0].upper()
+    assert "OFFBOARD" not in run.autopilot_modes(run.truth_after(0.0))
+    assert run.max_thruster_command(run.truth_after(0.0)) < 1e-9
