@@ -28,8 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.config import DEFAULT_CONFIG, dump_toml, load_config
+from companion.config import DEFAULT_CONFIG, Config, dump_toml, load_config
 from companion.settings import parse_link_settings
+from companion.thruster_output import parse_thruster_output
 from sim.scenario import Fault, load_scenario
 from sim.sitl_command import run_sitl
 from sim.summary import read_csv
@@ -131,8 +132,11 @@ CASES = (
 # --- judging one run ------------------------------------------------------------------------
 
 
-def assess(run_dir: Path, case: Case, clearance_m: float, period_s: float) -> dict:
-    """The figures of one run from its logs (see the module docstring)."""
+def assess(run_dir: Path, case: Case, config: Config) -> dict:
+    """The figures of one run from its logs (see the module docstring), against the
+    configuration it flew with."""
+    clearance_m = config.extra["mpc"]["clearance_m"]
+    period_s = 1.0 / parse_link_settings(config).control_rate_hz
     truth = read_csv(run_dir / "truth.csv")
     events = _events(run_dir / "companion" / "events.jsonl")
     onset_mono = _fault_onset_mono(truth, case)
@@ -140,9 +144,11 @@ def assess(run_dir: Path, case: Case, clearance_m: float, period_s: float) -> di
     in_flight = truth["d"] < truth["d"][0] - 0.2
     tilt = np.degrees(np.hypot(truth["roll"], truth["pitch"]))[in_flight]
     failsafes = [e for e in events if e["kind"] == "failsafe" and e["t"] >= onset_mono]
+    # A late MPC solve is the machine's doing unless the case asks for it (mpc_deadline).
+    caused = [e for e in failsafes if e["reason"] != "deadline_missed" or not case.faults]
     reaction = None
-    if failsafes:
-        reaction = {"failsafe": failsafes[0]["reason"], "after_s": failsafes[0]["t"] - onset_mono}
+    if caused:
+        reaction = {"failsafe": caused[0]["reason"], "after_s": caused[0]["t"] - onset_mono}
     ticks, log = _tick_log(run_dir / "companion" / "ticks.csv", period_s)
     killed = any(f.kind == "companion_sigkill" for f in case.faults)
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -167,10 +173,21 @@ def assess(run_dir: Path, case: Case, clearance_m: float, period_s: float) -> di
         "no_crash": not figures["exceptions"]
         and figures["companion_exit_code"] == (-9 if killed else 0),
     }
+    if killed:  # nothing in the companion runs: the thruster board's watchdog must stop them
+        watchdog_s = parse_thruster_output(config).board_watchdog_s
+        figures["checks"]["thrusters_stopped"] = _thrusters_stopped(truth, case, watchdog_s)
     figures["passed"] = all(figures["checks"].values())
     figures["simulator_max_gap_s"] = float(np.max(np.diff(truth["t_mono"])))
     figures["valid"] = figures["simulator_max_gap_s"] <= SIM_MAX_GAP_S
     return figures
+
+
+def _thrusters_stopped(truth: dict, case: Case, watchdog_s: float) -> bool:
+    """Every thruster command the vehicle got is zero from the watchdog's timeout (plus a
+    0.1 s board poll) after the fault to the end."""
+    after = truth["t"] >= case.faults[0].t + watchdog_s + 0.1
+    commands = np.column_stack([truth[f"u{i}"] for i in range(1, 5)])[after]
+    return bool(after.any() and np.all(np.abs(commands) < 1e-9))
 
 
 def _fault_onset_mono(truth: dict, case: Case) -> float:
@@ -238,8 +255,6 @@ def run_case(case: Case, mode: str, out: Path) -> dict:
     config = load_config(config_path)
     scenario = dataclasses.replace(load_scenario(MODES[mode], config), faults=case.faults)
     run_sitl(scenario, out, config_path=config_path)
-    clearance_m = config.extra["mpc"]["clearance_m"]
-    period_s = 1.0 / parse_link_settings(config).control_rate_hz
     return {
         "case": case.name,
         "mode": mode,
@@ -248,7 +263,7 @@ def run_case(case: Case, mode: str, out: Path) -> dict:
         "config": case.config,
         "run_dir": str(out),
         "load_average_1min": load,
-        **assess(out, case, clearance_m, period_s),
+        **assess(out, case, config),
     }
 
 
