@@ -147,6 +147,18 @@ def test_a_lost_lidar_port_comes_back_on_its_path_and_the_reader_reconnects(tmp_
     device.close()
 
 
+def test_the_campaign_finds_late_ticks_and_broken_rows(tmp_path):
+    times = [4000.0 + 0.02 * k for k in range(50)] + [4001.2 + 0.02 * k for k in range(50)]
+    lines = ["t,mode"] + [f"{t:.6g},manual" for t in times]
+    lines.insert(30, "4000.59")  # a row cut short (a crash mid-write)
+    path = tmp_path / "ticks.csv"
+    path.write_text("\n".join(lines) + "\n")
+    _, log = fault_campaign._tick_log(path, 0.02)
+    assert log["unparsed_rows"] == 1 and log["rows"] == 101
+    # 3 periods (60 ms) + the 10 ms resolution of 6 digits at 4000 s: only the 0.22 s step.
+    assert [round(g["gap_s"], 2) for g in log["gaps"]] == [0.22]
+
+
 # --- SITL: the campaign's quick mode ------------------------------------------------------
 
 
