@@ -253,8 +253,25 @@ class Companion:
                 restore = await asyncio.wait_for(self._set_first_accepted(modes), timeout=5.0)
             self.events.write(self.clock(), "left_offboard", mode=restore)
         self.output.close()
+        self.events.write(self.clock(), "counters", **self._counters())
         self.events.write(self.clock(), "stopped", ticks=self.ticks.rows)
         await self.link.close()
+
+    def _counters(self) -> dict:
+        """What the drivers dropped and the link refused over the run."""
+        lidars = [
+            {
+                "port": r.port,
+                "frames_ok": r.parser.frames_ok,
+                "frames_dropped": r.parser.frames_dropped,
+                "bytes_skipped": r.parser.bytes_skipped,
+                "invalid": dict(r.parser.invalid_readings),
+                "disconnects": r.disconnects,
+            }
+            for r in self.lidars
+        ]
+        uwb = {"failed_polls": self.uwb.failed_polls, "errors": self.uwb.errors}
+        return {"lidars": lidars, "uwb": uwb, "send_errors": dict(self.link.state.send_errors)}
 
     def _close_logs(self) -> None:
         self.ticks.close()

@@ -50,7 +50,7 @@ class EventLog:
 
 def _cell(value):
     if isinstance(value, float):
-        return "" if math.isnan(value) else f"{value:.6g}"
+        return "" if math.isnan(value) else f"{value:.10g}"  # 0.1 ms of a day-long uptime
     if isinstance(value, bool):
         return int(value)
     return value

@@ -72,6 +72,8 @@ def test_an_exception_in_the_loop_zeroes_the_thrusters_and_exits_cleanly(tmp_pat
     kinds = [e["kind"] for e in events]
     assert "exception" in kinds and kinds[-1] == "stopped"
     assert "RuntimeError: boom" in events[kinds.index("exception")]["message"]
+    counters = events[kinds.index("counters")]
+    assert len(counters["lidars"]) == 4 and all(c["frames_ok"] == 0 for c in counters["lidars"])
     assert autopilot.actuator_commands == (0.0, 0.0, 0.0, 0.0)  # the safe stop's zeros arrived
     rows = (tmp_path / "log" / "ticks.csv").read_text().splitlines()
     assert len(rows) == 1 + 19 + 1  # header, 19 good ticks, the last tick of the safe stop
