@@ -1,4 +1,4 @@
-"""The generated C of the MPC's QP (mpc.codegen), compiled with gcc, gives the same answers."""
+"""The generated C of the MPC's QP (bench/mpc_codegen.py), compiled with gcc: the same answers."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from bench.mpc_codegen import CompiledQp, build, generate
 from bench.mpc_plant import PlantVariation, WallPlant
 from companion.config import load_config
-from mpc.codegen import CompiledQp, build, generate
 from mpc.controller import MpcReference, ThrusterMpc
 from mpc.model import ThrusterModel
 from mpc.qp import ThrusterQp
