@@ -271,7 +271,11 @@ class Companion:
             for r in self.lidars
         ]
         uwb = {"failed_polls": self.uwb.failed_polls, "errors": self.uwb.errors}
-        return {"lidars": lidars, "uwb": uwb, "send_errors": dict(self.link.state.send_errors)}
+        link = {
+            "received": dict(self.link.state.counters),
+            "send_errors": self.link.state.send_errors,
+        }
+        return {"lidars": lidars, "uwb": uwb, "link": link}
 
     def _close_logs(self) -> None:
         self.ticks.close()

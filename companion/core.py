@@ -60,7 +60,7 @@ VISION_MAX_VARIANCE_M2 = 0.5**2  # worse than 0.5 m (1 sigma): no external visio
 NO_WALL_DISTANCE_M = 50.0  # manual-horizontal with no wall in sight: far beyond any clearance
 
 LOG_COLUMNS = [
-    "t", "mode", "px4_mode", "healthy", "wall_distance_m", "wall_yaw_rad", "sigma_m",
+    "t", "mode", "px4_mode", "armed", "healthy", "wall_distance_m", "wall_yaw_rad", "sigma_m",
     "pos_n", "pos_e", "pos_d", "vel_n", "vel_e", "vel_d", "yaw_rad", "lidars_used",
     "uwb_n", "uwb_e", "uwb_d", "lidar1_m", "lidar2_m", "lidar3_m", "lidar4_m",
     "ref_kind", "ref_distance_m", "ref_vx", "ref_vy",
@@ -311,6 +311,7 @@ def _with_log(result: TickResult, inputs: LinkInputs, out, mpc_command, uwb) -> 
     e = result.estimate
     row = {
         "t": inputs.t, "mode": result.mode.value, "px4_mode": inputs.flight_mode,
+        "armed": inputs.armed,
         "healthy": e.healthy, "wall_distance_m": e.wall_distance_m,
         "wall_yaw_rad": e.wall_yaw_rad, "sigma_m": e.sigma_m,
         "pos_n": e.position_ned[0], "pos_e": e.position_ned[1], "pos_d": e.position_ned[2],

@@ -1,7 +1,8 @@
-"""PX4 custom flight modes as MAVLink carries them (HEARTBEAT.custom_mode, DO_SET_MODE).
+"""PX4 custom flight modes as the companion names and requests them (DO_SET_MODE param2 =
+main mode, param3 = sub mode; PX4 src/modules/commander/px4_custom_mode.h).
 
-custom_mode holds the main mode in bits 16-23 and the sub mode in bits 24-31
-(PX4 src/modules/commander/px4_custom_mode.h).
+The mock autopilot keeps its own table (sim/px4_modes.py) on purpose: it stands for PX4, so a
+mistake here must show up as a refused mode in the tests, not be shared by both sides.
 """
 
 from __future__ import annotations
@@ -17,20 +18,6 @@ PX4_MODES: dict[str, tuple[int, int]] = {
     "OFFBOARD": (6, 0),
     "STABILIZED": (7, 0),
 }
-
-
-def custom_mode(name: str) -> int:
-    main, sub = PX4_MODES[name]
-    return (main << 16) | (sub << 24)
-
-
-def mode_name(custom: int) -> str:
-    """The PX4 mode name of a HEARTBEAT custom_mode, or "UNKNOWN"."""
-    main, sub = (custom >> 16) & 0xFF, (custom >> 24) & 0xFF
-    for name, (m, s) in PX4_MODES.items():
-        if m == main and (s == sub or (s == 0 and main != 4)):
-            return name
-    return "UNKNOWN"
 
 
 def mode_name_from_mavsdk(flight_mode) -> str:
