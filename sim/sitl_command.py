@@ -88,6 +88,7 @@ def run_sitl(
         events,
         {
             "vision_rate_hz": vision / elapsed,
+            "vision_messages": vision,
             "companion_cpu_percent": 100.0 * cpu_s / elapsed,
             "companion_exit_code": companion.returncode,
         },

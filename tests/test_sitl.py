@@ -95,7 +95,10 @@ def test_final_test_holds_at_the_wall_without_tilting(tmp_path):
     assert s["max_tilt_deg"] <= 1.0
     assert s["wall_distance_error_nwps_m"]["p95"] <= 0.03  # issue 2's approach target
     assert s["wall_distance_error_uwb_m"]["mean"] > 3 * s["wall_distance_error_nwps_m"]["mean"]
-    assert s["vision_rate_hz"] >= 30.0  # PX4 wants 30-50 Hz of external vision
+    # PX4 wants 30-50 Hz of external vision: one estimate per 50 Hz tick while the estimate is
+    # healthy. Counted, not timed (the rate itself is reported in the summary).
+    healthy_ticks = int(np.nansum(run.ticks["healthy"]))
+    assert healthy_ticks > 2000 and s["vision_messages"] >= 0.95 * healthy_ticks
     assert {"HOLD", "AUTO_LOITER"} & run.autopilot_modes(run.truth_after(39.0))  # handed back
 
 
