@@ -152,6 +152,15 @@ VALUES = st.sampled_from(
 )
 
 
+def _child(node, key):
+    """node[key] when the key fits the node (a present key of a table, an index of a list)."""
+    if isinstance(node, dict) and isinstance(key, str):
+        return node.get(key)
+    if isinstance(node, list) and isinstance(key, int) and key < len(node):
+        return node[key]
+    return None
+
+
 @FIXTURE_OK
 @given(
     edits=st.lists(
@@ -165,9 +174,9 @@ def test_config_loader_on_mutated_toml_names_a_key(tmp_path, edits):
     named: set[str] = set()
     for path, action, value in edits:
         parent = data
-        for key in path[:-1]:
-            parent = parent[key] if isinstance(parent, dict | list) else None
-            if parent is None or isinstance(parent, str | int | float | bool):
+        for key in path[:-1]:  # an earlier edit may have replaced or removed this subtree
+            parent = _child(parent, key)
+            if parent is None:
                 break
         if not isinstance(parent, dict):
             continue
