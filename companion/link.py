@@ -15,13 +15,14 @@ Two rules from ../shared/notes/autopilot-facts.md shape it:
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.logging import LogLevel, log_subscribe
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
 from mavsdk.plugins.mocap import (
@@ -40,6 +41,7 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_SENSOR_ROTATION_NONE = 0  # forward-facing
 MAV_DISTANCE_SENSOR_LASER = 0
+ACK_WAIT_S = 3.0  # MAVSDK retries a command for about 1.5 s before it reports TIMEOUT
 
 
 class LinkError(Exception):
@@ -98,7 +100,6 @@ class AutopilotLink:
         self._offboard_sync = Offboard(raw)
         self._mocap = Mocap(raw)
         self._direct_sync = MavlinkDirect(raw)
-        self._direct = MavlinkDirectAsync(self._system)
         self._subscribe()
         self.state.heartbeat_t = self.clock()  # first_autopilot has just heard one
 
@@ -261,14 +262,14 @@ class AutopilotLink:
         except Exception as e:  # MocapError, OffboardError, MavlinkDirectError, ...
             errors = self.state.send_errors
             errors[what] = errors.get(what, 0) + 1
-            self.state.last_send_error = f"{what}: {type(e).__name__}: {str(e).splitlines()[0]}"
+            self.state.last_send_error = f"{what}: {type(e).__name__}: {_reason(e)}"
 
     # --- requests that wait for an ack ----------------------------------------------------
 
     async def start_offboard(self) -> None:
         """Switch to OFFBOARD; the attitude setpoint stream must already be running."""
         try:
-            await asyncio.to_thread(self._offboard_sync.start)  # the instance holding the setpoint
+            await _on_own_thread(self._offboard_sync.start)  # the instance holding the setpoint
         except Exception as e:
             raise LinkError(f"offboard refused: {e}") from None
         self.state.flight_mode = "OFFBOARD"  # acked; the next HEARTBEAT (1 Hz) confirms it
@@ -288,9 +289,9 @@ class AutopilotLink:
         }
         command = MavlinkMessage("COMMAND_LONG", 0, 0, 1, 1, json.dumps(fields))
         try:
-            ack = await self._direct.send_command(command)
-        except MavlinkDirectError as e:  # no ack (TIMEOUT), no system, ...
-            raise LinkError(f"mode {mode} not acknowledged: {str(e).split(';')[0]}") from None
+            ack = await _on_own_thread(self._direct_sync.send_command, command)
+        except (MavlinkDirectError, LinkError) as e:  # no ack (TIMEOUT), no system, ...
+            raise LinkError(f"mode {mode} not acknowledged: {_reason(e)}") from None
         result = json.loads(ack.fields_json or "{}").get("result") if ack is not None else None
         if result != 0:
             raise LinkError(f"mode {mode} refused (MAV_RESULT {result})")
@@ -304,6 +305,40 @@ class AutopilotLink:
         if self._mavsdk is not None:
             self._mavsdk.destroy() if hasattr(self._mavsdk, "destroy") else None
             self._mavsdk = None
+
+
+async def _on_own_thread(call, *args, timeout_s: float = ACK_WAIT_S):
+    """A MAVSDK call that waits for an ack, on a daemon thread of its own, for at most
+    timeout_s. MAVSDK's own retries normally end it within a second or two, but a command sent
+    while the link is down has been seen to wait for ever (mavsdk 4.1); on asyncio's executor
+    that thread would keep the process from exiting after its safe stop."""
+    loop = asyncio.get_running_loop()
+    answer = loop.create_future()
+
+    def settle(result, error) -> None:
+        if answer.done():  # given up on already
+            return
+        answer.set_exception(error) if error is not None else answer.set_result(result)
+
+    def work() -> None:
+        try:
+            result, error = call(*args), None
+        except Exception as e:
+            result, error = None, e
+        with contextlib.suppress(RuntimeError):  # the loop has closed: nobody is waiting
+            loop.call_soon_threadsafe(settle, result, error)
+
+    threading.Thread(target=work, name=f"mavsdk-{call.__name__}", daemon=True).start()
+    try:
+        return await asyncio.wait_for(answer, timeout_s)
+    except TimeoutError:
+        raise LinkError(f"no answer within {timeout_s:.0f} s") from None
+
+
+def _reason(error: Exception) -> str:
+    """MAVSDK's error text without its "; origin: ...(<object at 0x...>)" tail, so that one
+    kind of failure reads the same each time (the log records each new kind once)."""
+    return str(error).splitlines()[0].split(";")[0]
 
 
 def _quiet_mavsdk_log(level, _message, _file, _line) -> bool:

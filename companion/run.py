@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import faulthandler
+import signal
+import sys
 import time
 from pathlib import Path
 
@@ -32,6 +35,8 @@ def main(argv: list[str]) -> int:
         'autopilot reports (an autopilot SITL; needs propulsion = "tilt")',
     )
     args = parser.parse_args(argv)
+    # `kill -USR1` prints every thread's stack to stderr: what a hung companion is waiting on.
+    faulthandler.register(signal.SIGUSR1, file=sys.__stderr__, all_threads=True)
     config = load_config(args.config)
     log_dir = Path(args.log_dir or f"runs/{time.strftime('%Y%m%d-%H%M%S')}")
     bridge = _virtual_world(args.virtual_world, config) if args.virtual_world else None

@@ -110,8 +110,9 @@ def _signal(companion: subprocess.Popen, sig: int) -> None:
 
 def _stop_companion(companion: subprocess.Popen) -> float:
     """SIGINT (it zeroes the thrusters and hands back, as on a vehicle), SIGKILL if it has not
-    exited within COMPANION_STOP_TIMEOUT_S; returns the CPU time (user + system, s) it used
-    over its whole life, start-up included."""
+    exited within COMPANION_STOP_TIMEOUT_S (after SIGUSR1, which has it print its threads'
+    stacks into companion.out); returns the CPU time (user + system, s) it used over its whole
+    life, start-up included."""
     _signal(companion, signal.SIGINT)
     deadline = time.monotonic() + COMPANION_STOP_TIMEOUT_S
     while True:
@@ -120,6 +121,8 @@ def _stop_companion(companion: subprocess.Popen) -> float:
             companion.returncode = os.waitstatus_to_exitcode(status)
             return usage.ru_utime + usage.ru_stime
         if time.monotonic() > deadline:
+            _signal(companion, signal.SIGUSR1)
+            time.sleep(0.5)
             _signal(companion, signal.SIGKILL)
             deadline = math.inf
         time.sleep(0.05)

@@ -11,9 +11,11 @@ import tomllib
 
 import pytest
 
+from companion import link as link_module
 from companion.app import Companion
 from companion.cli import main as nwps
 from companion.config import DEFAULT_CONFIG, dump_toml, parse_config
+from companion.link import LinkError
 from sim.mock_autopilot import MockPx4
 
 RC_MANUAL = (1500, 1500, 1500, 1500, 1100) + (65535,) * 13
@@ -101,3 +103,37 @@ def test_a_bad_configuration_is_refused_before_anything_starts(tmp_path, capsys)
     assert nwps(["run", "--config", str(path), "--log-dir", str(tmp_path / "log")]) == 2
     err = capsys.readouterr().err
     assert "[link].control_rate_hz" in err and "Traceback" not in err
+
+
+def test_a_mavsdk_call_that_never_answers_is_given_up_and_does_not_hold_the_exit():
+    """A command sent while the link was down has been seen to wait for ever inside MAVSDK:
+    the request fails after its wait, and the event loop still closes (no executor join)."""
+    never = threading.Event()
+
+    def hung_call():
+        never.wait()
+
+    outcome = []
+
+    def run_loop():
+        try:
+            asyncio.run(link_module._on_own_thread(hung_call, timeout_s=0.2))
+        except LinkError as e:
+            outcome.append(str(e))
+
+    runner = threading.Thread(target=run_loop, daemon=True)
+    runner.start()
+    runner.join(timeout=5.0)
+    exited = not runner.is_alive()
+    never.set()
+    assert exited
+    assert len(outcome) == 1 and outcome[0].startswith("no answer within")
+
+
+def test_a_mavsdk_call_answers_with_its_result_or_its_error():
+    def refuse():
+        raise ValueError("DENIED")
+
+    assert asyncio.run(link_module._on_own_thread(lambda: 42)) == 42
+    with pytest.raises(ValueError, match="DENIED"):
+        asyncio.run(link_module._on_own_thread(refuse))
