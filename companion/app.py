@@ -44,7 +44,8 @@ class Companion:
         self.clock = clock
         self.core = CompanionCore(config)
         self.settings = self.core.link
-        self.link = AutopilotLink(self.settings.url, clock=clock)
+        self.link = AutopilotLink(self.settings.url, clock=clock, settings=self.settings)
+        self.fallback_mode = self.settings.flavour.fallback_mode
         self.lidars = [
             TfminiReader(m.port, m.baudrate, m.model, index=i) for i, m in enumerate(config.lidars)
         ]
@@ -174,6 +175,7 @@ class Companion:
 
     def _apply(self, result: TickResult, now: float) -> None:
         link = self.link
+        link.keep_ekf_origin(now)
         self.output.send(result.thruster_commands)
         if result.attitude_setpoint is not None:
             link.send_attitude_setpoint(*result.attitude_setpoint)
@@ -211,18 +213,19 @@ class Companion:
                 self.link.send_named_float(name, value, boot_ms)
 
     async def _request(self, kind: str, restore_mode: str) -> None:
-        if kind == "enter_offboard":
-            modes = ()
-        else:  # a position mode is refused without a position estimate: fall back to ALTCTL
-            modes = (restore_mode,) + (("ALTCTL",) if restore_mode != "ALTCTL" else ())
         try:
             if kind == "enter_offboard":
                 await self.link.start_offboard()
-            else:
-                await self._set_first_accepted(modes)
+            else:  # a position mode is refused without a position estimate: fall back
+                await self._set_first_accepted(self._hand_back_modes(restore_mode))
             self.events.write(self.clock(), "request", request=kind, restore=restore_mode, ok=True)
         except LinkError as e:
             self.events.write(self.clock(), "request", request=kind, ok=False, message=str(e))
+
+    def _hand_back_modes(self, restore_mode: str) -> tuple[str, ...]:
+        """The pilot's mode, then the flavour's fallback (PX4 ALTCTL, ArduCopter ALT_HOLD)."""
+        fallback = self.fallback_mode
+        return (restore_mode,) + ((fallback,) if restore_mode != fallback else ())
 
     async def _set_first_accepted(self, modes: tuple[str, ...]) -> str:
         """DO_SET_MODE to the first of modes the autopilot accepts; LinkError if none."""
@@ -248,9 +251,10 @@ class Companion:
             await asyncio.sleep(0.02)
         restore = self.core.restore_mode_if_offboard(self.link.state.flight_mode)
         if restore:
-            modes = (restore, "ALTCTL") if restore != "ALTCTL" else (restore,)
             with contextlib.suppress(LinkError, asyncio.TimeoutError):
-                restore = await asyncio.wait_for(self._set_first_accepted(modes), timeout=5.0)
+                restore = await asyncio.wait_for(
+                    self._set_first_accepted(self._hand_back_modes(restore)), timeout=5.0
+                )
             self.events.write(self.clock(), "left_offboard", mode=restore)
         self.output.close()
         self.events.write(self.clock(), "counters", **self._counters())

@@ -75,7 +75,7 @@ class LinkInputs:
     """What the shell observed of the autopilot at time t (s, the companion's clock)."""
 
     t: float
-    flight_mode: str  # PX4 mode name (companion.px4)
+    flight_mode: str  # the autopilot's mode name (companion.settings.Flavour)
     armed: bool
     heartbeat_t: float
     rc_channels: tuple[int, ...]  # chanN_raw in us, index 0 = channel 1; () = none
@@ -119,7 +119,10 @@ class CompanionCore:
         self.modes = ModeState()
         self.switch = debouncer(self.flight.rc)
         self.altitude = None
-        self.pilot_mode = "POSCTL"
+        self.offboard_mode = (
+            self.link.flavour.offboard_mode
+        )  # PX4 OFFBOARD, ArduCopter GUIDED_NOGPS
+        self.pilot_mode = self.link.flavour.pilot_mode
         self._rc_t = -math.inf
         self._ranges = [math.nan] * len(config.lidars)
         self._uwb = (math.nan,) * 3
@@ -158,7 +161,7 @@ class CompanionCore:
         if inputs.rc_t > self._rc_t:  # debounce on RC samples, not on ticks
             self._rc_t = inputs.rc_t
             self.switch = self.switch.update(t, channel_us(frame, self.flight.rc.mode_channel))
-        if inputs.flight_mode not in ("OFFBOARD", "UNKNOWN"):
+        if inputs.flight_mode not in (self.offboard_mode, "UNKNOWN"):
             self.pilot_mode = inputs.flight_mode  # restored when we hand back
         rc_ok = not rc_lost(self.flight.rc, frame, t)
         sticks = decode_sticks(self.flight.rc, frame)
@@ -168,7 +171,7 @@ class CompanionCore:
             sticks=sticks,
             rc_ok=rc_ok,
             link_ok=t - inputs.heartbeat_t <= self.link.heartbeat_timeout_s,
-            offboard_active=inputs.flight_mode == "OFFBOARD",
+            offboard_active=inputs.flight_mode == self.offboard_mode,
             pilot_mode=self.pilot_mode,
             yaw_rad=estimate.yaw_rad,
             contact=contact_requested(self.flight.rc, frame),
@@ -258,7 +261,7 @@ class CompanionCore:
 
     def restore_mode_if_offboard(self, flight_mode: str) -> str:
         """At shutdown: the mode to hand back if we hold the autopilot in OFFBOARD, else ""."""
-        return self.pilot_mode if flight_mode == "OFFBOARD" else ""
+        return self.pilot_mode if flight_mode == self.offboard_mode else ""
 
 
 class VelocityBlend:

@@ -1,6 +1,21 @@
 """The autopilot link: MAVSDK 4.x (native binding) for connection, telemetry, offboard and mocap;
-its raw-message plugin (MavlinkDirect) for RC_CHANNELS, HEARTBEAT times, DISTANCE_SENSOR,
-NAMED_VALUE_FLOAT, STATUSTEXT, DO_SET_MODE and the streamed DO_SET_ACTUATOR.
+its raw-message plugin (MavlinkDirect) for RC_CHANNELS, HEARTBEAT (times, mode, armed),
+DISTANCE_SENSOR, NAMED_VALUE_FLOAT, STATUSTEXT, DO_SET_MODE, the streamed DO_SET_ACTUATOR or
+RC_CHANNELS_OVERRIDE, and SET_GPS_GLOBAL_ORIGIN.
+
+PX4 or ArduPilot ([link].autopilot, companion.settings.Flavour); where they differ:
+- entering the horizontal modes: PX4 OFFBOARD through MAVSDK's offboard.start(); ArduCopter
+  GUIDED_NOGPS by DO_SET_MODE (MAVSDK's offboard plugin does not know it). Both fly the same
+  SET_ATTITUDE_TARGET stream, which MAVSDK repeats at 20 Hz.
+- vision: ArduPilot builds an attitude from VISION_POSITION_ESTIMATE's roll, pitch and yaw
+  (GCS_MAVLINK::handle_vision_position_estimate), so NaN angles would poison it: it gets the
+  autopilot's own roll and pitch. PX4 gets NaN ("unknown").
+- ArduPilot has no local position without GNSS until its EKF origin is set
+  (SET_GPS_GLOBAL_ORIGIN, repeated until GPS_GLOBAL_ORIGIN comes back).
+- ArduPilot takes RC_CHANNELS_OVERRIDE only from system id SYSID_MYGCS
+  (GCS_MAVLINK::handle_rc_channels_override), and MavlinkDirect sends every message with this
+  MAVSDK instance's own id (measured: a system_id in the message is ignored), so with
+  ArduPilot the whole link runs as that id ([link].gcs_system_id, 255), as MAVROS users do.
 
 Two rules from ../shared/notes/autopilot-facts.md shape it:
 - MAVSDK's asyncio subscriptions queue without bound, so a busy loop would read stale bursts.
@@ -35,10 +50,14 @@ from mavsdk.plugins.mocap import (
 from mavsdk.plugins.offboard import Attitude, Offboard
 from mavsdk.plugins.telemetry import Telemetry
 
-from companion.px4 import PX4_MODES, mode_name_from_mavsdk
+from companion.settings import LinkSettings
 
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+PX4_DEFAULT = LinkSettings()
+MAVSDK_COMPANION_COMPID = 195  # MAVSDK's own component id as a companion computer (measured)
+ORIGIN_RETRY_S = 1.0
 MAV_SENSOR_ROTATION_NONE = 0  # forward-facing
 MAV_DISTANCE_SENSOR_LASER = 0
 ACK_WAIT_S = 3.0  # MAVSDK retries a command for about 1.5 s before it reports TIMEOUT
@@ -59,7 +78,7 @@ class LinkState:
     heartbeat_t: float = -math.inf
     attitude: tuple[float, float, float] | None = None  # roll, pitch, yaw (rad), FRD/NED
     attitude_t: float = -math.inf
-    flight_mode: str = "UNKNOWN"  # PX4 mode name, see companion.px4
+    flight_mode: str = "UNKNOWN"  # the autopilot's mode name (companion.settings.Flavour)
     armed: bool = False
     rc_channels: tuple[int, ...] = ()
     rc_t: float = -math.inf
@@ -67,18 +86,24 @@ class LinkState:
     # fuses our vision with its IMU and baro/rangefinder), world NED, m and m/s.
     local_ned: tuple[float, float, float, float, float, float] | None = None
     local_t: float = -math.inf
+    origin_set: bool = False  # ArduPilot has confirmed its EKF origin (GPS_GLOBAL_ORIGIN)
     counters: dict = field(default_factory=lambda: {"rc": 0, "heartbeat": 0, "attitude": 0})
     send_errors: dict = field(default_factory=dict)  # per-tick sends MAVSDK refused, by kind
     last_send_error: str = ""
 
 
 class AutopilotLink:
-    """One MAVLink connection to the autopilot (sysid 1, compid 1)."""
+    """One MAVLink connection to the autopilot (sysid 1, compid 1). ``settings`` gives the
+    autopilot flavour (and for ArduPilot the EKF origin and the ground station's id)."""
 
-    def __init__(self, url: str, *, clock=time.monotonic):
+    def __init__(self, url: str, *, clock=time.monotonic, settings: LinkSettings = PX4_DEFAULT):
         self.url = url
         self.clock = clock
+        self.settings = settings
+        self.flavour = settings.flavour
+        self.ardupilot = self.flavour.name == "ardupilot"
         self.state = LinkState()
+        self._next_origin_t = -math.inf
         self._mavsdk: Mavsdk | None = None
         self._system = None
         self._direct_sync: MavlinkDirect | None = None  # set once connected
@@ -86,7 +111,12 @@ class AutopilotLink:
 
     async def connect(self, timeout_s: float = 10.0) -> None:
         log_subscribe(_quiet_mavsdk_log)
-        config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        if self.ardupilot:
+            config = Configuration.create_manual(
+                self.settings.gcs_system_id, MAVSDK_COMPANION_COMPID, True
+            )
+        else:
+            config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
         self._mavsdk = Mavsdk(config)
         try:
             await self._mavsdk.add_any_connection(self.url)
@@ -118,16 +148,17 @@ class AutopilotLink:
             s.local_ned = (p.north_m, p.east_m, p.down_m, v.north_m_s, v.east_m_s, v.down_m_s)
             s.local_t = self.clock()
 
-        def on_mode(mode, _):
-            s.flight_mode = mode_name_from_mavsdk(mode)
-
-        def on_armed(armed, _):
-            s.armed = bool(armed)
-
         def on_heartbeat(message, _):
             if message.system_id == 1 and message.component_id == 1:
+                fields = json.loads(message.fields_json)
+                s.flight_mode = self.flavour.mode_name(int(fields.get("custom_mode", -1)))
+                s.armed = bool(int(fields.get("base_mode", 0)) & MAV_MODE_FLAG_SAFETY_ARMED)
                 s.heartbeat_t = self.clock()
                 s.counters["heartbeat"] += 1
+
+        def on_origin(message, _):
+            if message.system_id == 1 and message.component_id == 1:
+                s.origin_set = True
 
         def on_rc(message, _):
             fields = json.loads(message.fields_json)
@@ -139,10 +170,10 @@ class AutopilotLink:
             s.counters["rc"] += 1
 
         self._telemetry.subscribe_attitude_euler(on_attitude)
-        self._telemetry.subscribe_flight_mode(on_mode)
         self._telemetry.subscribe_position_velocity_ned(on_local)
-        self._telemetry.subscribe_armed(on_armed)
         self._direct_sync.subscribe_message("HEARTBEAT", on_heartbeat)
+        if self.ardupilot:
+            self._direct_sync.subscribe_message("GPS_GLOBAL_ORIGIN", on_origin)
         self._direct_sync.subscribe_message("RC_CHANNELS", on_rc)
         for name, callback in self._raw_subscriptions:
             self._subscribe_raw_now(name, callback)
@@ -170,12 +201,16 @@ class AutopilotLink:
         self, time_usec: int, position_ned, yaw_rad: float, cov_ned, reset_counter: int
     ):
         """VISION_POSITION_ESTIMATE: position (world NED, m), yaw (rad) and the pose covariance
-        (upper triangle of the 6x6 x,y,z,roll,pitch,yaw matrix: 21 values)."""
+        (upper triangle of the 6x6 x,y,z,roll,pitch,yaw matrix: 21 values). Roll and pitch:
+        NaN for PX4; the autopilot's own for ArduPilot, which must not get NaN."""
         upper = _pose_covariance_upper(cov_ned)
+        roll = pitch = math.nan
+        if self.ardupilot:
+            roll, pitch = self.state.attitude[:2] if self.state.attitude else (0.0, 0.0)
         estimate = VisionPositionEstimate(
             time_usec=time_usec,
             position_body=PositionBody(*map(float, position_ned)),
-            angle_body=AngleBody(math.nan, math.nan, float(yaw_rad)),
+            angle_body=AngleBody(float(roll), float(pitch), float(yaw_rad)),
             pose_covariance=Covariance(upper),
             reset_counter=reset_counter % 256,
         )
@@ -199,6 +234,27 @@ class AutopilotLink:
         """
         finite = {k: v for k, v in fields.items() if not (isinstance(v, float) and math.isnan(v))}
         self._send("COMMAND_LONG", finite)
+
+    def send_rc_override(self, fields: dict) -> None:
+        """RC_CHANNELS_OVERRIDE (built by companion.thruster_output), under this link's system
+        id: ArduPilot's SYSID_MYGCS when the flavour is ArduPilot."""
+        self._send("RC_CHANNELS_OVERRIDE", fields)
+
+    def keep_ekf_origin(self, now: float) -> None:
+        """ArduPilot: SET_GPS_GLOBAL_ORIGIN from [link].ekf_origin, once a second until the
+        autopilot reports its origin (GPS_GLOBAL_ORIGIN). Call it every tick."""
+        if not self.ardupilot or self.state.origin_set or now < self._next_origin_t:
+            return
+        self._next_origin_t = now + ORIGIN_RETRY_S
+        lat, lon, alt = self.settings.ekf_origin
+        fields = {
+            "target_system": 1,
+            "latitude": round(lat * 1e7),
+            "longitude": round(lon * 1e7),
+            "altitude": round(alt * 1000),  # mm AMSL
+            "time_usec": 0,
+        }
+        self._send("SET_GPS_GLOBAL_ORIGIN", fields, targeted=False)
 
     def send_distance_sensor(self, sensor_id: int, range_m: float, time_boot_ms: int) -> None:
         """DISTANCE_SENSOR for one forward LIDAR (cm), so PX4 collision prevention sees the wall."""
@@ -267,7 +323,11 @@ class AutopilotLink:
     # --- requests that wait for an ack ----------------------------------------------------
 
     async def start_offboard(self) -> None:
-        """Switch to OFFBOARD; the attitude setpoint stream must already be running."""
+        """Into the mode the horizontal modes fly in (PX4 OFFBOARD, ArduCopter GUIDED_NOGPS);
+        the attitude setpoint stream must already be running."""
+        if self.ardupilot:
+            await self.set_mode(self.flavour.offboard_mode)
+            return
         try:
             await _on_own_thread(self._offboard_sync.start)  # the instance holding the setpoint
         except Exception as e:
@@ -275,8 +335,8 @@ class AutopilotLink:
         self.state.flight_mode = "OFFBOARD"  # acked; the next HEARTBEAT (1 Hz) confirms it
 
     async def set_mode(self, mode: str) -> None:
-        """DO_SET_MODE to a PX4 mode by name (e.g. the pilot's previous "POSCTL")."""
-        main, sub = PX4_MODES[mode]
+        """DO_SET_MODE to a mode of the flavour by name (e.g. the pilot's previous "POSCTL")."""
+        main, sub = self.flavour.modes[mode]
         fields = {
             "target_system": 1,
             "target_component": 1,
@@ -298,7 +358,7 @@ class AutopilotLink:
         self.state.flight_mode = mode  # acked; the next HEARTBEAT (1 Hz) confirms it
 
     async def stop_offboard(self, restore_mode: str) -> None:
-        """Leave OFFBOARD for the pilot's previous mode (not MAVSDK's default HOLD)."""
+        """Leave the offboard mode for the pilot's previous one (not MAVSDK's default HOLD)."""
         await self.set_mode(restore_mode)
 
     async def close(self) -> None:

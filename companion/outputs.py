@@ -2,6 +2,8 @@
 
 - "px4_actuator": MAV_CMD_DO_SET_ACTUATOR through the autopilot link, all four values in one
   COMMAND_LONG per tick, never waiting for the ack.
+- "rc_override": ArduPilot, RC_CHANNELS_OVERRIDE of the passthrough channels through the
+  autopilot link (which runs as the ground station's system id, as ArduPilot requires).
 - "board": the serial thruster board (companion/thruster_board.py, docs/thruster_board.md);
   its watchdog stops the thrusters on its own when frames stop (a killed companion).
 A failing port is counted and retried, never raised into the control loop.
@@ -15,7 +17,11 @@ import serial
 
 from companion.config import Config
 from companion.thruster_board import FrameParser, encode_command
-from companion.thruster_output import parse_thruster_output, px4_actuator_command
+from companion.thruster_output import (
+    parse_thruster_output,
+    px4_actuator_command,
+    rc_override_fields,
+)
 
 
 class Px4ActuatorOutput:
@@ -25,6 +31,22 @@ class Px4ActuatorOutput:
 
     def send(self, commands) -> None:
         self.link.send_actuators(px4_actuator_command(tuple(commands), self.first_actuator))
+        self.sent += 1
+
+    def close(self) -> None:
+        pass
+
+
+class RcOverrideOutput:
+    """Nothing to do at close: the zeros sent last hold until ArduPilot drops the override
+    (RC_OVERRIDE_TIME) and the outputs follow the receiver's channels."""
+
+    def __init__(self, link, first_channel: int):
+        self.link, self.first_channel = link, first_channel
+        self.sent = 0
+
+    def send(self, commands) -> None:
+        self.link.send_rc_override(rc_override_fields(tuple(commands), self.first_channel))
         self.sent += 1
 
     def close(self) -> None:
@@ -73,4 +95,6 @@ def make_thruster_output(config: Config, link):
     settings = parse_thruster_output(config)
     if settings.backend == "board":
         return BoardOutput(settings.board_port, settings.board_baudrate)
+    if settings.backend == "rc_override":
+        return RcOverrideOutput(link, settings.rc_first_channel)
     return Px4ActuatorOutput(link, settings.px4_first_actuator)

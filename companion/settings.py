@@ -1,11 +1,43 @@
 """The companion's own configuration sections, validated with companion.config.Section:
-[link] (the autopilot connection and loop timing) and [log]."""
+[link] (the autopilot connection and loop timing) and [log]; and the autopilot flavours.
+
+A flavour is what differs between PX4 and ArduPilot for the companion's mode logic: the mode
+names and numbers, the mode the horizontal modes fly in, and the modes assumed or fallen back
+to. How each one enters that mode, its vision message and its thruster output live in the
+link (companion/link.py) and the outputs (companion/outputs.py).
+"""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
+from companion import ardupilot, px4
 from companion.config import Config, ConfigError, Section
+
+
+@dataclass(frozen=True)
+class Flavour:
+    name: str
+    modes: Mapping[str, tuple[int, int]]  # name -> DO_SET_MODE (param2, param3)
+    mode_name: Callable[[int], str]  # HEARTBEAT.custom_mode -> name, "UNKNOWN" if not listed
+    offboard_mode: str  # where the horizontal modes fly (attitude setpoints from us)
+    pilot_mode: str  # assumed to be the pilot's until the autopilot reports one
+    fallback_mode: str  # handed back to when the pilot's mode is refused (it needs a position)
+
+
+FLAVOURS: dict[str, Flavour] = {
+    "px4": Flavour("px4", px4.PX4_MODES, px4.mode_name, "OFFBOARD", "POSCTL", "ALTCTL"),
+    "ardupilot": Flavour(
+        "ardupilot",
+        ardupilot.COPTER_MODES,
+        ardupilot.mode_name,
+        "GUIDED_NOGPS",  # SET_ATTITUDE_TARGET without a position controller
+        "LOITER",
+        "ALT_HOLD",
+    ),
+}
 
 
 @dataclass(frozen=True)
@@ -17,20 +49,43 @@ class LinkSettings:
     control_rate_hz: float = 50.0
     poll_period_s: float = 0.002  # LIDAR UART polling; sets the frame-to-command latency floor
     telemetry_rate_hz: float = 10.0  # DISTANCE_SENSOR and NAMED_VALUE_FLOAT to the GCS
+    # ArduPilot only. The EKF origin (lat deg, lon deg, alt m AMSL) sent with
+    # SET_GPS_GLOBAL_ORIGIN: without GNSS ArduPilot has no local position until it is set, and
+    # it takes the compass declination from it, so it is the site's real location.
+    ekf_origin: tuple[float, float, float] | None = None
+    # ArduPilot only: the companion's MAVLink system id, ArduPilot's SYSID_MYGCS, because
+    # ArduPilot takes RC_CHANNELS_OVERRIDE (the thrusters) from that id alone.
+    gcs_system_id: int = 255
+
+    @property
+    def flavour(self) -> Flavour:
+        return FLAVOURS[self.autopilot]
 
 
 def parse_link_settings(config: Config) -> LinkSettings:
     problems: list[str] = []
     s = Section(config.extra.get("link", {}), "link", problems)
     d = LinkSettings()
+    autopilot = s.string("autopilot", d.autopilot, choices=tuple(FLAVOURS))
+    origin, gcs_system_id = d.ekf_origin, d.gcs_system_id
+    if autopilot == "ardupilot":  # with PX4 these keys are unknown keys
+        origin = s.vector("ekf_origin")  # missing: one error naming the key
+        finite = all(math.isfinite(v) for v in origin)  # else vector() has said so
+        if finite and not (-90 <= origin[0] <= 90 and -180 <= origin[1] <= 180):
+            s._fail("ekf_origin", f"expected [lat_deg, lon_deg, alt_m], got {list(origin)}")
+        gcs_system_id = s.integer("gcs_system_id", d.gcs_system_id, min=1)
+        if gcs_system_id > 255:
+            s._fail("gcs_system_id", f"expected 1..255 (SYSID_MYGCS), got {gcs_system_id}")
     settings = LinkSettings(
         url=s.string("url", d.url),
-        autopilot=s.string("autopilot", d.autopilot, choices=("px4",)),
+        autopilot=autopilot,
         connect_timeout_s=s.number("connect_timeout_s", d.connect_timeout_s, positive=True),
         heartbeat_timeout_s=s.number("heartbeat_timeout_s", d.heartbeat_timeout_s, positive=True),
         control_rate_hz=s.number("control_rate_hz", d.control_rate_hz, min=5.0, max=200.0),
         poll_period_s=s.number("poll_period_s", d.poll_period_s, min=0.0005, max=0.02),
         telemetry_rate_hz=s.number("telemetry_rate_hz", d.telemetry_rate_hz, min=0.5, max=50.0),
+        ekf_origin=origin,
+        gcs_system_id=gcs_system_id,
     )
     s.finish()
     if problems:
