@@ -344,7 +344,17 @@ class MockPx4:
     Records for tests: ``received`` (message counts by type), ``dropped`` (reasons), ``stalls``,
     ``actuator_commands`` (last DO_SET_ACTUATOR params 1-4), ``thruster_commands``,
     ``mode_history`` [(t, mode)], ``statustexts`` [(t, text)], ``acks`` [(t, command, result)].
+
+    Subclasses for other autopilots (sim/mock_ardupilot.py) override the class attributes and
+    the hooks marked "flavour hook": the identity on the wire, the mode encoding and rules, the
+    parameter table, vision and RC handling, and the offboard-loss behaviour. ``mode`` is
+    always the PX4 mode whose behaviour is flown; ``mode_name`` is what the autopilot calls it.
     """
+
+    DEFAULT_PARAMS: Mapping[str, int | float] = DEFAULT_PARAMS
+    AUTOPILOT = mavlink.MAV_AUTOPILOT_PX4
+    CAPABILITIES = CAPABILITIES
+    FLIGHT_SW_VERSION = FLIGHT_SW_VERSION
 
     def __init__(
         self,
@@ -360,11 +370,11 @@ class MockPx4:
         initial_mode: Px4Mode = Px4Mode.POSCTL,
         rest_height_m: float = X930.rest_height_m,
     ):
-        self.params: dict[str, int | float] = dict(DEFAULT_PARAMS)
+        self.params: dict[str, int | float] = dict(self.DEFAULT_PARAMS)
         for name, value in (params or {}).items():
-            if name not in DEFAULT_PARAMS:
+            if name not in self.DEFAULT_PARAMS:
                 raise ValueError(f"mock autopilot: unknown parameter {name!r}")
-            kind = int if isinstance(DEFAULT_PARAMS[name], int) else float
+            kind = int if isinstance(self.DEFAULT_PARAMS[name], int) else float
             self.params[name] = kind(value)
         self._vehicle_step = vehicle_step
         self.mass_kg, self.dt, self.rest_height_m = mass_kg, dt, rest_height_m
@@ -495,8 +505,20 @@ class MockPx4:
 
     # ------------------------------------------------------------------ state
     @property
+    def mode_name(self) -> str:
+        return self._mode_label(self.mode)
+
+    def _mode_label(self, mode: Px4Mode) -> str:
+        """Flavour hook: the autopilot's name for a mode flown."""
+        return mode.name
+
+    def _param(self, name: str) -> int | float:
+        """Flavour hook: a behaviour setting by its PX4 name (here: the parameter itself)."""
+        return self.params[name]
+
+    @property
     def max_thrust_n(self) -> float:
-        return self.mass_kg * G / float(self.params["MPC_THR_HOVER"])
+        return self.mass_kg * G / float(self._param("MPC_THR_HOVER"))
 
     @property
     def landed(self) -> bool:
@@ -515,8 +537,8 @@ class MockPx4:
         self._yaw_sp = self.truth.attitude_rpy[2]
         if mode == Px4Mode.AUTO_TAKEOFF:
             self._takeoff_target = self.estimator.position.copy()
-            self._takeoff_target[2] -= float(self.params["MIS_TAKEOFF_ALT"])
-        self._statustext(t, f"{why}{': ' if why else ''}mode {mode.name}")
+            self._takeoff_target[2] -= float(self._param("MIS_TAKEOFF_ALT"))
+        self._statustext(t, f"{why}{': ' if why else ''}mode {self._mode_label(mode)}")
 
     def _statustext(self, t: float, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         self.statustexts.append((t, text))
@@ -640,12 +662,23 @@ class MockPx4:
     def _cmd_set_mode(self, p: tuple[float, ...], now: float) -> int:
         if not _whole(p[0]) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return DENIED
-        mode = Px4Mode.from_main_sub(_whole(p[1]), _whole(p[2]))
-        return self._request_mode(mode, now)
+        return self._request_mode(self._decode_mode(_whole(p[1]), _whole(p[2])), now)
 
     def _on_set_mode(self, msg, now: float) -> None:
         if msg.target_system in (0, SYSID) and msg.base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            self._request_mode(Px4Mode.from_custom_mode(msg.custom_mode), now)
+            self._request_mode(self._decode_custom_mode(msg.custom_mode), now)
+
+    def _decode_mode(self, param2: int, param3: int) -> Px4Mode | None:
+        """Flavour hook: the mode DO_SET_MODE(param2, param3) asks for, None if not flown."""
+        return Px4Mode.from_main_sub(param2, param3)
+
+    def _decode_custom_mode(self, custom_mode: int) -> Px4Mode | None:
+        """Flavour hook: the mode a SET_MODE.custom_mode asks for, None if not flown."""
+        return Px4Mode.from_custom_mode(custom_mode)
+
+    def _custom_mode(self) -> int:
+        """Flavour hook: HEARTBEAT.custom_mode for the mode flown."""
+        return self.mode.custom_mode
 
     def _request_mode(self, mode: Px4Mode | None, now: float) -> int:
         if mode is None:
@@ -740,7 +773,7 @@ class MockPx4:
         if msg.param_type == PARAM_REAL32:
             value: float = msg.param_value
         else:
-            value = param_float_to_int(msg.param_value)
+            value = self._decode_int_param(msg.param_value)
         if not math.isfinite(value):
             self.dropped["parameter not finite"] += 1
             return
@@ -750,10 +783,20 @@ class MockPx4:
     def _send_param(self, name: str, index: int) -> None:
         value = self.params[name]
         if isinstance(value, int):
-            encoded, kind = int_to_param_float(value), PARAM_INT32
+            encoded, kind = self._encode_int_param(value), PARAM_INT32
         else:
             encoded, kind = value, PARAM_REAL32
         self._mav.param_value_send(name.encode(), encoded, kind, len(self.params), index)
+
+    @staticmethod
+    def _encode_int_param(value: int) -> float:
+        """Flavour hook: PX4 sends an integer parameter's raw bytes (PARAM_ENCODE_BYTEWISE)."""
+        return int_to_param_float(value)
+
+    @staticmethod
+    def _decode_int_param(value: float) -> int:
+        """Flavour hook: the inverse of _encode_int_param."""
+        return param_float_to_int(value)
 
     def _on_set_attitude_target(self, msg, now: float) -> None:
         if not self._for_us(msg):
@@ -809,7 +852,7 @@ class MockPx4:
 
     def _alpha(self, variances: Sequence[float]) -> np.ndarray:
         """Per-axis vision gain: lower for a larger reported variance (a loose weighting)."""
-        r0 = float(self.params["EKF2_EVP_NOISE"]) ** 2
+        r0 = float(self._param("EKF2_EVP_NOISE")) ** 2
         r = np.array([v if math.isfinite(v) and v > 0 else r0 for v in variances])
         return 0.3 * r0 / (r0 + r)
 
@@ -830,8 +873,8 @@ class MockPx4:
         if not all(math.isfinite(v) for v in xyz):
             self.dropped["vision not finite"] += 1
             return
-        ev_ctrl = int(self.params["EKF2_EV_CTRL"])
-        if int(self.params["EKF2_HGT_REF"]) != 3:
+        ev_ctrl = int(self._param("EKF2_EV_CTRL"))
+        if int(self._param("EKF2_HGT_REF")) != 3:
             ev_ctrl &= ~2  # vision height only when it is the height reference
         was_valid = self.estimator.xy_valid
         self.estimator.fuse_vision(
@@ -858,9 +901,7 @@ class MockPx4:
         t = self.t + self.dt
         self._supervise(t)
         self.rotor_command = self._control(t)
-        thrusters = (
-            list(self.thruster_commands) if self.armed else [0.0] * len(self.thruster_commands)
-        )
+        thrusters = self._thruster_outputs(t)
         before = np.array(self.truth.velocity_ned)
         if self._vehicle_step is not None:
             self.truth = self._vehicle_step(self.rotor_command, thrusters)
@@ -872,14 +913,20 @@ class MockPx4:
         self._detect_landing(t)
         self.t = t
 
+    def _thruster_outputs(self, _t: float) -> list[float]:
+        """Flavour hook: what the thrusters get this step (-1..1); zero while disarmed."""
+        if not self.armed:
+            return [0.0] * len(self.thruster_commands)
+        return list(self.thruster_commands)
+
     def _fuse_height(self, t: float) -> None:
         down = self.truth.position_ned[2]
         clearance = -down - self.rest_height_m
         self._range_m = max(0.0, clearance + self._rng.normal(0.0, RANGE_NOISE_M))
-        vision_z = int(self.params["EKF2_HGT_REF"]) == 3 and int(self.params["EKF2_EV_CTRL"]) & 2
+        vision_z = int(self._param("EKF2_HGT_REF")) == 3 and int(self._param("EKF2_EV_CTRL")) & 2
         if vision_z and self.estimator.vision_fresh(t):
             return  # vision carries the height
-        if int(self.params["EKF2_HGT_REF"]) == 2:
+        if int(self._param("EKF2_HGT_REF")) == 2:
             measured = -(self._range_m + self.rest_height_m)
         else:
             measured = down + self._rng.normal(0.0, BARO_NOISE_M)
@@ -897,7 +944,7 @@ class MockPx4:
         if self._landed_since is None:
             self._landed_since = t
         landed_for = t - self._landed_since
-        if self.armed and self._airborne and landed_for > float(self.params["COM_DISARM_LAND"]):
+        if self.armed and self._airborne and landed_for > float(self._param("COM_DISARM_LAND")):
             self._airborne = False
             self._arm(t, False, "after landing")
 
@@ -909,19 +956,27 @@ class MockPx4:
         if not self.armed:
             return  # PX4 only refuses to arm; failsafes act in flight
         if self.mode == Px4Mode.OFFBOARD:
-            lost = t - self._sp_t > float(self.params["COM_OF_LOSS_T"])
-            needs = isinstance(self._offboard_sp, Setpoint)
-            if lost or (needs and not has_position):
-                fallback = Px4Mode.POSCTL if has_position else Px4Mode.ALTCTL
-                reason = "Offboard signal lost" if lost else "No position for offboard"
-                self._set_mode(t, fallback, reason)
+            self._supervise_offboard(t, has_position)
         elif self.mode == Px4Mode.POSCTL and not has_position:
             self._set_mode(t, Px4Mode.ALTCTL, "Position lost")
         elif self.mode in (Px4Mode.AUTO_TAKEOFF, Px4Mode.AUTO_LOITER) and not has_position:
             self._set_mode(t, Px4Mode.AUTO_LAND, "Position lost")
         elif self.mode == Px4Mode.AUTO_TAKEOFF and self._takeoff_reached():
-            self._set_mode(t, Px4Mode.AUTO_LOITER, "Takeoff done")
-            self._hold = self._takeoff_target.copy()
+            self._takeoff_done(t)
+
+    def _supervise_offboard(self, t: float, has_position: bool) -> None:
+        """Flavour hook: PX4 leaves OFFBOARD after COM_OF_LOSS_T without setpoints."""
+        lost = t - self._sp_t > float(self._param("COM_OF_LOSS_T"))
+        needs = isinstance(self._offboard_sp, Setpoint)
+        if lost or (needs and not has_position):
+            fallback = Px4Mode.POSCTL if has_position else Px4Mode.ALTCTL
+            reason = "Offboard signal lost" if lost else "No position for offboard"
+            self._set_mode(t, fallback, reason)
+
+    def _takeoff_done(self, t: float) -> None:
+        """Flavour hook: PX4 hovers in AUTO.LOITER at the take-off altitude."""
+        self._set_mode(t, Px4Mode.AUTO_LOITER, "Takeoff done")
+        self._hold = self._takeoff_target.copy()
 
     def _imu_error(self) -> np.ndarray:
         return self._imu_bias + self._rng.normal(0.0, IMU_NOISE_MPS2, 3)
@@ -931,12 +986,13 @@ class MockPx4:
 
     def _sticks(self, t: float) -> tuple[float, float, float, float]:
         """(roll, pitch, yaw) in -1..1 and throttle in 0..1; centred without a live RC."""
-        if t - self._rc_t > RC_LOSS_S or not self._rc:
+        rc = self._rc_input(t)
+        if not rc:
             return 0.0, 0.0, 0.0, 0.5
 
         def channel(param: str) -> float:
-            i = int(self.params[param]) - 1
-            value = self._rc[i] if 0 <= i < len(self._rc) else 0
+            i = int(self._param(param)) - 1
+            value = rc[i] if 0 <= i < len(rc) else 0
             return value if 0 < value < 65535 else 1500  # 0 / UINT16_MAX: no value
 
         def centred(value: float) -> float:
@@ -950,6 +1006,10 @@ class MockPx4:
             throttle,
         )
 
+    def _rc_input(self, t: float) -> tuple[int, ...]:
+        """Flavour hook: the RC channels the autopilot flies on (us), () while RC is lost."""
+        return self._rc if t - self._rc_t <= RC_LOSS_S else ()
+
     @staticmethod
     def _deadzone(stick: float) -> float:
         if abs(stick) <= STICK_DEADZONE:
@@ -960,13 +1020,13 @@ class MockPx4:
         if not self.armed:
             return RotorCommand(0.0, 0.0, self.truth.attitude_rpy[2], 0.0)
         if self.mode == Px4Mode.OFFBOARD:
-            return self._offboard()
+            return self._offboard(t)
         roll_s, pitch_s, yaw_s, throttle = self._sticks(t)
         if not self.mode.is_auto:  # the pilot has the sticks
-            self._yaw_sp += math.radians(float(self.params["MPC_MAN_Y_MAX"])) * yaw_s * self.dt
-        tilt = math.radians(float(self.params["MPC_TILTMAX_AIR"]))
+            self._yaw_sp += math.radians(float(self._param("MPC_MAN_Y_MAX"))) * yaw_s * self.dt
+        tilt = math.radians(float(self._param("MPC_TILTMAX_AIR")))
         if self.mode.is_manual:
-            hover = float(self.params["MPC_THR_HOVER"])  # mid stick hovers (PX4's thrust curve)
+            hover = float(self._param("MPC_THR_HOVER"))  # mid stick hovers (PX4's thrust curve)
             frac = (
                 2 * throttle * hover if throttle < 0.5 else hover + (2 * throttle - 1) * (1 - hover)
             )
@@ -989,7 +1049,7 @@ class MockPx4:
     def _mode_setpoint(self, roll_s: float, pitch_s: float, climb: float, tilt: float) -> Setpoint:
         p = self.estimator.position
         if self.mode == Px4Mode.AUTO_TAKEOFF:
-            up = float(self.params["MPC_TKO_SPEED"])
+            up = float(self._param("MPC_TKO_SPEED"))
             return _setpoint(self._takeoff_target, yaw=self._yaw_sp, up=up)
         if self.mode == Px4Mode.AUTO_LOITER:
             self._hold = np.where(np.isnan(self._hold), p, self._hold)
@@ -997,7 +1057,7 @@ class MockPx4:
         if self.mode == Px4Mode.AUTO_LAND:
             if self.estimator.xy_valid:
                 self._hold[:2] = np.where(np.isnan(self._hold[:2]), p[:2], self._hold[:2])
-            land = float(self.params["MPC_LAND_SPEED"])
+            land = float(self._param("MPC_LAND_SPEED"))
             return _setpoint(
                 (self._hold[0], self._hold[1], math.nan), (0, 0, land), yaw=self._yaw_sp
             )
@@ -1006,7 +1066,7 @@ class MockPx4:
         if climb:
             self._hold[2] = math.nan
             vel[2] = -climb * float(
-                self.params["MPC_Z_VEL_MAX_UP" if climb > 0 else "MPC_Z_VEL_MAX_DN"]
+                self._param("MPC_Z_VEL_MAX_UP" if climb > 0 else "MPC_Z_VEL_MAX_DN")
             )
         else:
             self._hold[2] = p[2] if math.isnan(self._hold[2]) else self._hold[2]
@@ -1018,14 +1078,14 @@ class MockPx4:
             )
         elif forward or right:
             self._hold[:2] = math.nan
-            vmax = float(self.params["MPC_VEL_MANUAL"])
+            vmax = float(self._param("MPC_VEL_MANUAL"))
             vel[:2] = _heading_to_ned(forward * vmax, right * vmax, self._yaw_sp)
         else:
             self._hold[:2] = np.where(np.isnan(self._hold[:2]), p[:2], self._hold[:2])
             pos[:2] = self._hold[:2]
         return Setpoint(pos, vel, acc, self._yaw_sp)
 
-    def _offboard(self) -> RotorCommand:
+    def _offboard(self, _t: float) -> RotorCommand:
         sp = self._offboard_sp
         if isinstance(sp, AttitudeSetpoint):
             return RotorCommand(sp.roll, sp.pitch, sp.yaw, sp.thrust * self.max_thrust_n)
@@ -1037,15 +1097,10 @@ class MockPx4:
 
     def _cascade(self, sp: Setpoint) -> RotorCommand:
         """Position P -> velocity PI -> acceleration -> tilt and thrust (world NED)."""
-        prm = self.params
         p, v = self.estimator.position, self.estimator.velocity
-        kp = np.array([prm["MPC_XY_P"], prm["MPC_XY_P"], prm["MPC_Z_P"]], float)
-        kv = np.array(
-            [prm["MPC_XY_VEL_P_ACC"], prm["MPC_XY_VEL_P_ACC"], prm["MPC_Z_VEL_P_ACC"]], float
-        )
-        ki = np.array(
-            [prm["MPC_XY_VEL_I_ACC"], prm["MPC_XY_VEL_I_ACC"], prm["MPC_Z_VEL_I_ACC"]], float
-        )
+        kp = self._per_axis("MPC_XY_P", "MPC_Z_P")
+        kv = self._per_axis("MPC_XY_VEL_P_ACC", "MPC_Z_VEL_P_ACC")
+        ki = self._per_axis("MPC_XY_VEL_I_ACC", "MPC_Z_VEL_I_ACC")
         held = np.isfinite(sp.position)
         vel_sp = np.where(
             held,
@@ -1053,19 +1108,24 @@ class MockPx4:
             sp.velocity,
         )
         speed = math.hypot(np.nan_to_num(vel_sp[0]), np.nan_to_num(vel_sp[1]))
-        vmax = float(prm["MPC_XY_VEL_MAX"])
+        vmax = float(self._param("MPC_XY_VEL_MAX"))
         if speed > vmax:
             vel_sp[:2] *= vmax / speed
-        up = sp.max_up_mps if sp.max_up_mps is not None else float(prm["MPC_Z_VEL_MAX_UP"])
-        vel_sp[2] = min(max(vel_sp[2], -up), float(prm["MPC_Z_VEL_MAX_DN"]))
+        up = sp.max_up_mps if sp.max_up_mps is not None else float(self._param("MPC_Z_VEL_MAX_UP"))
+        vel_sp[2] = min(max(vel_sp[2], -up), float(self._param("MPC_Z_VEL_MAX_DN")))
         active = np.isfinite(vel_sp)
         error = np.where(active, vel_sp - v, 0.0)
         self._vel_integral = np.where(
             active, np.clip(self._vel_integral + ki * error * self.dt, -3, 3), 0.0
         )
         accel = sp.acceleration + np.where(active, kv * error + self._vel_integral, 0.0)
-        tilt = math.radians(float(prm["MPC_TILTMAX_AIR"]))
+        tilt = math.radians(float(self._param("MPC_TILTMAX_AIR")))
         return tilt_and_thrust(accel, sp.yaw, self.mass_kg, tilt, self.max_thrust_n)
+
+    def _per_axis(self, horizontal: str, vertical: str) -> np.ndarray:
+        """A gain per NED axis from its horizontal and vertical parameters."""
+        xy, z = float(self._param(horizontal)), float(self._param(vertical))
+        return np.array([xy, xy, z])
 
     # ------------------------------------------------------------------ sending
     def _send_streams(self, now: float) -> None:
@@ -1092,9 +1152,9 @@ class MockPx4:
         state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
         self._mav.heartbeat_send(
             mavlink.MAV_TYPE_OCTOROTOR,
-            mavlink.MAV_AUTOPILOT_PX4,
+            self.AUTOPILOT,
             self._base_mode(),
-            self.mode.custom_mode,
+            self._custom_mode(),
             state,
         )
 
@@ -1145,11 +1205,12 @@ class MockPx4:
         self._mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, state)
 
     def _send_rc_channels(self, now: float) -> None:
-        if now - self._rc_t > RC_LOSS_S or not self._rc:
-            return  # PX4 streams RC_CHANNELS only while a receiver delivers
-        channels = [c if c else 65535 for c in self._rc[:18]]
+        rc = self._rc_input(now)
+        if not rc:
+            return  # streamed only while a receiver delivers
+        channels = [c if c else 65535 for c in rc[:18]]
         channels += [65535] * (18 - len(channels))
-        self._mav.rc_channels_send(int(now * 1e3), len(self._rc[:18]), *channels, 255)
+        self._mav.rc_channels_send(int(now * 1e3), len(rc[:18]), *channels, 255)
 
     def _send_hil_state_quaternion(self, now: float) -> None:
         """The truth, as PX4's SIH publishes it (lat/lon from a flat Earth at REF_LAT/LON)."""
@@ -1175,8 +1236,8 @@ class MockPx4:
 
     def _send_autopilot_version(self) -> None:
         self._mav.autopilot_version_send(
-            CAPABILITIES,
-            FLIGHT_SW_VERSION,
+            self.CAPABILITIES,
+            self.FLIGHT_SW_VERSION,
             0,
             0,
             0,
