@@ -1,14 +1,17 @@
 """Real-time SITL: the simulated vehicle behind the same seams as hardware.
 
-``SitlWorld`` runs, in real time in one thread, the vehicle physics, the mock PX4 on loopback
-UDP, the four TFMinis and the Pozyx tag as pseudo-terminals speaking their own byte
-protocols, the scripted RC transmitter, and a ground station that arms, takes off and lands
-when the scenario says so. The companion runs beside it as its own process, with a
-configuration that differs from the vehicle's only in the serial paths and the link URL.
+``SitlWorld`` runs, in real time in one thread, the vehicle physics, the mock autopilot on
+loopback UDP (PX4, or ArduCopter with ``[link].autopilot = "ardupilot"``, which then flies with
+the parameters of sitl_configs/ardupilot_nwps.parm that the mock models), the four TFMinis and
+the Pozyx tag as pseudo-terminals speaking their own byte protocols, the scripted RC
+transmitter, and a ground station that arms, takes off and lands when the scenario says so.
+The companion runs beside it as its own process, with a configuration that differs from the
+vehicle's only in the serial paths and the link URL.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
@@ -19,10 +22,13 @@ import numpy as np
 
 from companion.config import Config, dump_toml
 from companion.logger import TickLog
+from companion.param_files import load_param_file
+from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output
 from sim.faults import FaultInjector
 from sim.ground_station import GroundStation
 from sim.interfaces import RotorCommand, TruthState
+from sim.mock_ardupilot import MockArduPilot
 from sim.mock_autopilot import MockPx4
 from sim.scenario import Scenario
 from sim.sensor_rig import LIDAR_PERIOD_S, SensorRig
@@ -30,12 +36,23 @@ from sim.thruster_board_device import SimulatedThrusterBoard
 from sim.vehicle import VehicleSim
 
 TRUTH_LOG_PERIOD_S = 0.02
+ARDUPILOT_PARM = Path(__file__).resolve().parent.parent / "sitl_configs" / "ardupilot_nwps.parm"
 
 TRUTH_COLUMNS = [
     "t_mono", "t", "n", "e", "d", "vn", "ve", "vd", "roll", "pitch", "yaw",
     "wall_distance_m", "tool_clearance_m", "contact", "contact_speed_mps",
     "f1", "f2", "f3", "f4", "u1", "u2", "u3", "u4", "mode", "uwb_wall_distance_m", "faults",
 ]  # fmt: skip
+
+
+def mock_autopilot(config: Config):
+    """The mock for [link].autopilot: a MockPx4, or a MockArduPilot constructor with the
+    project's ArduPilot parameter file loaded (the parameters it models)."""
+    if parse_link_settings(config).autopilot != "ardupilot":
+        return MockPx4
+    known = MockArduPilot.DEFAULT_PARAMS
+    params = {p.name: p.value for p in load_param_file(ARDUPILOT_PARM) if p.name in known}
+    return functools.partial(MockArduPilot, params=params)
 
 
 class SitlError(Exception):
@@ -71,7 +88,7 @@ class SitlWorld:
         self.board = None
         if self.output.backend == "board":  # the paper's dedicated thruster microcontroller
             self.board = SimulatedThrusterBoard(watchdog_s=self.output.board_watchdog_s).start()
-        self.autopilot = MockPx4(
+        self.autopilot = mock_autopilot(config)(
             vehicle_step=self._step_vehicle,
             listen_port=0,
             mass_kg=self.vehicle.mass,
@@ -210,7 +227,7 @@ class SitlWorld:
             "f1": forces[0], "f2": forces[1], "f3": forces[2], "f4": forces[3],
             **{f"u{i + 1}": u for i, u in enumerate(self._thruster_commands())},
             "faults": " ".join(f.kind for f in self._faults),
-            "mode": self.autopilot.mode.name, "uwb_wall_distance_m": self.uwb_wall_distance,
+            "mode": self.autopilot.mode_name, "uwb_wall_distance_m": self.uwb_wall_distance,
         })  # fmt: skip
 
     def _thruster_commands(self) -> tuple[float, ...]:

@@ -1,0 +1,389 @@
+"""A mock ArduCopter (4.x) speaking MAVLink 2 on loopback UDP: MockPx4's vehicle, estimator and
+flight cascade behind ArduPilot's identity, modes and rules, as a companion meets them.
+
+Where a behaviour comes from (ArduPilot 4.x sources, read through the project's search, and
+sitl_configs/ardupilot_nwps.parm):
+- HEARTBEAT: MAV_AUTOPILOT_ARDUPILOTMEGA, custom_mode = the mode number of ArduCopter/mode.h
+  (STABILIZE 0, ALT_HOLD 2, GUIDED 4, LOITER 5, LAND 9, GUIDED_NOGPS 20); DO_SET_MODE takes it in
+  param2 and answers MAV_RESULT_FAILED when the mode refuses to start.
+- GUIDED_NOGPS flies SET_ATTITUDE_TARGET. Thrust is thrust (0..1, hover MOT_THST_HOVER) with
+  GUID_OPTIONS bit 3, else a climb rate (0.5 = hold). With no setpoint for GUID_TIMEOUT it levels
+  and holds its altitude but stays in GUIDED_NOGPS (ArduCopter/mode_guided.cpp,
+  angle_control_run: roll, pitch and climb rate go to zero on the attitude timeout).
+- External navigation (VISO_TYPE > 0, EK3_SRC1_POSXY = 6): VISION_POSITION_ESTIMATE, whose
+  roll/pitch/yaw ArduPilot turns into an attitude quaternion (GCS_Common.cpp,
+  handle_common_vision_position_estimate_data), so NaN angles are dropped here; ODOMETRY only
+  with frame_id MAV_FRAME_LOCAL_FRD and child_frame_id MAV_FRAME_BODY_FRD (handle_odometry).
+  One scalar position error per message: cbrt(var_x^2 + var_y^2 + var_z^2), floored at
+  VISO_POS_M_NSE (GCS_Common.cpp, AP_VisualOdom_MAV.cpp).
+- No GNSS: the EKF has no local position until SET_GPS_GLOBAL_ORIGIN sets its origin; it
+  answers with GPS_GLOBAL_ORIGIN once, and ignores later origins (GCS_MAVLINK::set_ekf_origin).
+- RC_CHANNELS_OVERRIDE only from system id SYSID_MYGCS; channels 1-8: UINT16_MAX leaves a
+  channel alone, 0 releases it; channels 9-18: 0 and UINT16_MAX leave it alone, UINT16_MAX - 1
+  releases it (GCS_MAVLINK::handle_rc_channels_override). Each override expires after
+  RC_OVERRIDE_TIME s; the receiver's value takes over again.
+- Thrusters on SERVO9-12 in [[vehicle.thrusters]] order: SERVOn_FUNCTION 51..66 passes
+  RCIN1..16 through, 1500 us +- 500 us = command 0 +- 1; any other function leaves it at trim.
+
+Stricter than ArduCopter, on purpose: GUIDED_NOGPS is refused without a vision fix and the
+origin (ArduCopter itself needs no position for it; the companion must not ask before its
+vision is fused). Take-off is ArduCopter's "user takeoff": NAV_TAKEOFF in LOITER, param7 m
+above home, then LOITER holds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import threading
+from collections.abc import Mapping
+from enum import Enum
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from companion.config import ConfigError, load_config
+from sim.interfaces import RotorCommand
+from sim.mock_autopilot import (
+    ACCEPTED,
+    SYSID,
+    AttitudeSetpoint,
+    MockPx4,
+    _setpoint,
+)
+from sim.mock_autopilot import DEFAULT_PARAMS as PX4_PARAMS
+from sim.px4_modes import Px4Mode
+from sim.vehicle import VehicleSim
+from sim.world import paper_lab
+
+FAILED = mavlink.MAV_RESULT_FAILED
+RC_UNSET, RC_RELEASE_HIGH = 65535, 65534
+PASSTHROUGH_FIRST, PASSTHROUGH_LAST = 51, 66  # SERVOn_FUNCTION RCIN1 .. RCIN16
+THRUSTER_SERVO_FIRST = 9  # SERVO9.. carry [[vehicle.thrusters]] in order
+GUID_OPTIONS_THRUST = 8  # bit 3: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate
+
+# ArduCopter's defaults (4.6) for what the mock models, except MOT_THST_HOVER: the simulated
+# vehicles hover at half thrust (ArduCopter starts at 0.35 and learns it, MOT_HOVER_LEARN).
+ARDUPILOT_PARAMS: dict[str, int | float] = {
+    "SYSID_THISMAV": 1,
+    "SYSID_MYGCS": 255,  # RC_CHANNELS_OVERRIDE is taken from this system id only
+    "RC_OVERRIDE_TIME": 3.0,  # s an override holds without a new one
+    "GUID_TIMEOUT": 3.0,  # s without SET_ATTITUDE_TARGET: level and hold altitude
+    "GUID_OPTIONS": 0,
+    "VISO_TYPE": 0,  # 0 none: external vision ignored
+    "VISO_POS_M_NSE": 0.2,  # m, floor of the position error
+    "VISO_DELAY_MS": 10,  # accepted, not modelled
+    "EK3_SRC1_POSXY": 3,  # 3 GPS, 6 external nav
+    "EK3_SRC1_POSZ": 1,  # 1 baro, 2 rangefinder, 6 external nav
+    "EK3_SRC1_YAW": 1,  # accepted; attitude is the truth's
+    "MOT_THST_HOVER": 0.5,
+    "ANGLE_MAX": 3000,  # cdeg
+    "LAND_SPEED": 50,  # cm/s
+    "DISARM_DELAY": 10,  # s landed before the automatic disarm
+    "RCMAP_ROLL": 1,
+    "RCMAP_PITCH": 2,
+    "RCMAP_THROTTLE": 3,
+    "RCMAP_YAW": 4,
+    **{f"SERVO{n}_FUNCTION": 0 for n in range(THRUSTER_SERVO_FIRST, THRUSTER_SERVO_FIRST + 8)},
+}
+
+# PX4-named behaviour settings of MockPx4's cascade -> (ArduPilot parameter, scale). The rest
+# (the cascade's gains) are the mock's own, not ArduPilot's PSC_* controllers.
+FROM_ARDUPILOT = {
+    "MPC_THR_HOVER": ("MOT_THST_HOVER", 1.0),
+    "MPC_TILTMAX_AIR": ("ANGLE_MAX", 0.01),
+    "MPC_LAND_SPEED": ("LAND_SPEED", 0.01),
+    "COM_DISARM_LAND": ("DISARM_DELAY", 1.0),
+    "EKF2_EVP_NOISE": ("VISO_POS_M_NSE", 1.0),
+    "RC_MAP_ROLL": ("RCMAP_ROLL", 1),
+    "RC_MAP_PITCH": ("RCMAP_PITCH", 1),
+    "RC_MAP_THROTTLE": ("RCMAP_THROTTLE", 1),
+    "RC_MAP_YAW": ("RCMAP_YAW", 1),
+}
+
+CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+)
+FLIGHT_SW_VERSION = (4 << 24) | (6 << 16) | (0 << 8) | 255  # "4.6.0", official
+
+
+class CopterMode(Enum):
+    """An ArduCopter mode flown here: (mode number, the MockPx4 behaviour that flies it)."""
+
+    STABILIZE = (0, Px4Mode.STABILIZED)
+    ALT_HOLD = (2, Px4Mode.ALTCTL)
+    LOITER = (5, Px4Mode.POSCTL)
+    LAND = (9, Px4Mode.AUTO_LAND)
+    GUIDED_NOGPS = (20, Px4Mode.OFFBOARD)
+
+    @property
+    def number(self) -> int:
+        return self.value[0]
+
+    @property
+    def behaviour(self) -> Px4Mode:
+        return self.value[1]
+
+    @classmethod
+    def from_number(cls, number: int) -> CopterMode | None:
+        return next((m for m in cls if m.number == number), None)
+
+    @classmethod
+    def flying(cls, behaviour: Px4Mode) -> CopterMode:
+        """The mode a behaviour belongs to; user take-off climbs in LOITER."""
+        if behaviour in (Px4Mode.AUTO_TAKEOFF, Px4Mode.AUTO_LOITER):
+            return cls.LOITER
+        return next(m for m in cls if m.behaviour == behaviour)
+
+
+class MockArduPilot(MockPx4):
+    """An ArduCopter-flavoured MockPx4 (same constructor; ``params`` are ArduPilot names).
+
+    Records, beside MockPx4's: ``rc_overrides`` (accepted RC_CHANNELS_OVERRIDE messages),
+    ``origin`` ((lat deg, lon deg, alt m) once set, else None). ``mode_name`` is the
+    ArduCopter name of the mode flown.
+    """
+
+    DEFAULT_PARAMS = ARDUPILOT_PARAMS
+    AUTOPILOT = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    CAPABILITIES = CAPABILITIES
+    FLIGHT_SW_VERSION = FLIGHT_SW_VERSION
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.origin: tuple[float, float, float] | None = None
+        self.rc_overrides = 0
+        self._overrides: dict[int, tuple[int, float]] = {}  # channel index -> (us, time)
+        self._handlers["SET_GPS_GLOBAL_ORIGIN"] = self._on_set_gps_global_origin
+
+    # --- identity and modes ---------------------------------------------------------------
+    def _mode_label(self, mode: Px4Mode) -> str:
+        return CopterMode.flying(mode).name
+
+    def _custom_mode(self) -> int:
+        return CopterMode.flying(self.mode).number
+
+    def _decode_mode(self, param2: int, _param3: int) -> Px4Mode | None:
+        mode = CopterMode.from_number(param2)
+        return None if mode is None else mode.behaviour
+
+    def _decode_custom_mode(self, custom_mode: int) -> Px4Mode | None:
+        return self._decode_mode(custom_mode, 0)
+
+    def _request_mode(self, mode: Px4Mode | None, now: float) -> int:
+        if mode is None:
+            return FAILED
+        name = self._mode_label(mode)
+        if mode == Px4Mode.POSCTL and not self.estimator.xy_valid:
+            self._statustext(now, f"Flight mode change failed: {name} needs position")
+            return FAILED
+        if mode == Px4Mode.OFFBOARD and not (self.estimator.xy_valid and self.origin):
+            self._statustext(now, f"Flight mode change failed: {name} before vision and origin")
+            return FAILED
+        self._set_mode(now, mode, "Commanded")
+        return ACCEPTED
+
+    def pilot_takeover(self, t: float) -> None:
+        """The pilot's own mode switch to LOITER, whatever the companion wants."""
+        self._set_mode(t, Px4Mode.POSCTL, "Pilot took over")
+
+    # --- parameters -------------------------------------------------------------------------
+    def _param(self, name: str) -> int | float:
+        if name in FROM_ARDUPILOT:
+            ardupilot, scale = FROM_ARDUPILOT[name]
+            value = self.params[ardupilot]
+            return value if scale == 1 else value * scale
+        if name == "EKF2_EV_CTRL":  # which axes take external nav
+            viso = int(self.params["VISO_TYPE"]) > 0
+            xy = viso and int(self.params["EK3_SRC1_POSXY"]) == 6
+            z = viso and int(self.params["EK3_SRC1_POSZ"]) == 6
+            return int(xy) | (int(z) << 1)
+        if name == "EKF2_HGT_REF":
+            return {6: 3, 2: 2}.get(int(self.params["EK3_SRC1_POSZ"]), 0)
+        return PX4_PARAMS[name]
+
+    @staticmethod
+    def _encode_int_param(value: int) -> float:
+        return float(value)  # ArduPilot: PARAM_ENCODE_C_CAST
+
+    @staticmethod
+    def _decode_int_param(value: float) -> int:
+        return round(value)
+
+    # --- take-off ---------------------------------------------------------------------------
+    def _cmd_takeoff(self, p: tuple[float, ...], now: float) -> int:
+        """User take-off: armed, landed, in LOITER; param7 m above home."""
+        if not self.armed or not self.landed or self.mode != Px4Mode.POSCTL:
+            return FAILED
+        climb = p[6] if math.isfinite(p[6]) and p[6] > 0 else 1.0
+        self._set_mode(now, Px4Mode.AUTO_TAKEOFF, "Takeoff")
+        self._takeoff_target[2] = self.home_ned[2] - climb
+        return ACCEPTED
+
+    def _takeoff_done(self, t: float) -> None:
+        self._set_mode(t, Px4Mode.POSCTL, "Takeoff done")
+        self._hold = self._takeoff_target.copy()
+
+    # --- GUIDED_NOGPS -------------------------------------------------------------------------
+    def _supervise_offboard(self, _t: float, _has_position: bool) -> None:
+        """ArduCopter never leaves GUIDED_NOGPS by itself: a lost stream levels (_offboard)."""
+
+    def _offboard(self, t: float) -> RotorCommand:
+        sp = self._offboard_sp
+        lost = t - self._sp_t > float(self.params["GUID_TIMEOUT"])
+        if lost or not isinstance(sp, AttitudeSetpoint):  # level, hold the height, keep yaw
+            if math.isnan(self._hold[2]):
+                self._hold[2] = self.estimator.position[2]
+            return self._cascade(_setpoint((math.nan, math.nan, self._hold[2]), yaw=self._yaw_sp))
+        self._hold[2], self._yaw_sp = math.nan, sp.yaw
+        if int(self.params["GUID_OPTIONS"]) & GUID_OPTIONS_THRUST:
+            return super()._offboard(t)
+        # The thrust field is a climb rate: 0 full descent, 0.5 hold, 1 full climb.
+        climb = (2.0 * sp.thrust - 1.0) * float(self._param("MPC_Z_VEL_MAX_UP"))
+        vertical = self._cascade(_setpoint(vel=(math.nan, math.nan, -climb), yaw=sp.yaw))
+        return RotorCommand(sp.roll, sp.pitch, sp.yaw, vertical.thrust)
+
+    def _on_set_position_target_local_ned(self, msg, now: float) -> None:
+        self.dropped["SET_POSITION_TARGET_LOCAL_NED outside GUIDED (not modelled)"] += 1
+
+    # --- the estimator --------------------------------------------------------------------------
+    def _on_set_gps_global_origin(self, msg, now: float) -> None:
+        if msg.target_system not in (0, SYSID):
+            return
+        if self.origin is not None:
+            return  # the EKF origin cannot move once set
+        self.origin = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        self._statustext(now, "EKF3 IMU0 origin set")
+        self._mav.gps_global_origin_send(msg.latitude, msg.longitude, msg.altitude, int(now * 1e6))
+
+    def _on_vision_position_estimate(self, msg, now: float) -> None:
+        if not all(math.isfinite(a) for a in (msg.roll, msg.pitch, msg.yaw)):
+            self.dropped["VISION_POSITION_ESTIMATE angle not finite"] += 1
+            return
+        self._ardupilot_vision(now, (msg.x, msg.y, msg.z), msg.covariance, msg.reset_counter)
+
+    def _on_odometry(self, msg, now: float) -> None:
+        frames = (mavlink.MAV_FRAME_LOCAL_FRD, mavlink.MAV_FRAME_BODY_FRD)
+        if (msg.frame_id, msg.child_frame_id) != frames:
+            self.dropped["ODOMETRY frame (LOCAL_FRD / BODY_FRD only)"] += 1
+            return
+        if not all(math.isfinite(q) for q in msg.q):
+            self.dropped["ODOMETRY quaternion not finite"] += 1
+            return
+        self._ardupilot_vision(now, (msg.x, msg.y, msg.z), msg.pose_covariance, msg.reset_counter)
+
+    def _ardupilot_vision(self, now: float, xyz, covariance, reset_counter: int) -> None:
+        if int(self.params["VISO_TYPE"]) == 0:
+            self.dropped["vision with VISO_TYPE 0"] += 1
+            return
+        if self.origin is None:
+            self.dropped["vision before the EKF origin"] += 1
+            return
+        error = 0.0
+        if math.isfinite(covariance[0]):
+            error = math.cbrt(covariance[0] ** 2 + covariance[6] ** 2 + covariance[11] ** 2)
+        error = max(error, float(self.params["VISO_POS_M_NSE"]))
+        self._fuse_vision(now, xyz, [error**2] * 3, reset_counter)
+
+    # --- RC and the thrusters -------------------------------------------------------------------
+    def _on_rc_channels_override(self, msg, now: float) -> None:
+        if not self._for_us(msg):
+            return
+        if msg.get_srcSystem() != int(self.params["SYSID_MYGCS"]):
+            self.dropped["RC_CHANNELS_OVERRIDE not from SYSID_MYGCS"] += 1
+            return
+        self.rc_overrides += 1
+        for i in range(18):
+            value = getattr(msg, f"chan{i + 1}_raw")
+            ignore = value == RC_UNSET or (i >= 8 and value == 0)
+            release = (i < 8 and value == 0) or (i >= 8 and value == RC_RELEASE_HIGH)
+            if release:
+                self._overrides.pop(i, None)
+            elif not ignore:
+                self._overrides[i] = (value, now)
+
+    def _override_fresh(self, stamped: float, t: float) -> bool:
+        timeout = float(self.params["RC_OVERRIDE_TIME"])
+        return timeout < 0 or t - stamped <= timeout  # negative: never expires
+
+    def _rc_input(self, t: float) -> tuple[int, ...]:
+        """The receiver's channels with the live overrides on top; () when neither is live."""
+        receiver = super()._rc_input(t)
+        live = {
+            i: v for i, (v, stamped) in self._overrides.items() if self._override_fresh(stamped, t)
+        }
+        if not receiver and not live:
+            return ()
+        channels = list(receiver) + [0] * (18 - len(receiver))
+        for i, value in live.items():
+            channels[i] = value
+        return tuple(channels)
+
+    def _thruster_outputs(self, t: float) -> list[float]:
+        rc = self._rc_input(t)
+        for k in range(len(self.thruster_commands)):
+            function = int(self.params.get(f"SERVO{THRUSTER_SERVO_FIRST + k}_FUNCTION", 0))
+            pwm = 1500
+            if PASSTHROUGH_FIRST <= function <= PASSTHROUGH_LAST:
+                i = function - PASSTHROUGH_FIRST
+                value = rc[i] if i < len(rc) else 0
+                pwm = value if 800 <= value <= 2200 else 1500  # no pulse: trim
+            self.thruster_commands[k] = max(-1.0, min(1.0, (pwm - 1500) / 500))
+        return super()._thruster_outputs(t)
+
+
+def ardupilot_for_vehicle(
+    vehicle: VehicleSim,
+    *,
+    listen_port: int,
+    companion_port: int | None = None,
+    params: Mapping[str, float] | None = None,
+    **kwargs,
+) -> MockArduPilot:
+    """A MockArduPilot flying a VehicleSim: mass, thruster count, dt and rest height from it."""
+    return MockArduPilot(
+        vehicle_step=vehicle.step,
+        listen_port=listen_port,
+        companion_port=companion_port,
+        params=params,
+        mass_kg=vehicle.mass,
+        n_thrusters=len(vehicle.vehicle.thrusters),
+        dt=vehicle.dt,
+        rest_height_m=vehicle.airframe.rest_height_m,
+        **kwargs,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m sim.mock_ardupilot",
+        description="Run the mock ArduCopter on loopback UDP, flying the simulated vehicle in "
+        "the paper's lab (real time, Ctrl-C to stop).",
+    )
+    parser.add_argument("--port", type=int, default=14580, help="UDP port it listens on")
+    parser.add_argument("--config", default=None, help="vehicle configuration (TOML)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    config = load_config(args.config)
+    vehicle = VehicleSim(config.vehicle, paper_lab(), seed=args.seed)
+    mock = ardupilot_for_vehicle(vehicle, listen_port=args.port, seed=args.seed)
+    print(f"mock ArduCopter on udp 127.0.0.1:{mock.port}: udpout://127.0.0.1:{mock.port}")
+    try:
+        mock.run_realtime(threading.Event())
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        mock.close()
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except ConfigError as e:
+        print(f"mock ardupilot: {e}", file=sys.stderr)
+        sys.exit(2)

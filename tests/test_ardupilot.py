@@ -1,0 +1,361 @@
+"""ArduPilot support: the companion's flavour (config, RC override builder, mode decoding), the
+mock ArduCopter over real loopback MAVLink driven by pymavlink in simulated time, and the whole
+companion against it in real-time SITL (marked sitl).
+
+Tolerances: vision noise 2 cm (1 sigma) in the simulated-time tests, as in
+tests/test_mock_autopilot.py; the barometer's 5 cm noise sets the altitude-hold checks; the
+SITL checks are tests/test_sitl.py's (2 cm RMS hold, exact zero thruster commands, timeouts
+plus a second of slack for the 1 Hz heartbeat that carries the mode).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink
+from test_mock_autopilot import TICK_S, Client, SimTime, vision_feed
+from test_sitl import FAULT_T, SLACK_S, fly
+
+from companion import ardupilot, px4
+from companion.config import ConfigError, load_config
+from companion.core import CompanionCore
+from companion.settings import parse_link_settings
+from companion.thruster_output import parse_thruster_output, rc_override_fields
+from sim.mock_ardupilot import CopterMode, MockArduPilot, ardupilot_for_vehicle
+from sim.px4_modes import Px4Mode
+from sim.scenario import Fault
+from sim.vehicle import VehicleSim
+from sim.world import paper_lab
+
+CONFIGS = Path(__file__).resolve().parent.parent / "sitl_configs"
+ARDUPILOT_CONFIG = CONFIGS / "x930_ardupilot.toml"
+GUIDED_NOGPS, LOITER, ALT_HOLD = 20, 5, 2
+SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
+CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+THRUSTER_PARAMS = {f"SERVO{9 + k}_FUNCTION": 59 + k for k in range(4)}  # as ardupilot_nwps.parm
+ORIGIN = (int(43.3336e7), int(-8.4115e7), 0)
+
+
+def _with(config, **sections):
+    """The configuration with some keys of some sections replaced."""
+    extra = {name: {**config.extra.get(name, {}), **values} for name, values in sections.items()}
+    return dataclasses.replace(config, extra={**config.extra, **extra})
+
+
+# ---------------------------------------------------------------------- the companion's side
+
+
+def test_the_ardupilot_vehicle_config_selects_the_flavour():
+    config = load_config(ARDUPILOT_CONFIG)
+    link = parse_link_settings(config)
+    assert link.flavour.offboard_mode == "GUIDED_NOGPS" and link.gcs_system_id == 255
+    assert parse_thruster_output(config).backend == "rc_override"
+    core = CompanionCore(config)
+    assert core.pilot_mode == "LOITER"
+    assert core.restore_mode_if_offboard("GUIDED_NOGPS") == "LOITER"
+    assert core.restore_mode_if_offboard("OFFBOARD") == ""  # a PX4 name means nothing here
+
+
+def test_px4_actuators_on_ardupilot_is_one_error_naming_the_key():
+    config = _with(load_config(ARDUPILOT_CONFIG), thruster_output={"backend": "px4_actuator"})
+    with pytest.raises(ConfigError) as error:
+        parse_thruster_output(config)
+    assert len(error.value.problems) == 1  # one line
+    assert "[thruster_output].backend" in str(error.value) and "ardupilot" in str(error.value)
+    px4 = _with(load_config(), thruster_output={"backend": "rc_override"})  # and the reverse
+    with pytest.raises(ConfigError, match=r"\[thruster_output\]\.backend"):
+        parse_thruster_output(px4)
+
+
+def test_ardupilot_needs_its_ekf_origin_and_px4_does_not_take_one():
+    config = load_config(ARDUPILOT_CONFIG)
+    link = {k: v for k, v in config.extra["link"].items() if k != "ekf_origin"}
+    with pytest.raises(ConfigError, match=r"\[link\]\.ekf_origin: missing"):
+        parse_link_settings(dataclasses.replace(config, extra={**config.extra, "link": link}))
+    with pytest.raises(ConfigError, match=r"\[link\]\.ekf_origin"):
+        parse_link_settings(_with(config, link={"ekf_origin": [95.0, 0.0, 0.0]}))
+    with pytest.raises(ConfigError, match=r"\[link\]\.ekf_origin: unknown key"):
+        parse_link_settings(_with(load_config(), link={"ekf_origin": [43.0, -8.0, 0.0]}))
+
+
+@given(
+    st.lists(st.floats(-2.0, 2.0) | st.just(math.nan), min_size=4, max_size=4), st.integers(9, 13)
+)
+def test_rc_override_carries_the_commands_on_their_channels_only(values, first):
+    fields = rc_override_fields(tuple(values), first)
+    for channel in range(1, 19):
+        value = fields[f"chan{channel}_raw"]
+        k = channel - first
+        if 0 <= k < 4:
+            u = 0.0 if math.isnan(values[k]) else max(-1.0, min(1.0, values[k]))
+            assert value == round(1500 + 500 * u)
+        else:  # MAVLink: UINT16_MAX leaves channels 1-8 alone, 0 leaves 9-18 alone
+            assert value == (65535 if channel <= 8 else 0)
+
+
+def test_mode_tables_of_companion_and_mocks_agree():
+    # Independent tables on purpose (a wrong number must show up as a refused mode); the
+    # modes both sides name must carry the same numbers.
+    for mode in CopterMode:
+        assert ardupilot.mode_name(mode.number) == mode.name
+    assert ardupilot.mode_name(3) == "UNKNOWN"  # AUTO: not a mode the companion uses
+    for mode in Px4Mode:
+        name = {"AUTO_LOITER": "HOLD", "AUTO_TAKEOFF": "TAKEOFF", "AUTO_LAND": "LAND"}
+        assert px4.mode_name(mode.custom_mode) == name.get(mode.name, mode.name)
+
+
+# ---------------------------------------------------------------------- the mock ArduCopter
+
+
+@pytest.fixture
+def vehicle():
+    return VehicleSim(load_config().vehicle, paper_lab(), seed=3)
+
+
+def _rig(vehicle, **params):
+    mock = ardupilot_for_vehicle(
+        vehicle, listen_port=0, seed=3, params={**THRUSTER_PARAMS, "VISO_TYPE": 1,
+                                                "EK3_SRC1_POSXY": 6, **params}
+    )  # fmt: skip
+    client = Client(mock.port)
+    client.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    return SimTime(mock, client)
+
+
+@pytest.fixture
+def rig(vehicle):
+    sim = _rig(vehicle, GUID_OPTIONS=8, GUID_TIMEOUT=1.0, RC_OVERRIDE_TIME=0.5)
+    yield sim, vehicle, np.random.default_rng(3)
+    sim.client.close()
+    sim.mock.close()
+
+
+def _mode(sim) -> int:
+    return sim.client.of("HEARTBEAT")[-1].custom_mode
+
+
+def _set_mode(sim, number: int, feed=None) -> int:
+    sim.client.inbox.clear()
+    sim.client.command(SET_MODE, CUSTOM, number)
+    sim.run(0.05, feed)
+    return sim.client.ack(SET_MODE)
+
+
+def _origin(sim) -> None:
+    sim.client.mav.set_gps_global_origin_send(1, *ORIGIN)
+
+
+def test_heartbeat_is_arducopter_with_its_mode_numbers(rig):
+    sim, _, _ = rig
+    sim.run(1.1)
+    hb = sim.client.of("HEARTBEAT")[-1]
+    assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert hb.custom_mode == LOITER and hb.base_mode & CUSTOM
+    assert _set_mode(sim, ALT_HOLD) == mavlink.MAV_RESULT_ACCEPTED
+    sim.run(1.0)
+    assert _mode(sim) == ALT_HOLD
+    assert _set_mode(sim, 3) == mavlink.MAV_RESULT_FAILED  # AUTO is not flown
+
+
+def test_parameters_travel_as_c_cast_floats(rig):
+    sim, _, _ = rig
+    sim.client.mav.param_request_read_send(1, 1, b"SYSID_MYGCS", -1)
+    sim.client.mav.param_set_send(1, 1, b"RC_OVERRIDE_TIME", 0.7, mavlink.MAV_PARAM_TYPE_REAL32)
+    sim.run(0.05)
+    values = {m.param_id: m for m in sim.client.of("PARAM_VALUE")}
+    assert values["SYSID_MYGCS"].param_value == 255.0
+    assert values["SYSID_MYGCS"].param_type == mavlink.MAV_PARAM_TYPE_INT32
+    assert values["RC_OVERRIDE_TIME"].param_value == pytest.approx(0.7)
+
+
+def test_guided_nogps_needs_vision_and_the_origin_which_is_set_once(rig):
+    sim, vehicle, rng = rig
+    feed = vision_feed(sim.client, lambda: vehicle.state, rng)
+    sim.run(0.5, feed)
+    assert sim.mock.dropped["vision before the EKF origin"] > 0
+    assert _set_mode(sim, GUIDED_NOGPS, feed) == mavlink.MAV_RESULT_FAILED
+    assert not sim.client.of("LOCAL_POSITION_NED")
+    _origin(sim)
+    sim.run(0.5, feed)
+    assert len(sim.client.of("GPS_GLOBAL_ORIGIN")) == 1
+    assert sim.mock.origin == pytest.approx((43.3336, -8.4115, 0.0))
+    local = sim.client.of("LOCAL_POSITION_NED")[-1]
+    truth = vehicle.state.position_ned
+    assert math.hypot(local.x - truth[0], local.y - truth[1]) < 5 * 0.02  # 5 sigma of vision
+    sim.client.mav.set_gps_global_origin_send(1, 0, 0, 0)  # a later origin is ignored
+    sim.run(0.2, feed)
+    assert len(sim.client.of("GPS_GLOBAL_ORIGIN")) == 1  # no second answer
+    assert sim.mock.origin == pytest.approx((43.3336, -8.4115, 0.0))
+    assert _set_mode(sim, GUIDED_NOGPS, feed) == mavlink.MAV_RESULT_ACCEPTED
+
+
+def test_vision_with_nan_angles_or_other_odometry_frames_is_dropped(rig):
+    sim, vehicle, _ = rig
+    c = sim.client
+    _origin(sim)
+    sim.run(0.1)
+    cov = [0.0004 if i in (0, 6, 11) else 0.0 for i in range(21)]
+    c.mav.vision_position_estimate_send(1, -2.5, 0.0, -0.3, math.nan, math.nan, 0.0, cov, 0)
+    odometry = (1, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, -2.5, 0.0, -0.3,
+                [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, cov, [math.nan] * 21)  # fmt: skip
+    c.mav.odometry_send(*odometry)
+    sim.run(0.1)
+    assert sim.mock.dropped["VISION_POSITION_ESTIMATE angle not finite"] == 1
+    assert sim.mock.dropped["ODOMETRY frame (LOCAL_FRD / BODY_FRD only)"] == 1
+    assert not sim.mock.estimator.xy_valid
+    frd = (odometry[0], mavlink.MAV_FRAME_LOCAL_FRD) + odometry[2:]
+    c.mav.odometry_send(*frd)
+    sim.run(0.1)
+    assert sim.mock.estimator.xy_valid
+
+
+def _take_off(sim, feed) -> None:
+    _origin(sim)
+    sim.run(1.0, feed)
+    sim.client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    sim.run(0.1, feed)
+    sim.client.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, 1.5)
+    sim.run(5.0, feed)
+    assert sim.mock.armed and sim.mock.mode_name == "LOITER"
+
+
+def test_guided_nogps_flies_the_attitude_then_levels_and_holds_when_it_stops(rig):
+    sim, vehicle, rng = rig
+    c = sim.client
+    feed = vision_feed(c, lambda: vehicle.state, rng)
+    _take_off(sim, feed)
+    assert -vehicle.state.position_ned[2] == pytest.approx(0.3 + 1.5, abs=0.15)  # above home
+    pitch = {"value": math.radians(-2.0)}  # nose down first: towards the wall (north)
+
+    def stream(t):
+        feed(t)
+        if round(t / TICK_S) % 5 == 0:  # 20 Hz, as MAVSDK repeats it
+            p = pitch["value"]
+            q = [math.cos(p / 2), 0.0, math.sin(p / 2), 0.0]
+            hover = 0.5 / math.cos(p)  # MOT_THST_HOVER 0.5, tilted (GUID_OPTIONS bit 3)
+            c.mav.set_attitude_target_send(int(t * 1e3), 1, 1, 0b00000111, q, 0, 0, 0, hover)
+
+    sim.run(0.2, stream)
+    assert _set_mode(sim, GUIDED_NOGPS, stream) == mavlink.MAV_RESULT_ACCEPTED
+    start = vehicle.state.velocity_ned[0]
+    sim.run(0.6, stream)
+    assert vehicle.state.attitude_rpy[1] == pytest.approx(pitch["value"], abs=math.radians(0.3))
+    assert vehicle.state.velocity_ned[0] - start > 0.1  # g tan(2 deg) = 0.34 m/s^2, less lag
+    pitch["value"] = math.radians(2.0)  # brake; the last setpoint streamed is a tilted one
+    sim.run(0.6, stream)
+    height = vehicle.state.position_ned[2]
+    sim.run(0.9, feed)  # inside GUID_TIMEOUT (1 s): the last setpoint still holds
+    assert vehicle.state.attitude_rpy[1] == pytest.approx(pitch["value"], abs=math.radians(0.3))
+    sim.run(0.8, feed)  # past it: levelled, climb rate zero
+    assert sim.mock.mode_name == "GUIDED_NOGPS"  # ArduCopter does not leave the mode
+    assert abs(vehicle.state.attitude_rpy[1]) < math.radians(0.5)
+    assert vehicle.state.position_ned[2] == pytest.approx(height, abs=0.15)  # 3 x baro noise
+    assert _mode(sim) == GUIDED_NOGPS
+
+
+def _override(sim, sysid: int, channels: dict[int, int]) -> None:
+    values = [65535] * 8 + [0] * 10
+    for channel, us in channels.items():
+        values[channel - 1] = us
+    sim.client.mav.srcSystem = sysid
+    sim.client.mav.rc_channels_override_send(1, 1, *values)
+
+
+def test_rc_override_drives_the_passthrough_thrusters_from_the_gcs_id_only(rig):
+    sim, _, _ = rig
+    _override(sim, 245, {9: 1750})
+    sim.run(0.05)
+    assert sim.mock.dropped["RC_CHANNELS_OVERRIDE not from SYSID_MYGCS"] == 1
+    assert sim.mock.thruster_commands == [0.0] * 4
+    _override(sim, 255, {9: 1750, 10: 1250, 11: 1500, 12: 2000})
+    sim.run(0.05)
+    assert sim.mock.thruster_commands == pytest.approx([0.5, -0.5, 0.0, 1.0])
+    _override(sim, 255, {9: 65534})  # release channel 9 back to the receiver (none: trim)
+    sim.run(0.05)
+    assert sim.mock.thruster_commands == pytest.approx([0.0, -0.5, 0.0, 1.0])
+    sim.run(0.5)  # RC_OVERRIDE_TIME 0.5 s since the last override: all expire
+    assert sim.mock.thruster_commands == [0.0] * 4
+
+
+def test_an_expired_override_gives_the_receiver_back(rig):
+    sim, _, _ = rig
+    receiver = [1500] * 8 + [1600] * 4 + [65535] * 6  # the receiver's channels 9-12 not centred
+    _override(sim, 255, {9: 1900})
+    sim.run(0.2, lambda t: sim.mock.set_rc_channels(t, receiver))
+    assert sim.mock.thruster_commands[0] == pytest.approx(0.8)
+    assert sim.mock.thruster_commands[1] == pytest.approx(0.2)  # not overridden: the receiver
+    sim.run(0.5, lambda t: sim.mock.set_rc_channels(t, receiver))
+    assert sim.mock.thruster_commands == pytest.approx([0.2] * 4)
+
+
+@settings(max_examples=40)
+@given(st.lists(st.integers(0, 65535) | st.integers(900, 2100), min_size=4, max_size=4))
+def test_any_override_pulse_gives_a_bounded_command(pulses):
+    mock = MockArduPilot(vehicle_step=None, listen_port=0, params=THRUSTER_PARAMS)
+    client = Client(mock.port)
+    sim = SimTime(mock, client)
+    try:
+        _override(sim, 255, dict(zip(range(9, 13), pulses, strict=True)))
+        sim.run(0.02)
+        for pulse, u in zip(pulses, mock.thruster_commands, strict=True):
+            live = 800 <= pulse <= 2200  # a pulse a servo output can carry; else trim
+            assert u == pytest.approx(max(-1.0, min(1.0, (pulse - 1500) / 500)) if live else 0.0)
+    finally:
+        client.close()
+        mock.close()
+
+
+# ---------------------------------------------------------------------- real-time SITL
+
+ARDUPILOT = {
+    section: tomllib.loads(ARDUPILOT_CONFIG.read_text())[section]
+    for section in ("link", "thruster_output")
+}
+
+
+def _hold_then_hand_back(tmp_path: Path) -> Path:
+    """hold_near_wall, 18 s, with the switch back to Manual at 15 s (a hand-back to see)."""
+    text = (CONFIGS.parent / "sim" / "scenarios" / "hold_near_wall.toml").read_text()
+    text = text.replace("duration_s = 15.0", "duration_s = 18.0")
+    text += '\n[[pilot.keyframes]]\nt = 15.0\nmode_switch = "manual"\n'
+    path = tmp_path / "hold_then_manual.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.sitl
+def test_sitl_auto_horizontal_holds_at_the_wall_on_ardupilot(tmp_path):
+    run = fly(tmp_path, str(_hold_then_hand_back(tmp_path)), config=ARDUPILOT)
+    s = run.summary
+    assert s["companion_exit_code"] == 0
+    assert s["modes"][:3] == ["manual", "auto_horizontal", "manual"]
+    assert set(run.failsafes()) <= {"deadline_missed"}
+    assert s["hold_distance_error_m"]["rms"] <= 0.02
+    assert s["hold_distance_error_m"]["samples"] > 100  # ~11-15 s at 50 Hz, settled
+    t = run.truth["t"]
+    horizontal = (t >= 5.0 + SLACK_S) & (t < 15.0)
+    assert run.autopilot_modes(horizontal) == {"GUIDED_NOGPS"}
+    assert run.max_thruster_command(horizontal) > 0.05  # driven through RC override
+    tilt = np.degrees(np.hypot(run.truth["roll"], run.truth["pitch"]))
+    assert tilt[(t >= 5.5 + SLACK_S) & (t < 15.0)].max() <= 1.0  # thrusters, not tilting
+    after = run.truth_after(15.0 + SLACK_S)
+    assert run.autopilot_modes(after) == {"LOITER"}  # handed back to the pilot's mode
+    assert run.max_thruster_command(after) < 1e-9
+
+
+@pytest.mark.sitl
+def test_sitl_rc_lost_on_ardupilot_zeroes_the_thrusters_and_leaves_guided_nogps(tmp_path):
+    run = fly(tmp_path, "hold_near_wall", faults=[Fault(FAULT_T, "rc_lost")], config=ARDUPILOT)
+    assert "rc_lost" in run.failsafes()
+    before = run.truth_after(FAULT_T - 2.0) & ~run.truth_after(FAULT_T)
+    assert run.autopilot_modes(before) == {"GUIDED_NOGPS"}
+    after = run.truth_after(FAULT_T + 0.5 + SLACK_S)  # RC timeout 0.5 s
+    assert run.max_thruster_command(after) < 1e-9
+    assert "GUIDED_NOGPS" not in run.autopilot_modes(after)
