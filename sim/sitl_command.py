@@ -1,7 +1,9 @@
 """`nwps sim SCENARIO --out DIR`: the real companion against the simulator, in real time.
 
-The simulator (vehicle, mock PX4 on loopback UDP, sensors on pseudo-terminals, the scripted
-transmitter) runs in this process; the companion runs as `nwps run` in a child process with
+The simulator (vehicle, mock autopilot on loopback UDP, sensors on pseudo-terminals, the
+scripted transmitter) runs in this process. The mock is PX4, or ArduCopter when the
+configuration says `[link].autopilot = "ardupilot"` (`--config
+sitl_configs/x930_ardupilot.toml`). The companion runs as `nwps run` in a child process with
 the vehicle's configuration, only its serial paths and link URL swapped for the simulator's.
 At the end the companion is stopped with SIGINT (it zeroes the thrusters and hands the
 autopilot back, as on a vehicle) and DIR gets summary.json and PNG plots beside the logs:
@@ -179,7 +181,11 @@ def main(argv: list[str]) -> int:
     parser.add_argument("scenario", help=f"one of: {', '.join(scenario_names())}, or a file")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--seed", type=int, help="override the scenario's seed")
-    parser.add_argument("--config", help="vehicle configuration (default: sitl_configs/x930.toml)")
+    parser.add_argument(
+        "--config",
+        help="vehicle configuration (default: sitl_configs/x930.toml; its [link].autopilot picks "
+        "the mock: sitl_configs/x930_ardupilot.toml flies against the mock ArduCopter)",
+    )
     parser.add_argument(
         "--virtual-world",
         action="store_true",
