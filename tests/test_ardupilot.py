@@ -10,8 +10,11 @@ plus a second of slack for the 1 Hz heartbeat that carries the mode).
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import math
+import threading
+import time
 import tomllib
 from pathlib import Path
 
@@ -26,6 +29,7 @@ from test_sitl import FAULT_T, SLACK_S, fly
 from companion import ardupilot, px4
 from companion.config import ConfigError, load_config
 from companion.core import CompanionCore
+from companion.link import AutopilotLink, LinkError
 from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output, rc_override_fields
 from sim.mock_ardupilot import CopterMode, MockArduPilot, ardupilot_for_vehicle
@@ -310,6 +314,48 @@ def test_any_override_pulse_gives_a_bounded_command(pulses):
     finally:
         client.close()
         mock.close()
+
+
+# ---------------------------------------------------------------------- the real link
+
+
+def test_the_link_talks_to_ardupilot_as_its_ground_station():
+    """The companion's AutopilotLink (real MAVSDK 4.1) against the mock in real time: mode from
+    the heartbeat, the EKF origin confirmed, RC overrides accepted as SYSID_MYGCS, and
+    GUIDED_NOGPS refused (no vision yet) as an error, not a hang."""
+    settings = parse_link_settings(load_config(ARDUPILOT_CONFIG))
+    mock = MockArduPilot(vehicle_step=None, listen_port=0, params=THRUSTER_PARAMS)
+    stop = threading.Event()
+    thread = threading.Thread(target=mock.run_realtime, args=(stop,), daemon=True)
+    thread.start()
+
+    async def session():
+        link = AutopilotLink(f"udpout://127.0.0.1:{mock.port}", settings=settings)
+        await link.connect(10.0)
+        try:
+            for _ in range(60):  # up to 3 s: the origin and the first heartbeat after it
+                link.keep_ekf_origin(time.monotonic())
+                link.send_rc_override(rc_override_fields((0.5, 0.0, 0.0, -1.0)))
+                if link.state.origin_set and link.state.flight_mode == "LOITER":
+                    break
+                await asyncio.sleep(0.05)
+            with pytest.raises(LinkError, match="GUIDED_NOGPS refused"):
+                await link.start_offboard()
+            return link.state
+        finally:
+            await link.close()
+
+    try:
+        state = asyncio.run(session())
+    finally:
+        stop.set()
+        thread.join(timeout=2.0)
+        mock.close()
+    assert state.origin_set and mock.origin == pytest.approx(settings.ekf_origin)
+    assert state.flight_mode == "LOITER" and not state.armed
+    assert mock.rc_overrides > 0 and not mock.dropped["RC_CHANNELS_OVERRIDE not from SYSID_MYGCS"]
+    assert mock.thruster_commands == pytest.approx([0.5, 0.0, 0.0, -1.0])
+    assert (SET_MODE, mavlink.MAV_RESULT_FAILED) in [(a[1], a[2]) for a in mock.acks]
 
 
 # ---------------------------------------------------------------------- real-time SITL
