@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass
 
 from companion.config import Config, ConfigError, Section, Thruster
-from companion.settings import parse_link_settings
+from companion.settings import FLAVOURS, LinkSettings
 
 MAV_CMD_DO_SET_ACTUATOR = 187
 BACKENDS = ("px4_actuator", "rc_override", "board")
@@ -73,8 +73,8 @@ def parse_thruster_output(config: Config) -> ThrusterOutputConfig:
     if out.rc_first_channel > RC_PASSTHROUGH_LAST - 3:
         s._fail("rc_first_channel", f"expected 9..13 (RCIN9..16), got {out.rc_first_channel}")
     needs = BACKEND_AUTOPILOT.get(out.backend)
-    autopilot = parse_link_settings(config).autopilot
-    if needs is not None and needs != autopilot:
+    autopilot = _autopilot(config)
+    if needs is not None and autopilot in FLAVOURS and needs != autopilot:
         s._fail(
             "backend", f'"{out.backend}" works on {needs} only; [link].autopilot is {autopilot}'
         )
@@ -82,6 +82,12 @@ def parse_thruster_output(config: Config) -> ThrusterOutputConfig:
     if problems:
         raise ConfigError(config.source, problems)
     return out
+
+
+def _autopilot(config: Config) -> str | None:
+    """[link].autopilot as written (its own parser reports a bad one, not this section's)."""
+    link = config.extra.get("link", {})
+    return link.get("autopilot", LinkSettings.autopilot) if isinstance(link, dict) else None
 
 
 def command_to_force(u: float, thruster: Thruster, config: ThrusterOutputConfig) -> float:
