@@ -187,10 +187,6 @@ class MockArduPilot(MockPx4):
         self._set_mode(now, mode, "Commanded")
         return ACCEPTED
 
-    def pilot_takeover(self, t: float) -> None:
-        """The pilot's own mode switch to LOITER, whatever the companion wants."""
-        self._set_mode(t, Px4Mode.POSCTL, "Pilot took over")
-
     # --- parameters -------------------------------------------------------------------------
     def _param(self, name: str) -> int | float:
         if name in FROM_ARDUPILOT:
