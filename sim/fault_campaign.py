@@ -33,7 +33,7 @@ from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output
 from sim.scenario import Fault, load_scenario
 from sim.sitl_command import run_sitl
-from sim.summary import read_csv
+from sim.summary import read_csv, under_offboard
 
 FAULT_T = 12.0  # s of scenario time: the hold at 1.2 m has settled
 GAP_PERIODS = 3  # a tick log gap longer than this many control periods is a lost row
@@ -46,6 +46,8 @@ MODES = {
     "manual_horizontal": "manual_horizontal_near_wall",
 }
 QUICK = ("lidar_port_lost", "lidar_garbage", "thruster_stuck")
+IN_TURN_S = 2.5  # the in-turn LIDAR cases: one LIDAR's fault starts this long after the last
+BACK_S = (0.5, 1.5)  # after a LIDAR fault ends, the estimate must use it again in this window
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,10 +56,17 @@ class Case:
     injected: str  # what the fault is, for the report
     faults: tuple[Fault, ...] = ()
     config: dict = dataclasses.field(default_factory=dict)  # {section: {key: value}} overrides
+    duration_s: float | None = None  # the flight's, when the faults need more than its 20 s
 
 
 def _f(kind: str, duration_s: float = 4.0, **kw) -> tuple[Fault, ...]:
     return (Fault(FAULT_T, kind, duration_s, **kw),)
+
+
+def _in_turn(kind: str, duration_s: float) -> tuple[Fault, ...]:
+    """The fault on each LIDAR in turn, IN_TURN_S apart: one at a time, each back (a port
+    reopened within its 0.5 s retry) before the next goes."""
+    return tuple(Fault(FAULT_T + i * IN_TURN_S, kind, duration_s, index=i) for i in range(4))
 
 
 CASES = (
@@ -66,6 +75,12 @@ CASES = (
         "lidars_all_dead",
         "all four LIDARs send nothing for 4 s",
         tuple(Fault(FAULT_T, "lidar_dead", 4.0, index=i) for i in range(4)),
+    ),
+    Case(
+        "lidars_dead_in_turn",
+        f"each LIDAR in turn sends nothing for 1.5 s, {IN_TURN_S:g} s apart",
+        _in_turn("lidar_dead", 1.5),
+        duration_s=23.0,
     ),
     Case("lidar_stuck", "LIDAR 1 repeats its last frame for 4 s", _f("lidar_stuck")),
     Case("lidar_noisy", "LIDAR 1 +0.1 m sigma noise for 4 s", _f("lidar_noisy", magnitude=0.1)),
@@ -78,6 +93,12 @@ CASES = (
         "lidar_port_lost",
         "LIDAR 1's serial device vanishes for 2 s, back on the same path",
         _f("lidar_port_lost", 2.0),
+    ),
+    Case(
+        "lidar_ports_lost_in_turn",
+        f"each LIDAR's serial device in turn gone for 1 s, {IN_TURN_S:g} s apart, back on its path",
+        _in_turn("lidar_port_lost", 1.0),
+        duration_s=23.0,
     ),
     Case(
         "lidar_garbage",
@@ -115,6 +136,12 @@ CASES = (
         config={"mpc": {"deadline_s": 1e-7}},
     ),
     Case(
+        "mpc_failing",
+        "every MPC solve fails ([mpc].weight_slack = 1e100: the QP is numerically broken, "
+        "DAQP reports it infeasible), the whole flight",
+        config={"mpc": {"weight_slack": 1e100}},
+    ),
+    Case(
         "thruster_stuck",
         "thruster 1 (x_left) gives no force whatever its command for 4 s",
         _f("thruster_stuck"),
@@ -135,51 +162,104 @@ CASES = (
 def assess(run_dir: Path, case: Case, config: Config) -> dict:
     """The figures of one run from its logs (see the module docstring), against the
     configuration it flew with."""
-    clearance_m = config.extra["mpc"]["clearance_m"]
-    period_s = 1.0 / parse_link_settings(config).control_rate_hz
     truth = read_csv(run_dir / "truth.csv")
-    events = _events(run_dir / "companion" / "events.jsonl")
+    events = read_events(run_dir / "companion" / "events.jsonl")
     onset_mono = _fault_onset_mono(truth, case)
     end = float(truth["t_mono"][-1])  # the flight's end; the companion's stop tick is after
-    in_flight = truth["d"] < truth["d"][0] - 0.2
-    tilt = np.degrees(np.hypot(truth["roll"], truth["pitch"]))[in_flight]
     failsafes = [e for e in events if e["kind"] == "failsafe" and e["t"] >= onset_mono]
     # A late MPC solve is the machine's doing unless the case asks for it (mpc_deadline).
     caused = [e for e in failsafes if e["reason"] != "deadline_missed" or not case.faults]
     reaction = None
     if caused:
         reaction = {"failsafe": caused[0]["reason"], "after_s": caused[0]["t"] - onset_mono}
-    ticks, log = _tick_log(run_dir / "companion" / "ticks.csv", period_s)
+    ticks, log = tick_log(run_dir / "companion" / "ticks.csv", control_period_s(config))
     killed = any(f.kind == "companion_sigkill" for f in case.faults)
-    summary = json.loads((run_dir / "summary.json").read_text())
+    exit_code = json.loads((run_dir / "summary.json").read_text())["companion_exit_code"]
+    safe, safety_checks = safety(truth, config)
     figures = {
         "first_reaction": reaction,
         "failsafes": sorted({e["reason"] for e in failsafes}),
         "modes_after_fault": _modes_entered(
             [m for t, m in zip(ticks["t"], ticks["mode"], strict=True) if onset_mono <= t <= end]
         ),
-        "min_tool_clearance_m": float(np.nanmin(truth["tool_clearance_m"])),
-        "max_contact_speed_mps": float(np.nanmax(truth["contact_speed_mps"])),
-        "max_tilt_deg": float(tilt.max()) if tilt.size else 0.0,
+        **safe,
         "log": log,
-        "companion_exit_code": summary["companion_exit_code"],
-        "exceptions": [e["message"] for e in events if e["kind"] == "exception"],
+        "companion_exit_code": exit_code,
+        "exceptions": exceptions(events),
     }
     figures["checks"] = {
-        "clearance": figures["min_tool_clearance_m"] >= clearance_m,
-        "contact_speed": figures["max_contact_speed_mps"] <= MAX_CONTACT_SPEED_MPS,
-        "tilt": figures["max_tilt_deg"] <= MAX_TILT_DEG,
-        "log_complete": log["unparsed_rows"] == 0 and not log["gaps"],
-        "no_crash": not figures["exceptions"]
-        and figures["companion_exit_code"] == (-9 if killed else 0),
+        **safety_checks,
+        "log_complete": log_complete(log),
+        "no_crash": not figures["exceptions"] and exit_code == (-9 if killed else 0),
     }
+    if not killed and any(f.kind.startswith("lidar_") for f in case.faults):
+        figures["lidars_back"] = lidars_back(case.faults, truth, ticks)
+        figures["checks"]["lidars_back"] = all(b["used"] > 0.5 for b in figures["lidars_back"])
     if killed:  # nothing in the companion runs: the thruster board's watchdog must stop them
         watchdog_s = parse_thruster_output(config).board_watchdog_s
         figures["checks"]["thrusters_stopped"] = _thrusters_stopped(truth, case, watchdog_s)
     figures["passed"] = all(figures["checks"].values())
-    figures["simulator_max_gap_s"] = float(np.max(np.diff(truth["t_mono"])))
+    figures["simulator_max_gap_s"] = simulator_max_gap_s(truth)
     figures["valid"] = figures["simulator_max_gap_s"] <= SIM_MAX_GAP_S
     return figures
+
+
+# --- shared with the soak (sim/soak.py) -----------------------------------------------------
+
+
+def control_period_s(config: Config) -> float:
+    return 1.0 / parse_link_settings(config).control_rate_hz
+
+
+def safety(truth: dict, config: Config) -> tuple[dict, dict]:
+    """The safety figures over a whole run (truth.csv) and their checks against the targets:
+    the tool never nearer the wall than [mpc].clearance_m, contact speed, and the tilt while
+    the companion flies (OFFBOARD, past the hand-over: sim.summary.under_offboard). The
+    autopilot's own modes (take-off, its position hold after a failsafe, tilting up to its
+    MPC_TILTMAX_AIR) are reported beside it, not judged: the target is the NWPS's."""
+    in_flight = truth["d"] < truth["d"][0] - 0.2
+    tilt = np.degrees(np.hypot(truth["roll"], truth["pitch"]))
+    companion = under_offboard(truth["t"], truth["mode"]) & in_flight
+    autopilot = in_flight & ~companion
+    figures = {
+        "min_tool_clearance_m": float(np.nanmin(truth["tool_clearance_m"])),
+        "max_contact_speed_mps": float(np.nanmax(truth["contact_speed_mps"])),
+        "max_tilt_deg": float(tilt[companion].max()) if companion.any() else 0.0,
+        "max_tilt_autopilot_deg": float(tilt[autopilot].max()) if autopilot.any() else 0.0,
+    }
+    checks = {
+        "clearance": figures["min_tool_clearance_m"] >= config.extra["mpc"]["clearance_m"],
+        "contact_speed": figures["max_contact_speed_mps"] <= MAX_CONTACT_SPEED_MPS,
+        "tilt": figures["max_tilt_deg"] <= MAX_TILT_DEG,
+    }
+    return figures, checks
+
+
+def lidars_back(faults, truth: dict, ticks: dict) -> list[dict]:
+    """For each LIDAR fault that ends BACK_S[1] before the flight does: the fraction of the
+    ticks in BACK_S after its end whose estimate used that LIDAR again."""
+    end_of_flight = float(truth["t"][-1])
+    back = []
+    for f in faults:
+        if not f.kind.startswith("lidar_") or f.t + f.duration_s + BACK_S[1] > end_of_flight:
+            continue
+        start, stop = np.interp(f.t + f.duration_s + np.array(BACK_S), truth["t"], truth["t_mono"])
+        used = [u[f.index] == "1" for t, u in zip(ticks["t"], ticks["lidars_used"], strict=True)
+                if start <= t < stop]  # fmt: skip
+        back.append({"kind": f.kind, "index": f.index, "used": float(np.mean(used or [0.0]))})
+    return back
+
+
+def simulator_max_gap_s(truth: dict) -> float:
+    return float(np.max(np.diff(truth["t_mono"])))
+
+
+def exceptions(events: list[dict]) -> list[str]:
+    return [e["message"] for e in events if e["kind"] == "exception"]
+
+
+def log_complete(log: dict) -> bool:
+    return log["unparsed_rows"] == 0 and not log["gaps"]
 
 
 def _thrusters_stopped(truth: dict, case: Case, watchdog_s: float) -> bool:
@@ -196,19 +276,19 @@ def _fault_onset_mono(truth: dict, case: Case) -> float:
     return float(np.interp(t, truth["t"], truth["t_mono"]))
 
 
-def _tick_log(path: Path, period_s: float) -> tuple[dict, dict]:
+def tick_log(path: Path, period_s: float) -> tuple[dict, dict]:
     """The tick log's columns and its completeness: rows that do not parse, and gaps longer
-    than GAP_PERIODS periods plus the resolution of its time column (written with 6
-    significant digits: 10 ms on a monotonic clock below 10^4 s)."""
+    than GAP_PERIODS periods plus the resolution of its time column (the most decimals any
+    row has: the log writes 10 significant digits, 0.1 ms on a monotonic clock of 10^4 s)."""
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     header, body = rows[0], rows[1:]
     good = [r for r in body if len(r) == len(header) and _is_number(r[0])]
     ticks = {name: [r[i] for r in good] for i, name in enumerate(header)}
+    decimals = max((len(v.partition(".")[2]) for v in ticks["t"]), default=0)
     t = np.array([float(v) for v in ticks["t"]])
     ticks["t"] = t
-    resolution = 10.0 ** (math.floor(math.log10(max(float(t.max()), 1.0))) - 5) if t.size else 0
-    limit = GAP_PERIODS * period_s + resolution
+    limit = GAP_PERIODS * period_s + 10.0**-decimals
     steps = np.diff(t)
     gaps = [{"at": float(t[i]), "gap_s": float(steps[i])} for i in np.flatnonzero(steps > limit)]
     return ticks, {
@@ -231,7 +311,7 @@ def _modes_entered(modes: list[str]) -> list[str]:
     return [m for i, m in enumerate(modes) if i == 0 or modes[i - 1] != m]
 
 
-def _events(path: Path) -> list[dict]:
+def read_events(path: Path) -> list[dict]:
     if not path.exists():
         return []
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
@@ -254,6 +334,8 @@ def run_case(case: Case, mode: str, out: Path) -> dict:
         config_path.write_text(dump_toml(data))
     config = load_config(config_path)
     scenario = dataclasses.replace(load_scenario(MODES[mode], config), faults=case.faults)
+    if case.duration_s is not None:
+        scenario = dataclasses.replace(scenario, duration_s=case.duration_s)
     run_sitl(scenario, out, config_path=config_path)
     return {
         "case": case.name,
@@ -307,7 +389,8 @@ def write_reports(results: list[dict], out: Path, quick: bool) -> None:
         "",
         f"Faults from {FAULT_T:g} s of each run, holding ~1.2 m from the wall. Targets: tool "
         f"clearance >= {clearance} m, contact speed <= {MAX_CONTACT_SPEED_MPS} m/s, tilt <= "
-        f"{MAX_TILT_DEG} deg (in flight), every tick row parsed and no gap > {GAP_PERIODS} "
+        f"{MAX_TILT_DEG} deg while the companion flies (the autopilot's own modes in brackets, "
+        f"not judged), every tick row parsed and no gap > {GAP_PERIODS} "
         "control periods, no exception, exit code 0 (-9 when killed). A run is invalid when "
         f"the simulator itself fell more than {SIM_MAX_GAP_S * 1000:.0f} ms behind real time.",
         "",
@@ -327,7 +410,8 @@ def write_reports(results: list[dict], out: Path, quick: bool) -> None:
         lines.append(
             f"| {r['mode']} | {r['case']} | {r['injected']} | {took} | "
             f"{' > '.join(r['modes_after_fault'])} | {r['min_tool_clearance_m']:.3f} | "
-            f"{r['max_contact_speed_mps']:.3f} | {r['max_tilt_deg']:.2f} | {log_text} | "
+            f"{r['max_contact_speed_mps']:.3f} | {r['max_tilt_deg']:.2f} "
+            f"({r['max_tilt_autopilot_deg']:.2f}) | {log_text} | "
             f"{verdict(r)} |"
         )
     (out / "faults.md").write_text("\n".join(lines) + "\n")

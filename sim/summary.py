@@ -61,7 +61,7 @@ def summarise(run_dir: Path, scenario: str, events: list[dict], extra: dict) -> 
     holding = _holding(t, auto, ticks["ref_distance_m"])
     hold_error = (true_distance - ticks["ref_distance_m"])[holding]
     uwb_distance = np.interp(t, truth["t_mono"], truth["uwb_wall_distance_m"])
-    truth_horizontal = _under_offboard(truth["t"], truth["mode"])
+    truth_horizontal = under_offboard(truth["t"], truth["mode"])
     tilt = np.degrees(np.hypot(truth["roll"], truth["pitch"]))
     in_flight = truth["d"] < truth["d"][0] - 0.2
     solve = ticks["mpc_solve_ms"][np.isfinite(ticks["mpc_solve_ms"])]
@@ -120,7 +120,7 @@ def in_flight_at(t: np.ndarray, truth: dict, in_flight: np.ndarray) -> np.ndarra
     return np.interp(t, truth["t_mono"], in_flight.astype(float)) > 0.5
 
 
-def _under_offboard(t: np.ndarray, modes: list[str], handover_s: float = HANDOVER_S):
+def under_offboard(t: np.ndarray, modes: list[str], handover_s: float = HANDOVER_S):
     """Samples where the companion flies the vehicle: the autopilot in OFFBOARD, past the
     handover_s in which the attitude the autopilot's own controller left levels out."""
     keep = np.zeros(len(t), bool)

@@ -153,9 +153,9 @@ def test_the_campaign_finds_late_ticks_and_broken_rows(tmp_path):
     lines.insert(30, "4000.59")  # a row cut short (a crash mid-write)
     path = tmp_path / "ticks.csv"
     path.write_text("\n".join(lines) + "\n")
-    _, log = fault_campaign._tick_log(path, 0.02)
+    _, log = fault_campaign.tick_log(path, 0.02)
     assert log["unparsed_rows"] == 1 and log["rows"] == 101
-    # 3 periods (60 ms) + the 10 ms resolution of 6 digits at 4000 s: only the 0.22 s step.
+    # 3 periods (60 ms) + the 10 ms resolution of its 2 decimals: only the 0.22 s step.
     assert [round(g["gap_s"], 2) for g in log["gaps"]] == [0.22]
 
 
