@@ -87,7 +87,8 @@ def parse_thruster_output(config: Config) -> ThrusterOutputConfig:
 def _autopilot(config: Config) -> str | None:
     """[link].autopilot as written (its own parser reports a bad one, not this section's)."""
     link = config.extra.get("link", {})
-    return link.get("autopilot", LinkSettings.autopilot) if isinstance(link, dict) else None
+    autopilot = link.get("autopilot", LinkSettings.autopilot) if isinstance(link, dict) else None
+    return autopilot if isinstance(autopilot, str) else None
 
 
 def command_to_force(u: float, thruster: Thruster, config: ThrusterOutputConfig) -> float:
