@@ -241,7 +241,8 @@ class MockArduPilot(MockPx4):
         # The thrust field is a climb rate: 0 full descent, 0.5 hold, 1 full climb.
         climb = (2.0 * sp.thrust - 1.0) * float(self._param("MPC_Z_VEL_MAX_UP"))
         vertical = self._cascade(_setpoint(vel=(math.nan, math.nan, -climb), yaw=sp.yaw))
-        return RotorCommand(sp.roll, sp.pitch, sp.yaw, vertical.thrust)
+        boost = 1.0 / max(0.5, math.cos(sp.roll) * math.cos(sp.pitch))  # the tilt's lost lift
+        return RotorCommand(sp.roll, sp.pitch, sp.yaw, vertical.thrust_n * boost)
 
     def _on_set_position_target_local_ned(self, msg, now: float) -> None:
         self.dropped["SET_POSITION_TARGET_LOCAL_NED outside GUIDED (not modelled)"] += 1

@@ -264,6 +264,33 @@ def test_guided_nogps_flies_the_attitude_then_levels_and_holds_when_it_stops(rig
     assert _mode(sim) == GUIDED_NOGPS
 
 
+def test_without_guid_options_bit_3_the_thrust_field_is_a_climb_rate(vehicle):
+    sim = _rig(vehicle, GUID_OPTIONS=0)
+    rng, c = np.random.default_rng(4), sim.client
+    feed = vision_feed(c, lambda: vehicle.state, rng)
+    thrust = {"value": 0.5}
+
+    def stream(t):
+        feed(t)
+        if round(t / TICK_S) % 5 == 0:
+            c.mav.set_attitude_target_send(
+                int(t * 1e3), 1, 1, 0b00000111, [1, 0, 0, 0], 0, 0, 0, thrust["value"]
+            )
+
+    try:
+        _take_off(sim, feed)
+        assert _set_mode(sim, GUIDED_NOGPS, stream) == mavlink.MAV_RESULT_ACCEPTED
+        height = vehicle.state.position_ned[2]
+        sim.run(1.0, stream)  # 0.5: hold (with bit 3 it would be half of full thrust)
+        assert vehicle.state.position_ned[2] == pytest.approx(height, abs=0.15)  # 3 x baro
+        thrust["value"] = 0.75  # half the climb rate up
+        sim.run(1.0, stream)
+        assert vehicle.state.velocity_ned[2] < -0.3
+    finally:
+        c.close()
+        sim.mock.close()
+
+
 def _override(sim, sysid: int, channels: dict[int, int]) -> None:
     values = [65535] * 8 + [0] * 10
     for channel, us in channels.items():
