@@ -58,6 +58,10 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128
 PX4_DEFAULT = LinkSettings()
 MAVSDK_COMPANION_COMPID = 195  # MAVSDK's own component id as a companion computer (measured)
 ORIGIN_RETRY_S = 1.0
+# rad^2: roll/pitch are the autopilot's own, yaw its heading plus the LIDAR offset; ArduPilot
+# floors the angle error at VISO_YAW_M_NSE (0.2 rad) anyway and, with the compass as its yaw
+# source, does not fuse it.
+ARDUPILOT_ANGLE_VARIANCE = 0.1**2
 MAV_SENSOR_ROTATION_NONE = 0  # forward-facing
 MAV_DISTANCE_SENSOR_LASER = 0
 ACK_WAIT_S = 3.0  # MAVSDK retries a command for about 1.5 s before it reports TIMEOUT
@@ -202,11 +206,14 @@ class AutopilotLink:
     ):
         """VISION_POSITION_ESTIMATE: position (world NED, m), yaw (rad) and the pose covariance
         (upper triangle of the 6x6 x,y,z,roll,pitch,yaw matrix: 21 values). Roll and pitch:
-        NaN for PX4; the autopilot's own for ArduPilot, which must not get NaN."""
-        upper = _pose_covariance_upper(cov_ned)
+        NaN for PX4; the autopilot's own for ArduPilot, which must not get NaN, nor in the angle
+        variances: it reduces them to an angle error and its constrain_float() flags a NaN as
+        an internal error (AP_VisualOdom_MAV.cpp), which blocks arming."""
         roll = pitch = math.nan
+        upper = _pose_covariance_upper(cov_ned)
         if self.ardupilot:
             roll, pitch = self.state.attitude[:2] if self.state.attitude else (0.0, 0.0)
+            upper = _pose_covariance_upper(cov_ned, ARDUPILOT_ANGLE_VARIANCE)
         estimate = VisionPositionEstimate(
             time_usec=time_usec,
             position_body=PositionBody(*map(float, position_ned)),
@@ -406,12 +413,13 @@ def _quiet_mavsdk_log(level, _message, _file, _line) -> bool:
     return level in (LogLevel.DEBUG, LogLevel.INFO)
 
 
-def _pose_covariance_upper(cov_ned) -> list[float]:
+def _pose_covariance_upper(cov_ned, angle_variance: float = math.nan) -> list[float]:
     """Upper triangle (row-major, 21 values) of the 6x6 pose covariance; position block from the
-    estimator (m^2), angles unknown (NaN in the first angular term tells PX4 so)."""
+    estimator (m^2), angles angle_variance (rad^2; NaN = unknown, which PX4 reads from the first
+    angular term)."""
     full = [[0.0] * 6 for _ in range(6)]
     for i in range(3):
         for j in range(3):
             full[i][j] = float(cov_ned[i][j])
-    full[3][3] = full[4][4] = full[5][5] = math.nan
+    full[3][3] = full[4][4] = full[5][5] = angle_variance
     return [full[i][j] for i in range(6) for j in range(i, 6)]

@@ -15,7 +15,9 @@ sitl_configs/ardupilot_nwps.parm):
   handle_common_vision_position_estimate_data), so NaN angles are dropped here; ODOMETRY only
   with frame_id MAV_FRAME_LOCAL_FRD and child_frame_id MAV_FRAME_BODY_FRD (handle_odometry).
   One scalar position error per message: cbrt(var_x^2 + var_y^2 + var_z^2), floored at
-  VISO_POS_M_NSE (GCS_Common.cpp, AP_VisualOdom_MAV.cpp).
+  VISO_POS_M_NSE (GCS_Common.cpp, AP_VisualOdom_MAV.cpp); the angle error likewise. A NaN in
+  either (when covariance[0] is finite) is an internal error there (constrain_float's
+  constraining_nan, which blocks arming): dropped and counted here.
 - No GNSS: the EKF has no local position until SET_GPS_GLOBAL_ORIGIN sets its origin; it
   answers with GPS_GLOBAL_ORIGIN once, and ignores later origins (GCS_MAVLINK::set_ekf_origin).
 - RC_CHANNELS_OVERRIDE only from system id SYSID_MYGCS; channels 1-8: UINT16_MAX leaves a
@@ -281,8 +283,12 @@ class MockArduPilot(MockPx4):
             self.dropped["vision before the EKF origin"] += 1
             return
         error = 0.0
-        if math.isfinite(covariance[0]):
+        if math.isfinite(covariance[0]):  # ArduPilot reduces position and angles alike
             error = math.cbrt(covariance[0] ** 2 + covariance[6] ** 2 + covariance[11] ** 2)
+            angle = math.cbrt(covariance[15] ** 2 + covariance[18] ** 2 + covariance[20] ** 2)
+            if math.isnan(error) or math.isnan(angle):
+                self.dropped["vision covariance NaN (ArduPilot: constraining_nan error)"] += 1
+                return
         error = max(error, float(self.params["VISO_POS_M_NSE"]))
         self._fuse_vision(now, xyz, [error**2] * 3, reset_counter)
 

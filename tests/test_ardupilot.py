@@ -201,18 +201,22 @@ def test_guided_nogps_needs_vision_and_the_origin_which_is_set_once(rig):
 
 
 def test_vision_with_nan_angles_or_other_odometry_frames_is_dropped(rig):
+    # ArduPilot would raise an internal error (NaN angles or angle variances) or ignore it.
     sim, vehicle, _ = rig
     c = sim.client
     _origin(sim)
     sim.run(0.1)
     cov = [0.0004 if i in (0, 6, 11) else 0.0 for i in range(21)]
     c.mav.vision_position_estimate_send(1, -2.5, 0.0, -0.3, math.nan, math.nan, 0.0, cov, 0)
+    px4_style = [math.nan if i == 15 else v for i, v in enumerate(cov)]  # "angles unknown"
+    c.mav.vision_position_estimate_send(1, -2.5, 0.0, -0.3, 0.0, 0.0, 0.0, px4_style, 0)
     odometry = (1, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, -2.5, 0.0, -0.3,
                 [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, cov, [math.nan] * 21)  # fmt: skip
     c.mav.odometry_send(*odometry)
     sim.run(0.1)
     assert sim.mock.dropped["VISION_POSITION_ESTIMATE angle not finite"] == 1
     assert sim.mock.dropped["ODOMETRY frame (LOCAL_FRD / BODY_FRD only)"] == 1
+    assert sim.mock.dropped["vision covariance NaN (ArduPilot: constraining_nan error)"] == 1
     assert not sim.mock.estimator.xy_valid
     frd = (odometry[0], mavlink.MAV_FRAME_LOCAL_FRD) + odometry[2:]
     c.mav.odometry_send(*frd)
