@@ -8,13 +8,15 @@ On generated data (sim/estimator_data.py, truth beside it):
 - CPU time of one LIDAR cycle (4 samples, fit, filter update), of a UWB update and of
   estimate(), in us, and of a whole flight's stream per LIDAR cycle (with its share of the
   50 Hz attitude and 25 Hz UWB, and one estimate() per cycle);
-- replay throughput (parse, estimate, write) in rows/s.
+- replay throughput of the whole command (parse, estimate, write) in rows/s, over a log of
+  the recordings above end to end (>= 100k rows), and its CPU time per row by phase.
 CPU time is process time, so other jobs on the machine slow it less than wall time.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import tempfile
@@ -25,7 +27,7 @@ import numpy as np
 
 from companion import replay
 from companion.config import load_config
-from sensors.estimator import Estimator, EstimatorSettings
+from sensors.estimator import Estimator, EstimatorSettings, run_rows
 from sensors.readings import AttitudeSample, LidarSample, UwbFix
 from sim import estimator_data
 
@@ -131,13 +133,47 @@ def _flight_cost(config, recording) -> float:
     return (time.process_time() - start) / int(recording.has_lidar.sum()) * 1e6
 
 
-def replay_rate(recording) -> float:
+REPLAY_ROWS = 100_000  # the replay log: the recordings end to end, repeated to this many rows
+
+
+def _write_long_log(path: Path, recordings: list, rows: int) -> int:
+    """The recordings one after the other (each 10 ms after the last), as one replay CSV of
+    at least `rows` rows, so that the command's start-up cost is amortised; its row count."""
+    lines, shift = [",".join(estimator_data.CSV_COLUMNS)], 0.0
+    while len(lines) <= rows:
+        for recording in recordings:
+            for t, cells in zip(recording.t.tolist(), recording.cells(), strict=True):
+                cells[0] = repr(t + shift)
+                lines.append(",".join(cells))
+            shift += float(recording.t[-1]) + 0.01
+    path.write_text("\n".join(lines) + "\n")
+    return len(lines) - 1
+
+
+def replay_cost(config, recordings: list) -> dict:
+    """`nwps replay` over a long log: rows/s of the whole command (parse, estimate, write;
+    process time, in process), and CPU us per row of each phase."""
     with tempfile.TemporaryDirectory() as tmp:
         src, out = Path(tmp) / "in.csv", Path(tmp) / "out.csv"
-        recording.write_csv(src)
+        n = _write_long_log(src, recordings, REPLAY_ROWS)
         start = time.process_time()
         replay.main([str(src), "--out", str(out)])
-        return len(recording.t) / (time.process_time() - start)
+        rate = n / (time.process_time() - start)
+        clock = [time.process_time()]
+        log = replay.read_log(str(src))
+        clock.append(time.process_time())
+        rows = run_rows(Estimator(config), *log[:5])
+        clock.append(time.process_time())
+        replay.write_output(str(out), rows)
+        clock.append(time.process_time())
+    read_us, estimate_us, write_us = (1e6 * (b - a) / n for a, b in itertools.pairwise(clock))
+    return {
+        "rows": n,
+        "rows_per_s": rate,
+        "read_us_per_row": read_us,
+        "estimate_us_per_row": estimate_us,
+        "write_us_per_row": write_us,
+    }
 
 
 def _table(results: dict) -> str:
@@ -160,8 +196,13 @@ def _table(results: dict) -> str:
     lines.append(
         f"cpu: LIDAR cycle {c['lidar_cycle_us']:.0f} us, UWB fix {c['uwb_fix_us']:.0f} us, "
         f"estimate() {c['estimate_us']:.0f} us; a flight's stream "
-        f"{c['flight_us_per_cycle']:.0f} us per LIDAR cycle; "
-        f"replay {results['replay_rows_per_s']:,.0f} rows/s"
+        f"{c['flight_us_per_cycle']:.0f} us per LIDAR cycle"
+    )
+    r = results["replay"]
+    lines.append(
+        f"replay: {r['rows_per_s']:,.0f} rows/s over {r['rows']} rows (per row: read "
+        f"{r['read_us_per_row']:.1f} us, estimate {r['estimate_us_per_row']:.1f} us, write "
+        f"{r['write_us_per_row']:.1f} us)"
     )
     return "\n".join(lines)
 
@@ -227,10 +268,11 @@ def main(argv: list[str]) -> int:
         "static": static_results(config, samples, args.seed),
         "dynamic": dynamic_results(config, recordings, args.seed),
         "cpu": cpu_cost(config, recordings[-2]),
-        "replay_rows_per_s": replay_rate(recordings[-2]),
+        "replay": replay_cost(config, recordings),
         "targets": TARGETS,
         "command": "nwps bench estimator " + " ".join(argv),
     }
+    results["replay_rows_per_s"] = results["replay"]["rows_per_s"]
     results["verdict"] = _verdict(results)
     print(_table(results))
     print(

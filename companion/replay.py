@@ -14,131 +14,162 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import gc
 import math
 import operator
 import sys
 import time
+from itertools import chain
+from typing import NamedTuple
+
+import numpy as np
 
 from companion.cli import UsageError
 from companion.config import ConfigError, load_config
-from sensors.estimator import (
-    OUTPUT_COLUMNS,
-    Estimator,
-    Event,
-    parse_estimator_settings,
-    run_events,
-)
+from sensors.estimator import OUTPUT_COLUMNS, Estimator, parse_estimator_settings, run_rows
 from sensors.fusion import FUSIONS
 
 LIDAR_COLUMNS = ("lidar1_m", "lidar2_m", "lidar3_m", "lidar4_m")
 UWB_COLUMNS = ("uwb_n_m", "uwb_e_m", "uwb_d_m")
 ATTITUDE_COLUMNS = ("roll_rad", "pitch_rad", "yaw_rad")
 INPUT_COLUMNS = ("t", *LIDAR_COLUMNS, *UWB_COLUMNS, *ATTITUDE_COLUMNS)
+_LIDARS, _UWB, _ATTITUDE = slice(1, 5), slice(5, 8), slice(8, 11)  # in INPUT_COLUMNS
 
 
-class Log:
-    """A parsed input log: the rows as sensors.estimator.run_events takes them."""
+class Log(NamedTuple):
+    """A parsed input log: the arrays sensors.estimator.run_rows takes (NaN rows where a UWB
+    fix or attitude is absent or was dropped as non-finite), and what was dropped."""
 
-    def __init__(self):
-        self.events: list[Event] = []
-        self.dropped = {"uwb_invalid": 0, "attitude_invalid": 0}  # LIDAR: the estimator counts
+    t: np.ndarray
+    lidar_m: np.ndarray
+    lidar_present: np.ndarray
+    uwb_ned: np.ndarray
+    attitude: np.ndarray
+    dropped: dict
 
 
 def _filled(cell: str) -> bool:
     return bool(cell) and not cell.isspace()
 
 
-class _PartialGroup(ValueError):
-    pass
-
-
-def _group(cells: tuple[str, str, str], columns: tuple[str, ...]) -> tuple | None:
-    """A UWB fix or attitude: all cells or none (_PartialGroup naming the empty ones)."""
-    filled = [_filled(c) for c in cells]
-    if not any(filled):
-        return None
-    if not all(filled):
-        missing = ", ".join(c for c, f in zip(columns, filled, strict=True) if not f)
-        raise _PartialGroup(f"{missing} empty while the rest of the group is given")
-    return float(cells[0]), float(cells[1]), float(cells[2])
-
-
-def _samples(cells: tuple[str, ...]) -> tuple:
-    """The LIDAR, UWB and attitude samples of a row's cells (INPUT_COLUMNS order); ValueError
-    on a bad cell."""
-    lidars = [(i, float(c)) for i, c in enumerate(cells[1:5]) if _filled(c)]
-    uwb = _group(cells[5:8], UWB_COLUMNS) if cells[5] or cells[6] or cells[7] else None
-    attitude = _group(cells[8:11], ATTITUDE_COLUMNS) if cells[8] or cells[9] or cells[10] else None
-    return lidars, uwb, attitude
-
-
-def _not_a_number(cells: tuple[str, ...]) -> str:
-    """The first sample cell of a row that failed to parse that is not a number."""
+def _row_problem(cells, previous_t: float) -> str | None:
+    """What is wrong with one row's cells (INPUT_COLUMNS order), None if nothing."""
+    try:
+        t = float(cells[0])
+    except ValueError:
+        return f"column t: {cells[0]!r} is not a number"
+    if not (math.isfinite(t) and t >= previous_t):
+        return f"column t: {cells[0]!r} (must be finite, not decreasing)"
+    for group, columns in ((_UWB, UWB_COLUMNS), (_ATTITUDE, ATTITUDE_COLUMNS)):
+        filled = [_filled(c) for c in cells[group]]
+        if any(filled) and not all(filled):
+            missing = ", ".join(c for c, f in zip(columns, filled, strict=True) if not f)
+            return f"{missing} empty while the rest of the group is given"
     for column, cell in zip(INPUT_COLUMNS[1:], cells[1:], strict=True):
         if _filled(cell):
             try:
                 float(cell)
             except ValueError:
                 return f"column {column}: {cell!r} is not a number"
-    return "a cell is not a number"
+    return None
+
+
+def _first_problem(path: str, rows: list, pick, width: int) -> str:
+    """The one-line error for the first bad row (row numbers count the header as 1)."""
+    previous_t = -math.inf
+    for k, row in enumerate(rows):
+        if len(row) < width:
+            return f"{path}: row {k + 2}: {len(row)} cells, the header has {width}"
+        cells = pick(row)
+        problem = _row_problem(cells, previous_t)
+        if problem is not None:
+            separator = ", " if problem.startswith("column") else ": "
+            return f"{path}: row {k + 2}{separator}{problem}"
+        previous_t = float(cells[0])
+    return f"{path}: unreadable rows"
+
+
+def _rows(path: str) -> tuple[list[str], list[list[str]]]:
+    """The header (stripped) and the rows of the CSV file."""
+    try:
+        with open(path, newline="") as f:
+            text = f.read()
+    except (OSError, UnicodeDecodeError) as e:
+        raise UsageError(f"cannot read {path}: {e}") from None
+    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    if lines[-1] == "":
+        lines.pop()
+    if not lines:
+        raise UsageError(f"{path}: empty file, expected a header {','.join(INPUT_COLUMNS)}")
+    # Plain numbers need no CSV quoting rules: split, unless a cell is quoted.
+    rows = list(csv.reader(lines)) if '"' in text else [line.split(",") for line in lines]
+    return [h.strip() for h in rows[0]], rows[1:]
+
+
+def _as_numbers(cells: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Cells (INPUT_COLUMNS order, row after row) as rows of floats, NaN where empty, and
+    where they are filled; ValueError when a filled cell is not a number."""
+    filled = np.fromiter(map(len, cells), np.int64, len(cells)) > 0
+    values = np.array([c or "nan" for c in cells], float)
+    shape = (-1, len(INPUT_COLUMNS))
+    return values.reshape(shape), filled.reshape(shape)
+
+
+def _numbers(cells: list[str]) -> tuple[np.ndarray, np.ndarray] | None:
+    """_as_numbers, with blank cells empty; None when a filled cell is not a number."""
+    try:
+        return _as_numbers(cells)
+    except ValueError:
+        try:
+            return _as_numbers([c.strip() for c in cells])
+        except ValueError:
+            return None
 
 
 def read_log(path: str) -> Log:
-    """Parse IN.csv; a missing column or a non-numeric cell raises UsageError naming it."""
-    try:
-        with open(path, newline="") as f:
-            rows = list(csv.reader(f))
-    except (OSError, UnicodeDecodeError) as e:
-        raise UsageError(f"cannot read {path}: {e}") from None
-    if not rows:
-        raise UsageError(f"{path}: empty file, expected a header {','.join(INPUT_COLUMNS)}")
-    header = [h.strip() for h in rows[0]]
+    """Parse IN.csv; a missing column or a non-numeric cell raises UsageError naming it.
+
+    The cells are converted all at once; only a bad file is walked row by row, to name the
+    first bad row.
+    """
+    header, rows = _rows(path)
     missing = [c for c in INPUT_COLUMNS if c not in header]
     if missing:
         raise UsageError(f"{path}: missing column(s) {', '.join(missing)}")
     pick = operator.itemgetter(*(header.index(c) for c in INPUT_COLUMNS))
-    width = len(header)
-    log = Log()
-    events, dropped = log.events, log.dropped
-    previous_t = -math.inf
-    for k, row in enumerate(rows[1:]):
-        if len(row) < width:
-            raise UsageError(f"{path}: row {k + 2}: {len(row)} cells, the header has {width}")
-        cells = pick(row)
-        try:
-            t = float(cells[0])
-        except ValueError:
-            raise UsageError(
-                f"{path}: row {k + 2}, column t: {cells[0]!r} is not a number"
-            ) from None
-        if not (math.isfinite(t) and t >= previous_t):
-            raise UsageError(
-                f"{path}: row {k + 2}, column t: {cells[0]!r} (must be finite, not decreasing)"
-            )
-        previous_t = t
-        try:
-            lidars, uwb, attitude = _samples(cells)
-        except _PartialGroup as e:
-            raise UsageError(f"{path}: row {k + 2}: {e}") from None
-        except ValueError:
-            raise UsageError(f"{path}: row {k + 2}, {_not_a_number(cells)}") from None
-        if uwb is not None and not all(map(math.isfinite, uwb)):
-            uwb, dropped["uwb_invalid"] = None, dropped["uwb_invalid"] + 1
-        if attitude is not None and not all(map(math.isfinite, attitude)):
-            attitude, dropped["attitude_invalid"] = None, dropped["attitude_invalid"] + 1
-        events.append((t, lidars, uwb, attitude))
-    return log
+    if rows and min(map(len, rows)) < len(header):
+        raise UsageError(_first_problem(path, rows, pick, len(header)))
+    numbers = _numbers(list(chain.from_iterable(map(pick, rows))))
+    if numbers is None:
+        raise UsageError(_first_problem(path, rows, pick, len(header)))
+    values, filled = numbers
+    t = values[:, 0]
+    monotone = np.all(t[1:] >= t[:-1]) if len(t) > 1 else True
+    partial = [filled[:, g].any(axis=1) & ~filled[:, g].all(axis=1) for g in (_UWB, _ATTITUDE)]
+    if not (filled[:, 0].all() and np.isfinite(t).all() and monotone) or any(
+        p.any() for p in partial
+    ):
+        raise UsageError(_first_problem(path, rows, pick, len(header)))
+    dropped = {}
+    groups = []
+    for name, g in (("uwb_invalid", _UWB), ("attitude_invalid", _ATTITUDE)):
+        group = values[:, g].copy()
+        bad = filled[:, g].all(axis=1) & ~np.isfinite(group).all(axis=1)
+        group[bad] = math.nan
+        dropped[name] = int(bad.sum())
+        groups.append(group)
+    return Log(t, values[:, _LIDARS], filled[:, _LIDARS], *groups, dropped)
 
 
 _ROW_FORMAT = "%r,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%d\n"  # OUTPUT_COLUMNS
 
 
-def write_output(path: str, out: list[tuple]) -> None:
+def write_output(path: str, out: np.ndarray) -> None:
     """Rows of OUTPUT_COLUMNS (estimator.replay_row) as CSV: t exact, the rest to 1 um / urad."""
     try:
         with open(path, "w") as f:
             f.write(",".join(OUTPUT_COLUMNS) + "\n")
-            f.write("".join([_ROW_FORMAT % row for row in out]))
+            f.write("".join([_ROW_FORMAT % tuple(row) for row in out.tolist()]))
     except OSError as e:
         raise UsageError(f"cannot write {path}: {e}") from None
 
@@ -166,14 +197,20 @@ def main(argv: list[str]) -> int:
 
     log = read_log(args.input)
     estimator = Estimator(config, settings)
-    n = len(log.events)
+    n = len(log.t)
 
     def progress(k: int) -> None:
         if n >= 100_000:
             print(f"nwps replay: {k}/{n} rows ({100 * k // n} %)", file=sys.stderr)
 
     start = time.process_time()
-    out = run_events(estimator, log.events, progress)
+    # The estimator makes no reference cycles (tests/test_replay.py checks): the cycle
+    # collector would only rescan the rows held in memory, a tenth of the time.
+    gc.disable()
+    try:
+        out = run_rows(estimator, *log[:5], progress)
+    finally:
+        gc.enable()
     elapsed = time.process_time() - start
     write_output(args.out, out)
     counts = {**log.dropped, **estimator.counts}

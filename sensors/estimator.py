@@ -33,6 +33,7 @@ from sensors.fusion import CHI2_3DOF_999, FUSIONS, WallPose, make_fusion
 from sensors.readings import AttitudeSample, LidarSample, UwbFix
 
 FITS = ("levelled", "free")
+_UNFITTED = object()  # no fit known in advance: Estimator._fit computes it
 
 
 @dataclass(frozen=True)
@@ -119,7 +120,9 @@ class Estimator:
         )
         self._levelled_fit = s.fit == "levelled"
         self._wall_heading = self.wall.heading_rad
+        self._wall_normal = self.wall.normal_ned[:2]
         self._max_incidence_rad = math.radians(s.max_incidence_deg)
+        self._min_facing = math.cos(self._max_incidence_rad)
         self._m = m = len(self.mounts.positions)
         self._pending: dict[int, float] = {}  # sensor -> range (NaN when invalid)
         self._pending_t = -math.inf
@@ -150,14 +153,18 @@ class Estimator:
 
     def on_uwb(self, fix: UwbFix) -> None:
         """A tag position (world NED): moved to the body origin, then fused."""
-        x, y, z = self._frame().to_levelled(self.tag_offset)
+        self._on_uwb(fix.t, fix.position_ned, self._frame().to_levelled(self.tag_offset))
+
+    def _on_uwb(self, t: float, position_ned, tag_levelled) -> None:
+        """on_uwb with the tag offset in the levelled frame of the current attitude (m)."""
+        x, y, z = tag_levelled
         heading = self._heading()
         cy, sy = math.cos(heading), math.sin(heading)
-        n, e, d = fix.position_ned
+        n, e, d = position_ned
         origin = (float(n) - (cy * x - sy * y), float(e) - (sy * x + cy * y), float(d) - z)
-        if not self.fusion.on_uwb(fix.t, origin):
+        if not self.fusion.on_uwb(t, origin):
             self.counts["uwb_gated"] += 1
-        self._uwb_t = fix.t
+        self._uwb_t = t
 
     def on_lidar(self, sample: LidarSample) -> None:
         self._on_range(sample.t, sample.index, sample.range_m if sample.valid else math.nan)
@@ -168,7 +175,7 @@ class Estimator:
             return
         pending = self._pending
         if index in pending:
-            self._fit_cycle()
+            self._fit_pending()
         pending[index] = range_m
         if t > self._pending_t:
             self._pending_t = t
@@ -176,7 +183,7 @@ class Estimator:
         if self._first_t != self._first_t:  # NaN: the first sample
             self._first_t = t
         if len(pending) == self._m:
-            self._fit_cycle()
+            self._fit_pending()
             return
         # Before the first stale time every sensor counts as alive; later, a silent one does
         # not hold the cycle back.
@@ -186,7 +193,21 @@ class Estimator:
         for i, heard in enumerate(self._heard):
             if heard >= since and i not in pending:
                 return
-        self._fit_cycle()
+        self._fit_pending()
+
+    def _on_cycle(self, t: float, ranges: list[float], cycle) -> None:
+        """A sample of every sensor at t, in sensor order (NaN/inf/<= 0: invalid), as
+        _on_range would take them one by one; cycle: their beams and fit (see _fit_cycle),
+        computed in advance."""
+        m = self._m
+        # One cycle when every prefix of the samples would wait for the last sensor.
+        since = t - self.settings.lidar_stale_s
+        if self._pending or not (m == 1 or self._first_t >= since or self._heard[-1] >= since):
+            for i, r in enumerate(ranges):  # not one cycle: the general path
+                self._on_range(t, i, r)
+            return
+        self._heard = [t] * m
+        self._fit_cycle(t, self._valid(ranges), cycle)
 
     # --- the LIDAR cycle --------------------------------------------------------------
 
@@ -204,19 +225,19 @@ class Estimator:
         a = self._attitude
         return (0.0 if a is None else a.yaw_rad) + self._heading_offset
 
-    def _ranges(self) -> list[float]:
-        d = [math.nan] * self._m
-        for i, r in self._pending.items():
-            if 0.0 < r < math.inf:
-                d[i] = r
-            else:
-                self.counts["lidar_invalid"] += 1
+    def _valid(self, ranges) -> list[float]:
+        """The ranges with NaN for the invalid ones, counted."""
+        d = [r if 0.0 < r < math.inf else math.nan for r in ranges]
+        invalid = sum([r != r for r in d])
+        if invalid:
+            self.counts["lidar_invalid"] += invalid
         return d
 
-    def _drop_stuck(self, d: list[float]) -> None:
+    def _drop_stuck(self, d: list[float]) -> bool:
+        """Drop the stuck readings from d; whether there were any."""
         previous, unchanged, limit = self._previous, self._unchanged, self.settings.stuck_cycles
         changed = [r == r and r != p for r, p in zip(d, previous, strict=True)]  # r == r: valid
-        moved = any(changed)
+        moved, dropped = any(changed), False
         for i, r in enumerate(d):
             if r == r:
                 if changed[i]:
@@ -227,71 +248,106 @@ class Estimator:
             if unchanged[i] >= limit:
                 if r == r:
                     self.counts["lidar_stuck"] += 1
+                    dropped = True
                 d[i] = math.nan
+        return dropped
 
-    def _body_normal(self, frame: wallfit.Levelled) -> wallfit.Vec3:
-        """The filtered wall normal in body FRD."""
-        n, e, d = self.wall.normal_ned
+    def _levelled_normal(self) -> tuple[float, float]:
+        """The filtered wall normal in the levelled frame (x, y; a vertical wall has no z)."""
+        n, e = self._wall_normal
         heading = self._heading()
         cy, sy = math.cos(heading), math.sin(heading)
-        return frame.to_body((cy * n + sy * e, cy * e - sy * n, d))
+        return cy * n + sy * e, cy * e - sy * n
 
-    def _predicted_ranges(self, t: float, normal: wallfit.Vec3):
-        """Each beam's expected range (m) and the 1-sigma uncertainty of the wall distance."""
-        state = self.fusion.wall_distance(t)
-        if state is None:
-            return None
-        distance, variance = state
-        nx, ny, nz = normal
-        ranges = []
-        for (sx, sy, sz), (ax, ay, az) in zip(
-            self.mounts.positions, self.mounts.directions, strict=True
-        ):
-            facing = ax * nx + ay * ny + az * nz
-            gap = distance - (sx * nx + sy * ny + sz * nz)
-            ranges.append(gap / facing if facing else math.copysign(math.inf, gap))
-        return ranges, math.sqrt(variance)
+    def _beams(self, d: list[float]) -> list:
+        """Each beam's hit point and direction in the levelled frame (x, y, ax, ay)."""
+        horizontal = self._frame().horizontal
+        points = wallfit.levelled_points(horizontal, d)
+        return [(x, y, ax, ay) for (x, y), (_, _, ax, ay) in zip(points, horizontal, strict=True)]
 
-    def _gate(self, d: list[float], predicted) -> None:
+    def _gate(self, d: list[float], beams, normal, predicted) -> bool:
         """Drop the one beam farthest from its prediction if beyond the gate (widened by the
-        prediction's own 3-sigma uncertainty, large while only the UWB has spoken)."""
+        prediction's own 3-sigma uncertainty, large while only the UWB has spoken); whether
+        it did. predicted: the wall distance (m) and its variance (m^2), or None.
+
+        Beam i's error |d_i - predicted range_i| is |n . p_i - D| / |n . a_i| (levelled)."""
         if predicted is None:
-            return
-        ranges, uncertainty = predicted
+            return False
+        distance, variance = predicted
+        c, s = normal
         worst, error = -1, -1.0
-        for i, r in enumerate(d):
-            if r == r and abs(r - ranges[i]) > error:
-                worst, error = i, abs(r - ranges[i])
-        if worst >= 0 and error > self.settings.outlier_gate_m + 3 * uncertainty:
+        for i, ((x, y, ax, ay), r) in enumerate(zip(beams, d, strict=True)):
+            if r == r:
+                facing = c * ax + s * ay
+                e = abs((c * x + s * y - distance) / facing) if facing else math.inf
+                if e > error:
+                    worst, error = i, e
+        if worst >= 0 and error > self.settings.outlier_gate_m + 3 * math.sqrt(variance):
             d[worst] = math.nan
             self.counts["lidar_gated"] += 1
+            return True
+        return False
 
-    def _fit(self, d: list[float], frame: wallfit.Levelled, predicted) -> wallfit.PlaneFit | None:
-        if self._levelled_fit:
-            fit_fn = partial(wallfit.fit_levelled, frame)
-        else:
-            fit_fn = partial(wallfit.fit_free, self.mounts)
-        fit = fit_fn(d)
+    def _predicted_ranges(self, d: list[float], beams, predicted) -> list[float] | None:
+        """Each valid beam's expected range (m), NaN for the others (see _gate)."""
+        if predicted is None:
+            return None
+        distance = predicted[0]
+        c, s = self._levelled_normal()
+        ranges = []
+        for (x, y, ax, ay), r in zip(beams, d, strict=True):
+            facing = c * ax + s * ay
+            off = (c * x + s * y - distance) / facing if facing else math.inf
+            ranges.append(r - off if r == r else math.nan)
+        return ranges
+
+    def _fit(self, d: list[float], beams, predicted, fitted):
+        """The believable fit of d (wallfit.LineFit or PlaneFit), None without one; fitted:
+        the fit of d when already known (else _UNFITTED)."""
+        fit = self._fit_fn()(d) if fitted is _UNFITTED else fitted
         if fit is not None and not self._believable(fit):
-            expected = None if predicted is None else predicted[0]
-            fit = wallfit.reject_one(fit_fn, d, self._believable, expected)
+            expected = self._predicted_ranges(d, beams, predicted)
+            fit = wallfit.reject_one(self._fit_fn(), d, self._believable, expected)
         return fit
 
-    def _believable(self, fit: wallfit.PlaneFit) -> bool:
-        return wallfit.is_consistent(fit, self.settings.sigma_range_m) and wallfit.faces_beams(
-            fit, self.mounts.directions, self._max_incidence_rad
-        )
+    def _fit_fn(self):
+        """The chosen fit of one cycle's ranges at the current attitude."""
+        if self._levelled_fit:
+            return partial(wallfit.fit_line, self._frame().horizontal)
+        return partial(wallfit.fit_free, self.mounts)
 
-    def _agreeing(self, d: list[float], normal: wallfit.Vec3) -> list[bool]:
+    def _believable(self, fit) -> bool:
+        if not wallfit.is_consistent(fit, self.settings.sigma_range_m):
+            return False
+        if isinstance(fit, wallfit.LineFit):
+            return fit.facing >= self._min_facing
+        return wallfit.faces_beams(fit, self.mounts.directions, self._max_incidence_rad)
+
+    def _agreeing(self, offsets: list[float]) -> list[bool]:
         """Beams whose own wall offset (n . p_i, n known) is within the gate of the median:
         with the normal known, each beam measures D alone, and the median outvotes one bad."""
-        offsets = wallfit.wall_offsets(self.mounts, d, normal)
         valid = [o == o for o in offsets]
         if not any(valid):
             return valid
         median = statistics.median(o for o in offsets if o == o)
         gate = self.settings.outlier_gate_m
         return [o == o and abs(o - median) <= gate for o in offsets]
+
+    def _with_normal(self, d: list[float], beams, fit) -> wallfit.LineFit | None:
+        """The wall offset D with the filtered normal n (levelled): the mean of n . p_i over
+        the fit's beams (or, without a fit, the agreeing ones); sigma as the paper's."""
+        c, s = normal = self._levelled_normal()
+        offsets = [
+            c * x + s * y if r == r else math.nan for (x, y, _, _), r in zip(beams, d, strict=True)
+        ]
+        used = fit.used if fit is not None else self._agreeing(offsets)
+        known = wallfit.offset_fit(
+            [o if u else math.nan for o, u in zip(offsets, used, strict=True)]
+        )
+        if known is None:
+            return None
+        distance, sigma, used = known
+        return wallfit.LineFit(normal, distance, sigma, used, math.nan, 1)
 
     def _update_yaw(self, t: float, fit_yaw: float) -> None:
         autopilot = 0.0 if self._attitude is None else self._attitude.yaw_rad
@@ -306,37 +362,47 @@ class Estimator:
         )
         self._yaw_t = t
 
-    def _fit_cycle(self) -> None:
+    def _fit_pending(self) -> None:
+        """Fit the samples since the last cycle (a sensor that did not report: NaN)."""
+        d = [math.nan] * self._m
+        for i, r in self._pending.items():
+            if 0.0 < r < math.inf:
+                d[i] = r
+            else:
+                self.counts["lidar_invalid"] += 1
         t = self._pending_t
-        d = self._ranges()
         self._pending.clear()
         self._pending_t = -math.inf
-        self._drop_stuck(d)
-        frame = self._frame()
-        predicted = self._predicted_ranges(t, self._body_normal(frame))
-        self._gate(d, predicted)
-        fit = self._fit(d, frame, predicted)
-        if fit is not None:
-            self._update_yaw(t, frame.yaw(fit.normal))
-        if self._levelled_fit:
-            normal = self._body_normal(frame)
-            used = fit.used if fit is not None else self._agreeing(d, normal)
-            fit = wallfit.fit_with_normal(
-                self.mounts, [r if u else math.nan for r, u in zip(d, used, strict=True)], normal
-            )
-        self._publish(t, fit, frame, d)
+        self._fit_cycle(t, d, None)
 
-    def _publish(self, t: float, fit, frame: wallfit.Levelled, d: list[float]) -> None:
+    def _fit_cycle(self, t: float, d: list[float], cycle) -> None:
+        """Fit one cycle's ranges d (m, NaN invalid) at t (s). cycle: their beams (_beams)
+        and the levelled fit of their valid ranges (or _UNFITTED) when already computed (the
+        batch replay), else None; the fit is used unless a reading was dropped."""
+        beams, fitted = (self._beams(d), _UNFITTED) if cycle is None else cycle
+        dropped = self._drop_stuck(d)
+        predicted = self.fusion.wall_distance(t)
+        dropped = self._gate(d, beams, self._levelled_normal(), predicted) or dropped
+        fit = self._fit(d, beams, predicted, _UNFITTED if dropped else fitted)
+        if fit is not None:
+            levelled = isinstance(fit, wallfit.LineFit)
+            self._update_yaw(t, fit.yaw if levelled else self._frame().yaw(fit.normal))
+        if self._levelled_fit:
+            fit = self._with_normal(d, beams, fit)
+        self._publish(t, fit, d)
+
+    def _publish(self, t: float, fit, d: list[float]) -> None:
+        attitude = self._attitude
         if fit is None:
             reason = "inconsistent ranges" if any(r == r for r in d) else "no valid ranges"
-            self._wall = (t, None, frame, reason)
+            self._wall = (t, None, attitude, reason)
             self._wall_sigma, self._lidars_used = math.nan, (False,) * self._m
             return
         redundancy = fit.redundancy
         spread = fit.sigma_m**2 / redundancy if redundancy > 0 else 0.0
         variance = max(self.settings.sigma_range_m**2, spread) / sum(fit.used)
         self.fusion.on_wall(t, fit.distance_m, variance, fit.sigma_m)
-        self._wall = (t, fit, frame, "")
+        self._wall = (t, fit, attitude, "")
         self._wall_sigma, self._lidars_used = fit.sigma_m, fit.used
         self._wall_t = t
 
@@ -345,12 +411,19 @@ class Estimator:
         """The wall from the latest LIDAR cycle, built when asked for (a cycle needs none)."""
         wall = self._wall
         if isinstance(wall, tuple):
-            t, fit, frame, reason = wall
+            t, fit, attitude, reason = wall
             if fit is None:
                 nan = math.nan
                 used = (False,) * self._m
                 wall = WallEstimate(t, nan, nan, (nan,) * 3, nan, nan, used, False, reason)
             else:
+                a = attitude
+                frame = self.mounts.levelled(
+                    *((0.0, 0.0) if a is None else (a.roll_rad, a.pitch_rad))
+                )
+                if isinstance(fit, wallfit.LineFit):
+                    normal = frame.to_body((*fit.normal, 0.0))
+                    fit = wallfit.PlaneFit(normal, fit.distance_m, fit.sigma_m, fit.used, 1)
                 tool_gap, _ = wallfit.tool_distances(fit, self.tool_tip, self.tool_axis)
                 yaw = frame.yaw(fit.normal)
                 wall = WallEstimate(
@@ -427,30 +500,7 @@ OUTPUT_COLUMNS = (
 )
 
 
-# One replay row: t (s), the LIDAR samples [(sensor, range m)] (NaN/inf/<= 0: invalid), the
-# UWB tag position (world NED, m) or None, the attitude (roll, pitch, yaw, rad) or None.
-Event = tuple[float, list[tuple[int, float]], "tuple[float, float, float] | None", "tuple | None"]
-
-
-def run_events(estimator: Estimator, events: list[Event], progress=None) -> list[tuple]:
-    """Feed replay rows to the estimator; one output row (OUTPUT_COLUMNS) per input row.
-
-    progress(k) is called every 10000 rows.
-    """
-    on_attitude, on_uwb = estimator.on_attitude, estimator.on_uwb
-    on_range, replay_row = estimator._on_range, estimator.replay_row
-    out = []
-    for k, (t, lidars, uwb, attitude) in enumerate(events):
-        if attitude is not None:
-            on_attitude(AttitudeSample(t, *attitude))
-        if uwb is not None:
-            on_uwb(UwbFix(t, uwb))
-        for i, r in lidars:
-            on_range(t, i, r)
-        out.append(replay_row(t))
-        if progress is not None and k % 10000 == 0:
-            progress(k)
-    return out
+_CHUNK_ROWS = 4096  # rows prepared at once: few live objects keep Python's GC cheap
 
 
 def run_rows(
@@ -462,31 +512,106 @@ def run_rows(
     attitude: np.ndarray,
     progress=None,
 ) -> np.ndarray:
-    """run_events on arrays: one output row (OUTPUT_COLUMNS) per input row.
+    """Feed replay rows to the estimator: one output row (OUTPUT_COLUMNS) per input row.
 
     t (n,) s; lidar_m (n, m) ranges with NaN/inf/<= 0 an invalid sample; lidar_present (n, m)
     whether the row carries a sample of that sensor; uwb_ned (n, 3) tag positions (world NED)
-    and attitude (n, 3) roll, pitch, yaw (rad), rows of NaN where absent.
+    and attitude (n, 3) roll, pitch, yaw (rad), rows of NaN where absent. Within a row the
+    attitude comes first, then the UWB fix, then the LIDAR samples in sensor order, as the
+    online calls would. What does not depend on the estimator's state (the levelled frames,
+    the beams and the fits of the rows with every sensor, the UWB tag offset) is computed
+    for a chunk of rows at once, by the functions the online path calls on one sample.
+    progress(k) is called every 10000 rows.
     """
-    has_uwb = (~np.isnan(uwb_ned).any(axis=1)).tolist()
-    has_attitude = (~np.isnan(attitude).any(axis=1)).tolist()
-    events = [
-        (
-            tk,
-            [(i, r) for i, (r, here) in enumerate(zip(ranges, present, strict=True)) if here],
-            tuple(uwb) if with_uwb else None,
-            tuple(angles) if with_attitude else None,
-        )
-        for tk, ranges, present, uwb, with_uwb, angles, with_attitude in zip(
-            t.tolist(),
-            lidar_m.tolist(),
-            lidar_present.tolist(),
-            uwb_ned.tolist(),
-            has_uwb,
-            attitude.tolist(),
-            has_attitude,
-            strict=True,
-        )
-    ]
-    out = run_events(estimator, events, progress)
+    out: list[tuple] = []
+    for start in range(0, len(t), _CHUNK_ROWS):
+        rows = slice(start, start + _CHUNK_ROWS)
+        chunk = (t[rows], lidar_m[rows], lidar_present[rows], uwb_ned[rows], attitude[rows])
+        _run_chunk(estimator, *chunk, out, start, progress)
     return np.array(out, float).reshape(-1, len(OUTPUT_COLUMNS))
+
+
+def _run_chunk(estimator: Estimator, t, lidar_m, present, uwb_ned, attitude, out, first, progress):
+    """run_rows on rows first, first + 1, ... (appended to out)."""
+    complete = present.all(axis=1)
+    with_uwb = ~np.isnan(uwb_ned).any(axis=1)
+    with_attitude = ~np.isnan(attitude).any(axis=1)
+    roll, pitch = _row_attitudes(estimator, attitude, with_attitude)
+    cycles = iter(_complete_cycles(estimator, complete, lidar_m, roll, pitch))
+    tags = iter(_tag_offsets(estimator, with_uwb, roll, pitch))
+    on_attitude, on_uwb = estimator.on_attitude, estimator._on_uwb
+    on_range, on_cycle, replay_row = estimator._on_range, estimator._on_cycle, estimator.replay_row
+    rows = zip(
+        t.tolist(),
+        lidar_m.tolist(),
+        present.tolist(),
+        complete.tolist(),
+        uwb_ned.tolist(),
+        with_uwb.tolist(),
+        attitude.tolist(),
+        with_attitude.tolist(),
+        strict=True,
+    )
+    for k, (tk, ranges, here, whole, uwb, has_uwb, angles, has_attitude) in enumerate(rows, first):
+        if has_attitude:
+            on_attitude(AttitudeSample(tk, *angles))
+        if has_uwb:
+            on_uwb(tk, uwb, next(tags))
+        if whole:
+            on_cycle(tk, ranges, next(cycles))
+        else:
+            for i, (r, present_i) in enumerate(zip(ranges, here, strict=True)):
+                if present_i:
+                    on_range(tk, i, r)
+        out.append(replay_row(tk))
+        if progress is not None and k % 10000 == 0:
+            progress(k)
+
+
+def _row_attitudes(estimator: Estimator, attitude, known) -> tuple[np.ndarray, np.ndarray]:
+    """The roll and pitch (rad) the estimator holds at each row: the latest given."""
+    latest = np.maximum.accumulate(np.where(known, np.arange(len(known)), -1))
+    before = estimator._attitude
+    start = (0.0, 0.0) if before is None else (before.roll_rad, before.pitch_rad)
+    roll, pitch = (np.where(latest >= 0, attitude[latest, k], start[k]) for k in range(2))
+    return roll, pitch
+
+
+def _complete_cycles(estimator: Estimator, complete, lidar_m, roll, pitch) -> list:
+    """(beams, fit) as _fit_cycle takes them, for each row with every sensor: the beams
+    (Estimator._beams) and the levelled fit (wallfit.fit_lines; None: no fit, and _UNFITTED
+    for the free fit, which is fitted in the cycle)."""
+    rows = np.flatnonzero(complete)
+    if not len(rows):
+        return []
+    frames = estimator.mounts.levelled(roll[rows], pitch[rows], np)
+    d = list(lidar_m[rows].T)
+    with np.errstate(invalid="ignore"):  # inf * 0 in the beams of invalid ranges: unused
+        points = wallfit.levelled_points(frames.horizontal, d)
+    columns = [
+        c
+        for (x, y), (_, _, ax, ay) in zip(points, frames.horizontal, strict=True)
+        for c in (x, y, ax, ay)
+    ]
+    m = len(points)
+    beams = np.stack(np.broadcast_arrays(*columns), axis=1).reshape(-1, m, 4).tolist()
+    fits = [_UNFITTED] * len(rows)
+    if estimator._levelled_fit:
+        f = wallfit.fit_lines(frames.horizontal, d, np)
+        used = np.array(f.used).T.tolist()
+        values = (f.ok, f.nx, f.ny, f.distance_m, f.sigma_m, f.facing)
+        fits = [
+            wallfit.LineFit((nx, ny), distance, sigma, tuple(u), facing) if ok else None
+            for ok, nx, ny, distance, sigma, facing, u in zip(
+                *(np.asarray(c).tolist() for c in values), used, strict=True
+            )
+        ]
+    return list(zip(beams, fits, strict=True))
+
+
+def _tag_offsets(estimator: Estimator, with_uwb, roll, pitch) -> list:
+    """The UWB tag's offset in the levelled frame (Estimator.on_uwb) at each UWB row."""
+    rows = np.flatnonzero(with_uwb)
+    frames = estimator.mounts.levelled(roll[rows], pitch[rows], np)
+    offset = frames.to_levelled(estimator.tag_offset)
+    return np.stack(np.broadcast_arrays(*offset), axis=1).tolist()

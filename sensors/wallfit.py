@@ -25,6 +25,9 @@ Speed: the estimator runs these fits at 100 Hz on 3-4 sensors, where NumPy's per
 is larger than the arithmetic. So the fits are plain float arithmetic on tuples (the normal
 equations solved in closed form, the spread test from the scatter's invariants), over a
 ``Mounts`` geometry converted once; the ``fit_plane_*`` functions take arrays and convert.
+The levelling and the levelled fit are written once for both uses: on the floats of one
+cycle (``SCALAR`` operations, online) and on NumPy columns of many cycles (``np``, the batch
+replay), with the same arithmetic in the same order.
 """
 
 from __future__ import annotations
@@ -101,12 +104,31 @@ def _valid(r: float) -> bool:
     return 0.0 < r < math.inf
 
 
-@lru_cache(maxsize=8)  # a LIDAR cycle asks for the same attitude several times
-def _levelling(roll_rad: float, pitch_rad: float) -> Mat3:
-    """Rows of R with v_levelled = R @ v_body: pitch @ roll (ZYX Euler, yaw kept)."""
-    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
-    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
-    return ((cp, sp * sr, sp * cr), (0.0, cr, -sr), (-sp, cp * sr, cp * cr))
+class _ScalarOps:
+    """The few NumPy functions the shared fits use, on the plain floats of one cycle."""
+
+    cos = staticmethod(math.cos)
+    sin = staticmethod(math.sin)
+    sqrt = staticmethod(math.sqrt)
+    minimum = staticmethod(min)
+
+    @staticmethod
+    def where(condition, x, y):
+        return x if condition else y
+
+
+SCALAR = _ScalarOps()  # or the module numpy: columns (n,) of n cycles
+
+
+def _levelling_of(roll_rad, pitch_rad, xp=SCALAR) -> Mat3:
+    """Rows of R with v_levelled = R @ v_body: pitch @ roll (ZYX Euler, yaw kept); floats or
+    NumPy columns (xp=np)."""
+    cr, sr = xp.cos(roll_rad), xp.sin(roll_rad)
+    cp, sp = xp.cos(pitch_rad), xp.sin(pitch_rad)
+    return ((cp, sp * sr, sp * cr), (0.0 * cr, cr, -sr), (-sp, cp * sr, cp * cr))
+
+
+_levelling = lru_cache(maxsize=8)(_levelling_of)  # a cycle asks for one attitude several times
 
 
 def levelling_rotation(roll_rad: float, pitch_rad: float) -> np.ndarray:
@@ -146,9 +168,14 @@ class Mounts(NamedTuple):
         """From (m, 3) arrays or sequences."""
         return cls(_vectors(positions), _vectors(directions))
 
-    def levelled(self, roll_rad: float, pitch_rad: float) -> Levelled:
-        """These mounts (body FRD) in the levelled frame of the given attitude (rad)."""
-        r = _levelling(roll_rad, pitch_rad)
+    def levelled(self, roll_rad: float, pitch_rad: float, xp=SCALAR) -> Levelled:
+        """These mounts (body FRD) in the levelled frame of the given attitude (rad); with
+        xp=np, of attitude columns (n,): a Levelled of columns."""
+        r = (
+            _levelling(roll_rad, pitch_rad)
+            if xp is SCALAR
+            else _levelling_of(roll_rad, pitch_rad, xp)
+        )
         (r00, r01, r02), (r10, r11, r12), _ = r
         return Levelled(
             r,
@@ -247,49 +274,119 @@ def _spread_across_3d(points: list[Vec3], beams: list[Vec3], m: int) -> bool:
     return minors / larger >= _MIN_SPREAD2
 
 
+def levelled_points(horizontal, distances) -> list[tuple]:
+    """The beams' hit points (x, y) in the levelled frame (eq. 3 there), one per sensor:
+    horizontal as in Levelled, distances (m); floats or NumPy columns (n,)."""
+    return [
+        (sx + r * ax, sy + r * ay)
+        for (sx, sy, ax, ay), r in zip(horizontal, distances, strict=True)
+    ]
+
+
+class LineFit(NamedTuple):
+    """The vertical-wall fit in the levelled frame: normal (x, y), unit, towards the wall;
+    distance_m, sigma_m and used as in PlaneFit; facing: the smallest cosine between a used
+    beam and the normal (how square on the beams meet the wall)."""
+
+    normal: tuple[float, float]
+    distance_m: float
+    sigma_m: float
+    used: tuple[bool, ...]
+    facing: float
+    parameters: int = 2
+
+    @property
+    def redundancy(self) -> int:
+        return sum(self.used) - self.parameters
+
+    @property
+    def yaw(self) -> float:
+        """Relative yaw (rad, see the module)."""
+        return math.atan2(self.normal[1], self.normal[0])
+
+
+class LineFits(NamedTuple):
+    """fit_lines' results, each a float (one cycle) or a column (n,) (n cycles): ok says
+    whether the fit exists; used holds one entry per sensor."""
+
+    ok: object
+    nx: object
+    ny: object
+    distance_m: object
+    sigma_m: object
+    used: tuple
+    facing: object
+
+
+def fit_lines(horizontal, distances, xp=SCALAR) -> LineFits:
+    """The vertical-wall fit (see fit_levelled) of one cycle or, with xp=np, of n at once.
+
+    horizontal: per sensor its levelled position and beam (x, y, ax, ay) (Levelled.horizontal,
+    floats or columns (n,)); distances: per sensor the range (m, NaN/inf/<= 0 invalid).
+    An invalid range gets weight 0, and every division a safe divisor, so that one set of
+    arithmetic serves a cycle and a column of cycles; ok marks the fits that exist.
+    """
+    points, used = [], []
+    bx = by = count = 0.0
+    # Normal equations (A^T A) x = A^T 1 (eq. 9) for the line x0 X + x1 Y = 1.
+    a = b = d = r0 = r1 = 0.0
+    for (sx, sy, ax, ay), r in zip(horizontal, distances, strict=True):
+        ok = (r > 0.0) & (r < math.inf)
+        w = xp.where(ok, 1.0, 0.0)
+        r = xp.where(ok, r, 0.0)
+        x, y = (sx + r * ax) * w, (sy + r * ay) * w
+        points.append((x, y, w))
+        used.append(ok)
+        bx += ax * w
+        by += ay * w
+        a += x * x
+        b += x * y
+        d += y * y
+        r0 += x
+        r1 += y
+        count += w
+    # The line needs a sideways baseline: the points' RMS spread across the mean beam.
+    length = xp.sqrt(bx * bx + by * by)
+    safe_length, safe_count = xp.where(length > 0.0, length, 1.0), xp.where(count, count, 1.0)
+    cx, cy, mx, my = -by / safe_length, bx / safe_length, r0 / safe_count, r1 / safe_count
+    spread = 0.0
+    for x, y, w in points:
+        across = ((x - mx) * cx + (y - my) * cy) * w
+        spread += across * across
+    det = a * d - b * b  # 0: the line passes through the origin
+    safe_det = xp.where(det != 0.0, det, 1.0)
+    x0, x1 = (d * r0 - b * r1) / safe_det, (a * r1 - b * r0) / safe_det
+    residual2 = 0.0
+    for x, y, w in points:
+        residual = (x * x0 + y * x1 - 1.0) * w
+        residual2 += residual * residual
+    norm = xp.sqrt(x0 * x0 + x1 * x1)
+    safe_norm = xp.where(norm > 0.0, norm, 1.0)
+    nx, ny = x0 / safe_norm, x1 / safe_norm
+    facing = math.inf
+    for (_, _, ax, ay), ok in zip(horizontal, used, strict=True):
+        facing = xp.minimum(facing, xp.where(ok, ax * nx + ay * ny, math.inf))
+    ok = (count >= 2.0) & (length > 0.0) & (spread / safe_count >= _MIN_SPREAD2) & (det != 0.0)
+    sigma = xp.where(count > 2.0, xp.sqrt(residual2) / safe_norm, math.nan)
+    return LineFits(ok, nx, ny, 1.0 / safe_norm, sigma, tuple(used), facing)
+
+
+def fit_line(horizontal, distances: Sequence[float]) -> LineFit | None:
+    """fit_lines of one cycle (floats) as a LineFit, None when the fit does not exist."""
+    f = fit_lines(horizontal, distances)
+    if not f.ok:
+        return None
+    return LineFit((f.nx, f.ny), f.distance_m, f.sigma_m, f.used, f.facing)
+
+
 def fit_levelled(levelled: Levelled, distances: Sequence[float]) -> PlaneFit | None:
     """The vertical-wall fit of ranges (m, NaN = invalid) from mounts already in the levelled
     frame; the result is expressed in body FRD."""
-    points, used = [], []
-    bx = by = 0.0
-    # Normal equations (A^T A) x = A^T 1 (eq. 9) for the line x0 X + x1 Y = 1.
-    a = b = d = r0 = r1 = 0.0
-    for (sx, sy, ax, ay), r in zip(levelled.horizontal, distances, strict=True):
-        ok = 0.0 < r < math.inf
-        used.append(ok)
-        if ok:
-            x, y = sx + r * ax, sy + r * ay
-            points.append((x, y))
-            bx += ax
-            by += ay
-            a += x * x
-            b += x * y
-            d += y * y
-            r0 += x
-            r1 += y
-    m = len(points)
-    if m < 2:
+    fit = fit_line(levelled.horizontal, distances)
+    if fit is None:
         return None
-    # The line needs a sideways baseline: the points' RMS spread across the mean beam.
-    length = math.hypot(bx, by)
-    if length == 0.0:
-        return None
-    cx, cy, mx, my = -by / length, bx / length, r0 / m, r1 / m
-    spread = 0.0
-    for x, y in points:
-        across = (x - mx) * cx + (y - my) * cy
-        spread += across * across
-    det = a * d - b * b
-    if spread / m < _MIN_SPREAD2 or det == 0.0:  # det 0: the line passes through the origin
-        return None
-    x0, x1 = (d * r0 - b * r1) / det, (a * r1 - b * r0) / det
-    residual2 = 0.0
-    for x, y in points:
-        residual = x * x0 + y * x1 - 1.0
-        residual2 += residual * residual
-    norm = math.hypot(x0, x1)
-    normal = _mul_transposed(levelled.rotation, (x0 / norm, x1 / norm, 0.0))
-    return PlaneFit(normal, 1.0 / norm, _sigma(residual2, norm, m, 2), tuple(used), 2)
+    normal = _mul_transposed(levelled.rotation, (*fit.normal, 0.0))
+    return PlaneFit(normal, fit.distance_m, fit.sigma_m, fit.used, 2)
 
 
 def wall_offsets(mounts: Mounts, distances: Sequence[float], normal: Sequence[float]) -> list:
@@ -306,9 +403,10 @@ def wall_offsets(mounts: Mounts, distances: Sequence[float], normal: Sequence[fl
     ]
 
 
-def fit_with_normal(mounts: Mounts, distances: Sequence[float], normal: Vec3) -> PlaneFit | None:
-    """The wall offset for a known normal (unit, body FRD): D = mean of n . p_i."""
-    offsets = wall_offsets(mounts, distances, normal)
+def offset_fit(offsets: Sequence[float]) -> tuple[float, float, tuple[bool, ...]] | None:
+    """The wall offset D for a known normal from each beam's own offset n . p_i (m, NaN where
+    unused): their mean, sigma the root-sum-square of the residuals (NaN for one beam), and
+    the beams used. None without an offset."""
     used = tuple([o == o for o in offsets])
     m = sum(used)
     if not m:
@@ -317,7 +415,13 @@ def fit_with_normal(mounts: Mounts, distances: Sequence[float], normal: Vec3) ->
     sigma = math.nan
     if m > 1:
         sigma = math.sqrt(sum([(o - distance) * (o - distance) for o in offsets if o == o]))
-    return PlaneFit(normal, distance, sigma, used, 1)
+    return distance, sigma, used
+
+
+def fit_with_normal(mounts: Mounts, distances: Sequence[float], normal: Vec3) -> PlaneFit | None:
+    """The wall offset for a known normal (unit, body FRD): D = mean of n . p_i."""
+    fit = offset_fit(wall_offsets(mounts, distances, normal))
+    return None if fit is None else PlaneFit(normal, fit[0], fit[1], fit[2], 1)
 
 
 def fit_plane_lsq(positions, directions, distances) -> PlaneFit | None:

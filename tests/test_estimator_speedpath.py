@@ -1,9 +1,13 @@
-"""The float fast paths equal straightforward NumPy reference computations of the same fits.
+"""The float fast paths equal straightforward NumPy reference computations of the same fits,
+and the batch replay equals the online calls.
 
 wallfit solves the normal equations in closed form and takes the spread test from the scatter's
 invariants; the references below are the textbook versions (np.linalg.lstsq, eigvalsh on the
 across-beam scatter, explicit rotation matrices). Both are exact algebra, so they agree to
-rounding: 1e-9 is far above it (conditioning ~1e4 here) and far below any sensor effect.
+rounding: 1e-9 is far above it (conditioning ~1e4 here) and far below any sensor effect. The
+batch replay (sensors.estimator.run_rows) computes the levelled frames and fits of many rows
+at once on NumPy columns, by the functions the online path calls on one cycle's floats: the
+same arithmetic, so the two agree to rounding as well.
 """
 
 from __future__ import annotations
@@ -16,9 +20,11 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from companion.config import load_config
+from sensors import estimator as estimator_module
 from sensors import wallfit
 from sensors.estimator import Estimator, EstimatorSettings, run_rows
 from sensors.fusion import BlendFusion, KalmanFusion, WallPose, fuzzy_weight
+from sensors.readings import AttitudeSample, LidarSample, UwbFix
 from sim import estimator_data
 
 CONFIG = load_config()
@@ -204,3 +210,90 @@ def test_replay_rows_are_the_estimates(fusion):
         e = stepped.estimate(row[0])
         expected = (e.t, e.wall_distance_m, e.wall_yaw_rad, e.sigma_m, *e.position_ned, e.healthy)
         np.testing.assert_allclose(row, np.array(expected, float), rtol=0, atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(m=st.integers(2, 6), n=st.integers(1, 12), seed=st.integers(0, 2**32 - 1))
+def test_fits_on_columns_equal_the_fits_of_one_cycle(m, n, seed):
+    # The batch replay fits n cycles at once (xp=np); the online path fits one (floats).
+    rng, positions, directions = layout(seed, m)
+    mounts = wallfit.Mounts.of(positions, directions)
+    roll, pitch = rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n)
+    yaw, distance = rng.uniform(-0.5, 0.5, n), rng.uniform(0.5, 6.0, n)
+    ranges = np.empty((n, m))
+    for k in range(n):
+        normal = reference_levelling(roll[k], pitch[k]).T @ [np.cos(yaw[k]), np.sin(yaw[k]), 0]
+        ranges[k] = noisy_ranges(rng, normal, distance[k], positions, directions, k % 3)
+    columns = mounts.levelled(roll, pitch, np)
+    fits = wallfit.fit_lines(columns.horizontal, list(ranges.T), np)
+    for k in range(n):
+        frame = mounts.levelled(float(roll[k]), float(pitch[k]))
+        np.testing.assert_allclose(
+            [[c[k] for c in h] for h in columns.horizontal], frame.horizontal, atol=TOL
+        )
+        one = wallfit.fit_line(frame.horizontal, ranges[k].tolist())
+        assert bool(fits.ok[k]) == (one is not None)
+        assert tuple(bool(u[k]) for u in fits.used) == tuple(
+            np.isfinite(ranges[k]) & (ranges[k] > 0)
+        )
+        if one is not None:
+            row = (fits.nx[k], fits.ny[k], fits.distance_m[k], fits.sigma_m[k], fits.facing[k])
+            expected = (*one.normal, one.distance_m, one.sigma_m, one.facing)
+            np.testing.assert_allclose(row, expected, rtol=0, atol=TOL)
+            assert one.used == tuple(bool(u[k]) for u in fits.used)
+
+
+def irregular_log(seed: int):
+    """The faults recording made untidy: rows missing some LIDAR samples (cycles that span
+    rows), invalid samples of every kind, and a 0.5 s LIDAR gap (stale sensors)."""
+    recording = estimator_data.faults(CONFIG, seed=seed)
+    rng = np.random.default_rng(seed)
+    lidar_m = recording.lidar_m.copy()
+    present = np.repeat(recording.has_lidar[:, None], 4, axis=1)
+    partial = recording.has_lidar & (rng.random(len(recording.t)) < 0.05)
+    present[partial] = rng.random((int(partial.sum()), 4)) < 0.6
+    invalid = present & (rng.random(lidar_m.shape) < 0.02)
+    lidar_m[invalid] = rng.choice([np.inf, -1.0, 0.0, np.nan], int(invalid.sum()))
+    gap = (recording.t > 2.0) & (recording.t < 2.5)
+    present[gap] = False
+    lidar_m[~present] = np.nan
+    return recording.t, lidar_m, present, recording.uwb_ned, recording.attitude
+
+
+def online_rows(estimator: Estimator, t, lidar_m, present, uwb_ned, attitude) -> np.ndarray:
+    """What the companion does, row by row: the sample objects in, estimate(t) out."""
+    out = []
+    for k, tk in enumerate(t.tolist()):
+        if not np.isnan(attitude[k]).any():
+            estimator.on_attitude(AttitudeSample(tk, *attitude[k].tolist()))
+        if not np.isnan(uwb_ned[k]).any():
+            estimator.on_uwb(UwbFix(tk, tuple(uwb_ned[k].tolist())))
+        for i in np.flatnonzero(present[k]).tolist():
+            r = float(lidar_m[k, i])
+            valid = 0 < r < math.inf
+            sample = (
+                LidarSample(tk, i, r, 100, True) if valid else LidarSample.invalid(tk, i, 0, "weak")
+            )
+            estimator.on_lidar(sample)
+        e = estimator.estimate(tk)
+        out.append((tk, e.wall_distance_m, e.wall_yaw_rad, e.sigma_m, *e.position_ned, e.healthy))
+    return np.array(out, float)
+
+
+@pytest.mark.parametrize(
+    "settings_",
+    [EstimatorSettings(), EstimatorSettings(fit="free"), EstimatorSettings(fusion="fuzzy")],
+)
+def test_batch_replay_equals_the_online_calls_row_by_row(settings_, monkeypatch):
+    monkeypatch.setattr(estimator_module, "_CHUNK_ROWS", 97)  # many chunk boundaries
+    log = irregular_log(seed=41)
+    batch_estimator, online_estimator = Estimator(CONFIG, settings_), Estimator(CONFIG, settings_)
+    batch = run_rows(batch_estimator, *log)
+    online = online_rows(online_estimator, *log)
+    np.testing.assert_allclose(batch, online, rtol=0, atol=TOL)
+    assert batch_estimator.counts == online_estimator.counts
+    assert batch_estimator.counts["lidar_gated"] > 0 and batch_estimator.counts["lidar_invalid"] > 0
+    walls = [e.wall_estimate for e in (batch_estimator, online_estimator)]
+    assert walls[0].used == walls[1].used and walls[0].valid == walls[1].valid
+    numbers = [(w.t, w.distance_m, w.yaw_rad, *w.normal_body, w.sigma_m) for w in walls]
+    np.testing.assert_allclose(*numbers, rtol=0, atol=TOL)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -9,7 +11,7 @@ from hypothesis import strategies as st
 
 from companion import cli
 from companion.config import load_config
-from companion.replay import INPUT_COLUMNS
+from companion.replay import INPUT_COLUMNS, read_log
 from sensors.estimator import OUTPUT_COLUMNS, Estimator
 from sim import estimator_data
 
@@ -39,6 +41,21 @@ def test_round_trip_equals_the_estimator_in_memory(tmp_path, capsys):
     assert "rows/s" in capsys.readouterr().err
 
 
+def test_the_estimator_leaves_no_reference_cycles():
+    # nwps replay runs without the cycle collector: a cycle per row would pile up garbage.
+    recording = estimator_data.faults(CONFIG, seed=23)
+    gc.collect()
+    gc.disable()
+    try:
+        estimator = Estimator(CONFIG)
+        recording.replay(estimator)
+        _ = estimator.wall_estimate, estimator.estimate(recording.t[-1])
+        del estimator
+        assert gc.collect() == 0
+    finally:
+        gc.enable()
+
+
 def test_fusion_option(tmp_path, capsys):
     recording = estimator_data.static(CONFIG, 2.0, samples=50, seed=22)
     src = tmp_path / "in.csv"
@@ -47,6 +64,34 @@ def test_fusion_option(tmp_path, capsys):
         cli.main(["replay", str(src), "--out", str(tmp_path / "o.csv"), "--fusion", "fuzzy"]) == 0
     )
     assert "fuzzy" in capsys.readouterr().err
+
+
+def test_column_order_extra_columns_quotes_blanks_and_crlf_read_the_same(tmp_path):
+    # The reader converts all cells at once: any CSV layout of the same numbers is one log.
+    recording = estimator_data.static(CONFIG, 2.0, samples=30, seed=5)
+    plain = tmp_path / "plain.csv"
+    recording.write_csv(plain)
+    rows = [line.split(",") for line in plain.read_text().splitlines()]
+    variant = [["note", *reversed(rows[0])]] + [
+        ['"x, y"', *(f'"{c}"' if c else " " for c in reversed(row))] for row in rows[1:]
+    ]
+    other = tmp_path / "variant.csv"
+    other.write_text("\r\n".join(",".join(row) for row in variant) + "\r\n")
+    a, b = read_log(str(plain)), read_log(str(other))
+    for x, y in zip(a[:5], b[:5], strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert a.dropped == b.dropped
+    assert a.lidar_present.sum() == 4 * recording.has_lidar.sum()
+
+
+def test_the_first_bad_row_is_named(tmp_path, capsys):
+    rows = [HEADER, "0.0,2,2,2,2,,,,,,", "0.01,2,2,x,2,,,,,,", "0.02,2,2"]
+    code, _ = replay(tmp_path, "\n".join(rows) + "\n")
+    assert code == 2
+    assert "row 3, column lidar3_m: 'x' is not a number" in capsys.readouterr().err
+    code, _ = replay(tmp_path, "\n".join(rows[:2] + rows[3:]) + "\n")
+    assert code == 2
+    assert "row 3: 3 cells, the header has 11" in capsys.readouterr().err
 
 
 def test_missing_column_is_named(tmp_path, capsys):
