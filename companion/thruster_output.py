@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 from companion.config import Config, ConfigError, Section, Thruster
 from companion.settings import FLAVOURS, LinkSettings
+from flight_modes.rc import AXES, RcConfig
 
 MAV_CMD_DO_SET_ACTUATOR = 187
 BACKENDS = ("px4_actuator", "rc_override", "board")
@@ -72,6 +73,8 @@ def parse_thruster_output(config: Config) -> ThrusterOutputConfig:
         s._fail("px4_first_actuator", f"expected 1..3 (4 of 6 slots), got {out.px4_first_actuator}")
     if out.rc_first_channel > RC_PASSTHROUGH_LAST - 3:
         s._fail("rc_first_channel", f"expected 9..13 (RCIN9..16), got {out.rc_first_channel}")
+    if out.backend == "rc_override":
+        _check_rc_channels(config, out.rc_first_channel, s)
     needs = BACKEND_AUTOPILOT.get(out.backend)
     autopilot = _autopilot(config)
     if needs is not None and autopilot in FLAVOURS and needs != autopilot:
@@ -84,11 +87,29 @@ def parse_thruster_output(config: Config) -> ThrusterOutputConfig:
     return out
 
 
+def _check_rc_channels(config: Config, first: int, s: Section) -> None:
+    """The overridden channels must not be the companion's own sticks or switches: it would
+    read its thruster commands back as the pilot's (ArduPilot reports overrides in
+    RC_CHANNELS)."""
+    for name in (*AXES, "mode", "contact"):
+        key = f"{name}_channel"
+        channel = _as_written(config, ("modes", "rc"), key, getattr(RcConfig(), key))
+        if isinstance(channel, int) and first <= channel <= first + 3:
+            s._fail("rc_first_channel", f"channels {first}..{first + 3} include [modes.rc].{key}")
+
+
 def _autopilot(config: Config) -> str | None:
-    """[link].autopilot as written (its own parser reports a bad one, not this section's)."""
-    link = config.extra.get("link", {})
-    autopilot = link.get("autopilot", LinkSettings.autopilot) if isinstance(link, dict) else None
+    autopilot = _as_written(config, ("link",), "autopilot", LinkSettings.autopilot)
     return autopilot if isinstance(autopilot, str) else None
+
+
+def _as_written(config: Config, tables: tuple[str, ...], key: str, default):
+    """Another section's key as written, None if a table on the way is not one: that section's
+    own parser reports its bad values, not this one."""
+    data = config.extra
+    for name in tables:
+        data = data.get(name, {}) if isinstance(data, dict) else None
+    return data.get(key, default) if isinstance(data, dict) else None
 
 
 def command_to_force(u: float, thruster: Thruster, config: ThrusterOutputConfig) -> float:

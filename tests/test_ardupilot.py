@@ -78,6 +78,16 @@ def test_px4_actuators_on_ardupilot_is_one_error_naming_the_key():
         parse_thruster_output(px4)
 
 
+def test_overridden_channels_may_not_be_the_companions_own_rc_inputs():
+    config = load_config(ARDUPILOT_CONFIG)
+    rc = {**config.extra["modes"]["rc"], "contact_channel": 11}
+    clash = _with(config, modes={"rc": rc})
+    with pytest.raises(ConfigError, match=r"rc_first_channel: .*contact_channel"):
+        parse_thruster_output(clash)
+    moved = parse_thruster_output(_with(clash, thruster_output={"rc_first_channel": 12}))
+    assert moved.rc_first_channel == 12  # 12..15 leave the contact switch on 11 alone
+
+
 def test_ardupilot_needs_its_ekf_origin_and_px4_does_not_take_one():
     config = load_config(ARDUPILOT_CONFIG)
     link = {k: v for k, v in config.extra["link"].items() if k != "ekf_origin"}
