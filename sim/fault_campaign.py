@@ -23,6 +23,8 @@ import math
 import os
 import shutil
 import sys
+import threading
+import time
 import tomllib
 from pathlib import Path
 
@@ -41,6 +43,8 @@ MAX_CONTACT_SPEED_MPS = 0.1
 SIM_MAX_GAP_S = 0.1  # the simulator's own log (50 Hz) late by more: the run is invalid
 RETRIES = 1
 MAX_TILT_DEG = 5.0
+RUN_QUEUE_CSV = "companion_run_queue.csv"  # RunQueueMonitor's file in a run's directory
+MONITOR_PERIOD_S = 0.01  # RunQueueMonitor's samples: a gap's wait is known to 2 of these
 MODES = {
     "auto_horizontal": "auto_horizontal_near_wall",
     "manual_horizontal": "manual_horizontal_near_wall",
@@ -172,7 +176,9 @@ def assess(run_dir: Path, case: Case, config: Config) -> dict:
     reaction = None
     if caused:
         reaction = {"failsafe": caused[0]["reason"], "after_s": caused[0]["t"] - onset_mono}
-    ticks, log = tick_log(run_dir / "companion" / "ticks.csv", control_period_s(config))
+    ticks, log = tick_log(
+        run_dir / "companion" / "ticks.csv", control_period_s(config), run_dir / RUN_QUEUE_CSV
+    )
     killed = any(f.kind == "companion_sigkill" for f in case.faults)
     exit_code = json.loads((run_dir / "summary.json").read_text())["companion_exit_code"]
     safe, safety_checks = safety(truth, config)
@@ -276,10 +282,15 @@ def _fault_onset_mono(truth: dict, case: Case) -> float:
     return float(np.interp(t, truth["t"], truth["t_mono"]))
 
 
-def tick_log(path: Path, period_s: float) -> tuple[dict, dict]:
+def tick_log(path: Path, period_s: float, waits: Path | None = None) -> tuple[dict, dict]:
     """The tick log's columns and its completeness: rows that do not parse, and gaps longer
     than GAP_PERIODS periods plus the resolution of its time column (the most decimals any
-    row has: the log writes 10 significant digits, 0.1 ms on a monotonic clock of 10^4 s)."""
+    row has: the log writes 10 significant digits, 0.1 ms on a monotonic clock of 10^4 s).
+
+    With the companion's run-queue waits (``waits``, RunQueueMonitor's file), a gap that is
+    within the limit once the time its main thread spent runnable but not run is taken out
+    is the machine's (``machine_gaps``: the CPUs were busy elsewhere), not the companion's
+    (``gaps``)."""
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     header, body = rows[0], rows[1:]
@@ -290,14 +301,84 @@ def tick_log(path: Path, period_s: float) -> tuple[dict, dict]:
     ticks["t"] = t
     limit = GAP_PERIODS * period_s + 10.0**-decimals
     steps = np.diff(t)
-    gaps = [{"at": float(t[i]), "gap_s": float(steps[i])} for i in np.flatnonzero(steps > limit)]
+    wait_at = _run_queue_waits(waits)
+    gaps, machine = [], []
+    for i in np.flatnonzero(steps > limit):
+        waited = wait_at(t[i], t[i + 1])
+        gap = {"at": float(t[i]), "gap_s": float(steps[i]), "run_queue_wait_s": waited}
+        (machine if steps[i] - (waited or 0.0) <= limit else gaps).append(gap)
     return ticks, {
         "rows": len(body),
         "unparsed_rows": len(body) - len(good),
         "gap_limit_s": limit,
         "max_gap_s": float(steps.max()) if steps.size else math.nan,
         "gaps": gaps,
+        "machine_gaps": machine,
     }
+
+
+def _run_queue_waits(path: Path | None):
+    """(a, b) -> the run-queue wait (s) of the companion's main thread between the monitor's
+    samples bracketing a..b (None without samples there); at most two sample periods of
+    wait beside the gap can be in it."""
+    if path is None or not path.exists():
+        return lambda a, b: None
+    samples = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    t, wait = samples[:, 0], samples[:, 2]
+
+    def waited(a: float, b: float) -> float | None:
+        i, j = np.searchsorted(t, a, side="right") - 1, np.searchsorted(t, b)
+        return float(wait[j] - wait[i]) if i >= 0 and j < len(t) else None
+
+    return waited
+
+
+class RunQueueMonitor:
+    """While a SITL run lasts, the CPU time and run-queue wait (/proc/PID/schedstat, Linux)
+    of the companion's main thread every MONITOR_PERIOD_S, to a CSV ``t_mono,run_s,wait_s``:
+    the evidence that a late tick was the machine's (see tick_log). The companion is this
+    process's child running ``companion.cli run``."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, name="run-queue", daemon=True)
+
+    def __enter__(self) -> RunQueueMonitor:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _sample(self) -> None:
+        pid = None
+        with open(self.path, "w") as out:
+            out.write("t_mono,run_s,wait_s\n")
+            while not self._stop.wait(MONITOR_PERIOD_S):
+                pid = pid or _companion_child()
+                try:
+                    run_ns, wait_ns, _ = Path(f"/proc/{pid}/schedstat").read_text().split()
+                except (OSError, ValueError):
+                    pid = None  # not started yet, or gone
+                    continue
+                out.write(f"{time.monotonic():.4f},{int(run_ns) / 1e9},{int(wait_ns) / 1e9}\n")
+
+
+def _companion_child() -> int | None:
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            command = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        ppid = int(stat[stat.rindex(")") + 2 :].split()[1])
+        if ppid == os.getpid() and b"companion.cli" in command and b"run" in command:
+            return int(entry.name)
+    return None
 
 
 def _is_number(text: str) -> bool:
@@ -336,7 +417,8 @@ def run_case(case: Case, mode: str, out: Path) -> dict:
     scenario = dataclasses.replace(load_scenario(MODES[mode], config), faults=case.faults)
     if case.duration_s is not None:
         scenario = dataclasses.replace(scenario, duration_s=case.duration_s)
-    run_sitl(scenario, out, config_path=config_path)
+    with RunQueueMonitor(out / RUN_QUEUE_CSV):
+        run_sitl(scenario, out, config_path=config_path)
     return {
         "case": case.name,
         "mode": mode,

@@ -43,7 +43,9 @@ from sim.fault_campaign import (
     GAP_PERIODS,
     MAX_CONTACT_SPEED_MPS,
     MAX_TILT_DEG,
+    RUN_QUEUE_CSV,
     SIM_MAX_GAP_S,
+    RunQueueMonitor,
     control_period_s,
     exceptions,
     lidars_back,
@@ -224,7 +226,9 @@ def assess_soak(run_dir: Path, scenario: Scenario, config: Config) -> dict:
     """The soak's figures and checks from its logs (module docstring)."""
     truth = read_csv(run_dir / "truth.csv")
     events = read_events(run_dir / "companion" / "events.jsonl")
-    ticks, log = tick_log(run_dir / "companion" / "ticks.csv", control_period_s(config))
+    ticks, log = tick_log(
+        run_dir / "companion" / "ticks.csv", control_period_s(config), run_dir / RUN_QUEUE_CSV
+    )
     exit_code = json.loads((run_dir / "summary.json").read_text())["companion_exit_code"]
     safe, safety_checks = safety(truth, config)
     faults = [_answer(f, truth, ticks, events) for f in scenario.faults]
@@ -303,7 +307,8 @@ def soak(out: Path, duration_s: float, seed: int, kinds: tuple[str, ...] = SOAK_
     config = load_config(DEFAULT_CONFIG)
     scenario = soak_scenario(duration_s, seed, config, kinds)
     print(f"soak: {duration_s:g} s, {len(scenario.faults)} faults, seed {seed}", file=sys.stderr)
-    run_sitl(scenario, out, config_path=DEFAULT_CONFIG)
+    with RunQueueMonitor(out / RUN_QUEUE_CSV):
+        run_sitl(scenario, out, config_path=DEFAULT_CONFIG)
     result = {"seed": seed, "run_dir": str(out), **assess_soak(out, scenario, config)}
     (out / "soak.json").write_text(json.dumps(result, indent=2))
     (out / "soak.md").write_text(report(result, config))
@@ -330,8 +335,9 @@ def report(result: dict, config: Config) -> str:
         f"{result['max_tilt_deg']:.2f} deg while the companion flew (<= {MAX_TILT_DEG}; "
         f"{result['max_tilt_autopilot_deg']:.2f} deg in the autopilot's own modes, not judged)",
         f"- tick log: {log['rows']} rows, {log['unparsed_rows']} unparsed, max gap "
-        f"{log['max_gap_s'] * 1000:.0f} ms, {len(log['gaps'])} gaps over "
-        f"{log['gap_limit_s'] * 1000:.0f} ms ({GAP_PERIODS} periods)",
+        f"{log['max_gap_s'] * 1000:.0f} ms; over {log['gap_limit_s'] * 1000:.0f} ms "
+        f"({GAP_PERIODS} periods): {len(log['gaps'])} gaps the companion's, "
+        f"{len(log['machine_gaps'])} the machine's (its main thread waiting for a CPU)",
         f"- simulator: max gap {result['simulator_max_gap_s'] * 1000:.0f} ms, "
         f"{result['simulator_gaps']} over {SIM_MAX_GAP_S * 1000:.0f} ms",
         f"- events: {result['events']}, exceptions: {len(result['exceptions'])}, exit code "

@@ -159,6 +159,27 @@ def test_the_campaign_finds_late_ticks_and_broken_rows(tmp_path):
     assert [round(g["gap_s"], 2) for g in log["gaps"]] == [0.22]
 
 
+@pytest.mark.parametrize(("waited_s", "whose"), [(0.2, "machine_gaps"), (0.1, "gaps")])
+def test_a_late_tick_is_the_machines_only_if_the_companion_waited_for_a_cpu(
+    tmp_path, waited_s, whose
+):
+    times = [4000.0 + 0.02 * k for k in range(50)] + [4001.2 + 0.02 * k for k in range(50)]
+    ticks = tmp_path / "ticks.csv"
+    ticks.write_text("t\n" + "".join(f"{t:.6g}\n" for t in times))
+    # Run-queue samples every 10 ms; the 0.22 s gap (3.98 s .. 4.20 s) with waited_s of wait.
+    samples = [(3999.0 + 0.01 * k, 0.0) for k in range(300)]
+    waits = tmp_path / "waits.csv"
+    waits.write_text(
+        "t_mono,run_s,wait_s\n"
+        + "".join(f"{t:.2f},0,{waited_s if t > 4001.1 else 0.0}\n" for t, _ in samples)
+    )
+    _, log = fault_campaign.tick_log(ticks, 0.02, waits)
+    # 0.22 s less the wait against 3 periods + 10 ms: 0.02 s passes, 0.12 s does not.
+    assert len(log[whose]) == 1 and log[whose][0]["run_queue_wait_s"] == pytest.approx(waited_s)
+    other = "gaps" if whose == "machine_gaps" else "machine_gaps"
+    assert log[other] == []
+
+
 # --- SITL: the campaign's quick mode ------------------------------------------------------
 
 
