@@ -62,6 +62,8 @@ ORIGIN_RETRY_S = 1.0
 # floors the angle error at VISO_YAW_M_NSE (0.2 rad) anyway and, with the compass as its yaw
 # source, does not fuse it.
 ARDUPILOT_ANGLE_VARIANCE = 0.1**2
+# What the tick reads, at PX4's default rates: ATTITUDE, LOCAL_POSITION_NED, RC_CHANNELS.
+ARDUPILOT_STREAMS = {30: 50.0, 32: 30.0, 65: 20.0}
 MAV_SENSOR_ROTATION_NONE = 0  # forward-facing
 MAV_DISTANCE_SENSOR_LASER = 0
 ACK_WAIT_S = 3.0  # MAVSDK retries a command for about 1.5 s before it reports TIMEOUT
@@ -136,6 +138,9 @@ class AutopilotLink:
         self._direct_sync = MavlinkDirect(raw)
         self._subscribe()
         self.state.heartbeat_t = self.clock()  # first_autopilot has just heard one
+        if self.ardupilot:  # ArduPilot streams what its SRn_ parameters say: ask for ours
+            for message_id, rate_hz in ARDUPILOT_STREAMS.items():
+                self.request_stream(message_id, rate_hz)
 
     def _subscribe(self) -> None:
         s = self.state

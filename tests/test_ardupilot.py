@@ -366,6 +366,9 @@ def test_the_link_talks_to_ardupilot_as_its_ground_station():
     GUIDED_NOGPS refused (no vision yet) as an error, not a hang."""
     settings = parse_link_settings(load_config(ARDUPILOT_CONFIG))
     mock = MockArduPilot(vehicle_step=None, listen_port=0, params=THRUSTER_PARAMS)
+    slow = ("ATTITUDE", "LOCAL_POSITION_NED", "RC_CHANNELS")
+    for name in slow:  # as an ArduPilot whose SRn_ rates are low: the link must ask
+        mock._stream_period[name] = 1.0
     stop = threading.Event()
     thread = threading.Thread(target=mock.run_realtime, args=(stop,), daemon=True)
     thread.start()
@@ -393,6 +396,8 @@ def test_the_link_talks_to_ardupilot_as_its_ground_station():
         thread.join(timeout=2.0)
         mock.close()
     assert state.origin_set and mock.origin == pytest.approx(settings.ekf_origin)
+    rates = [1 / mock._stream_period[name] for name in slow]
+    assert rates == pytest.approx([50.0, 30.0, 20.0])
     assert state.flight_mode == "LOITER" and not state.armed
     assert mock.rc_overrides > 0 and not mock.dropped["RC_CHANNELS_OVERRIDE not from SYSID_MYGCS"]
     assert mock.thruster_commands == pytest.approx([0.5, 0.0, 0.0, -1.0])
