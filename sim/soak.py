@@ -61,8 +61,9 @@ from sim.sitl_command import run_sitl
 from sim.summary import read_csv
 
 SOAK_KINDS = tuple(k for k in FAULT_KINDS if not k.startswith("companion_"))
-# The autopilot holds position only with the companion's vision: without it, its hold lands.
-MANUAL_KINDS = tuple(k for k in SOAK_KINDS if k != "uwb_outage")
+# In Manual the autopilot's hold needs the companion's vision, which stops without the UWB or
+# (the attitude going stale) without the autopilot's telemetry: its hold then lands.
+MANUAL_KINDS = tuple(k for k in SOAK_KINDS if k not in ("uwb_outage", "link_lost"))
 HORIZONTAL = ("auto_horizontal", "manual_horizontal")
 # The failsafe(s) a fault must cause, by the mode it found: one of these must come.
 EXPECTED = {

@@ -75,10 +75,10 @@ def test_the_pilots_moves_cancel_out_within_each_mode():
     assert max(abs(v) for v in complete) < 0.04  # a sample's rounding at 4 edges
 
 
-def test_no_uwb_outage_in_manual_where_the_autopilots_hold_would_land():
+def test_no_fault_that_stops_the_vision_in_manual_where_the_autopilots_hold_would_land():
     scenario = soak.soak_scenario(3600, 5, CONFIG)
     for f in scenario.faults:
-        if f.kind == "uwb_outage":
+        if f.kind in ("uwb_outage", "link_lost"):
             assert scenario.pilot.inputs_at(f.t).mode_switch in soak.HORIZONTAL
 
 
