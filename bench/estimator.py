@@ -16,6 +16,7 @@ CPU time is process time, so other jobs on the machine slow it less than wall ti
 from __future__ import annotations
 
 import argparse
+import gc
 import itertools
 import json
 import sys
@@ -150,26 +151,34 @@ def _write_long_log(path: Path, recordings: list, rows: int) -> int:
     return len(lines) - 1
 
 
-def replay_cost(config, recordings: list) -> dict:
+def replay_cost(config, recordings: list, runs: int = 3) -> dict:
     """`nwps replay` over a long log: rows/s of the whole command (parse, estimate, write;
-    process time, in process), and CPU us per row of each phase."""
+    process time, in process; the median of `runs`), and CPU us per row of each phase (the
+    estimation without the cycle collector, as the command runs it)."""
     with tempfile.TemporaryDirectory() as tmp:
         src, out = Path(tmp) / "in.csv", Path(tmp) / "out.csv"
         n = _write_long_log(src, recordings, REPLAY_ROWS)
-        start = time.process_time()
-        replay.main([str(src), "--out", str(out)])
-        rate = n / (time.process_time() - start)
+        rates = []
+        for _ in range(runs):
+            start = time.process_time()
+            replay.main([str(src), "--out", str(out)])
+            rates.append(n / (time.process_time() - start))
         clock = [time.process_time()]
         log = replay.read_log(str(src))
         clock.append(time.process_time())
-        rows = run_rows(Estimator(config), *log[:5])
+        gc.disable()
+        try:
+            rows = run_rows(Estimator(config), *log[:5])
+        finally:
+            gc.enable()
         clock.append(time.process_time())
         replay.write_output(str(out), rows)
         clock.append(time.process_time())
     read_us, estimate_us, write_us = (1e6 * (b - a) / n for a, b in itertools.pairwise(clock))
     return {
         "rows": n,
-        "rows_per_s": rate,
+        "rows_per_s": float(np.median(rates)),
+        "rows_per_s_runs": rates,
         "read_us_per_row": read_us,
         "estimate_us_per_row": estimate_us,
         "write_us_per_row": write_us,
@@ -200,7 +209,8 @@ def _table(results: dict) -> str:
     )
     r = results["replay"]
     lines.append(
-        f"replay: {r['rows_per_s']:,.0f} rows/s over {r['rows']} rows (per row: read "
+        f"replay: {r['rows_per_s']:,.0f} rows/s (median of {len(r['rows_per_s_runs'])} runs) over "
+        f"{r['rows']} rows (per row: read "
         f"{r['read_us_per_row']:.1f} us, estimate {r['estimate_us_per_row']:.1f} us, write "
         f"{r['write_us_per_row']:.1f} us)"
     )

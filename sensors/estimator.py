@@ -13,8 +13,17 @@ What it adds to the per-snapshot fits of sensors/wallfit.py is history:
 - relative yaw: the fit's yaw is filtered as an offset between the autopilot's heading and the
   true one (time constant ``yaw_time_constant_s``), so the vehicle's own yawing passes at once
   while fit noise is averaged; the levelled fit then takes its distance with that normal
-  (fit_plane_with_normal), which removes the D cos(yaw error) under-read of a noisy normal;
+  (wallfit.offset_fit), which removes the D cos(yaw error) under-read of a noisy normal;
 - health: a source silent for longer than its stale time makes the estimate unhealthy.
+
+The cycle works in the levelled frame: beam i's hit point p_i = (x, y) and direction (ax, ay)
+there, and the filtered wall normal n = (c, s), so that n . p_i is beam i's own wall offset.
+
+Batch (``run_rows``, the replay): what does not depend on the estimator's state, the levelled
+frames, each complete row's beams and levelled fit, and the UWB tag offset, is computed for
+thousands of rows at once on NumPy columns, by the same wallfit functions the online path
+calls on one cycle's floats; the stateful rest (stuck test, gate, yaw filter, fusion) is the
+online code, row by row. tests/test_estimator_speedpath.py checks batch == online per row.
 """
 
 from __future__ import annotations
@@ -96,7 +105,7 @@ class Estimator:
 
     The per-sample work is float arithmetic on tuples and lists: with 4 sensors NumPy's call
     overhead outweighs the arithmetic. What depends only on the configuration is prepared here,
-    and the mounts in the levelled frame once per attitude sample.
+    and the mounts in the levelled frame once per attitude sample (when a cycle needs them).
     """
 
     def __init__(self, config: Config, settings: EstimatorSettings | None = None):
@@ -261,9 +270,7 @@ class Estimator:
 
     def _beams(self, d: list[float]) -> list:
         """Each beam's hit point and direction in the levelled frame (x, y, ax, ay)."""
-        horizontal = self._frame().horizontal
-        points = wallfit.levelled_points(horizontal, d)
-        return [(x, y, ax, ay) for (x, y), (_, _, ax, ay) in zip(points, horizontal, strict=True)]
+        return wallfit.levelled_beams(self._frame().horizontal, d)
 
     def _gate(self, d: list[float], beams, normal, predicted) -> bool:
         """Drop the one beam farthest from its prediction if beyond the gate (widened by the
@@ -587,14 +594,8 @@ def _complete_cycles(estimator: Estimator, complete, lidar_m, roll, pitch) -> li
     frames = estimator.mounts.levelled(roll[rows], pitch[rows], np)
     d = list(lidar_m[rows].T)
     with np.errstate(invalid="ignore"):  # inf * 0 in the beams of invalid ranges: unused
-        points = wallfit.levelled_points(frames.horizontal, d)
-    columns = [
-        c
-        for (x, y), (_, _, ax, ay) in zip(points, frames.horizontal, strict=True)
-        for c in (x, y, ax, ay)
-    ]
-    m = len(points)
-    beams = np.stack(np.broadcast_arrays(*columns), axis=1).reshape(-1, m, 4).tolist()
+        columns = [c for beam in wallfit.levelled_beams(frames.horizontal, d) for c in beam]
+    beams = np.stack(np.broadcast_arrays(*columns), axis=1).reshape(len(rows), -1, 4).tolist()
     fits = [_UNFITTED] * len(rows)
     if estimator._levelled_fit:
         f = wallfit.fit_lines(frames.horizontal, d, np)

@@ -139,7 +139,7 @@ def levelling_rotation(roll_rad: float, pitch_rad: float) -> np.ndarray:
 class Levelled(NamedTuple):
     """The mounts seen in the levelled frame of one attitude, as the vertical-wall fit needs
     them: each sensor's levelled position (x, y) and beam (x, y), m. rotation: v_levelled =
-    rotation @ v_body."""
+    rotation @ v_body. Mounts.levelled(..., xp=np) gives one of NumPy columns (n attitudes)."""
 
     rotation: Mat3
     horizontal: tuple[tuple[float, float, float, float], ...]
@@ -274,11 +274,12 @@ def _spread_across_3d(points: list[Vec3], beams: list[Vec3], m: int) -> bool:
     return minors / larger >= _MIN_SPREAD2
 
 
-def levelled_points(horizontal, distances) -> list[tuple]:
-    """The beams' hit points (x, y) in the levelled frame (eq. 3 there), one per sensor:
-    horizontal as in Levelled, distances (m); floats or NumPy columns (n,)."""
+def levelled_beams(horizontal, distances) -> list[tuple]:
+    """Each beam's hit point (x, y) (eq. 3 in the levelled frame) and direction (ax, ay), one
+    (x, y, ax, ay) per sensor: horizontal as in Levelled, distances (m); floats or NumPy
+    columns (n,)."""
     return [
-        (sx + r * ax, sy + r * ay)
+        (sx + r * ax, sy + r * ay, ax, ay)
         for (sx, sy, ax, ay), r in zip(horizontal, distances, strict=True)
     ]
 
@@ -332,8 +333,8 @@ def fit_lines(horizontal, distances, xp=SCALAR) -> LineFits:
     a = b = d = r0 = r1 = 0.0
     for (sx, sy, ax, ay), r in zip(horizontal, distances, strict=True):
         ok = (r > 0.0) & (r < math.inf)
-        w = xp.where(ok, 1.0, 0.0)
-        r = xp.where(ok, r, 0.0)
+        w = ok * 1.0
+        r = xp.where(ok, r, 0.0)  # (NaN * 0 is NaN)
         x, y = (sx + r * ax) * w, (sy + r * ay) * w
         points.append((x, y, w))
         used.append(ok)
@@ -364,8 +365,9 @@ def fit_lines(horizontal, distances, xp=SCALAR) -> LineFits:
     safe_norm = xp.where(norm > 0.0, norm, 1.0)
     nx, ny = x0 / safe_norm, x1 / safe_norm
     facing = math.inf
-    for (_, _, ax, ay), ok in zip(horizontal, used, strict=True):
-        facing = xp.minimum(facing, xp.where(ok, ax * nx + ay * ny, math.inf))
+    for (_, _, ax, ay), (_, _, w) in zip(horizontal, points, strict=True):
+        # The smallest cosine of a used beam: an unused one adds 2, so it is >= 1 (>= any).
+        facing = xp.minimum(facing, ax * nx + ay * ny + (1.0 - w) * 2.0)
     ok = (count >= 2.0) & (length > 0.0) & (spread / safe_count >= _MIN_SPREAD2) & (det != 0.0)
     sigma = xp.where(count > 2.0, xp.sqrt(residual2) / safe_norm, math.nan)
     return LineFits(ok, nx, ny, 1.0 / safe_norm, sigma, tuple(used), facing)
