@@ -25,6 +25,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("sim.sitl_command:demo", "the paper's final test in SITL, with a summary"),
     "plot": ("sim.plots", "PNG plots of a run directory or a companion ticks.csv"),
     "mock-autopilot": ("sim.mock_autopilot", "the mock PX4 with the simulated vehicle on UDP"),
+    "mock-ardupilot": (
+        "sim.mock_ardupilot",
+        "the mock ArduCopter with the simulated vehicle on UDP",
+    ),
     "pilot": ("sim.ground_station", "fly a scenario's RC and GCS actions against a SITL"),
     "faults": ("sim.fault_campaign", "the fault campaign in SITL: nwps faults --out DIR [--quick]"),
     "soak": ("sim.soak", "an hour of SITL flight with random faults, its logs checked"),
