@@ -119,9 +119,7 @@ class CompanionCore:
         self.modes = ModeState()
         self.switch = debouncer(self.flight.rc)
         self.altitude = None
-        self.offboard_mode = (
-            self.link.flavour.offboard_mode
-        )  # PX4 OFFBOARD, ArduCopter GUIDED_NOGPS
+        self.offboard_mode = self.link.flavour.offboard_mode  # OFFBOARD, GUIDED_NOGPS
         self.pilot_mode = self.link.flavour.pilot_mode
         self._rc_t = -math.inf
         self._ranges = [math.nan] * len(config.lidars)
