@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 import statistics
 from dataclasses import dataclass
-from functools import partial
 
 import numpy as np
 
@@ -311,17 +310,17 @@ class Estimator:
     def _fit(self, d: list[float], beams, predicted, fitted):
         """The believable fit of d (wallfit.LineFit or PlaneFit), None without one; fitted:
         the fit of d when already known (else _UNFITTED)."""
-        fit = self._fit_fn()(d) if fitted is _UNFITTED else fitted
+        fit = self._fit_of(d) if fitted is _UNFITTED else fitted
         if fit is not None and not self._believable(fit):
             expected = self._predicted_ranges(d, beams, predicted)
-            fit = wallfit.reject_one(self._fit_fn(), d, self._believable, expected)
+            fit = wallfit.reject_one(self._fit_of, d, self._believable, expected)
         return fit
 
-    def _fit_fn(self):
+    def _fit_of(self, d: list[float]):
         """The chosen fit of one cycle's ranges at the current attitude."""
         if self._levelled_fit:
-            return partial(wallfit.fit_line, self._frame().horizontal)
-        return partial(wallfit.fit_free, self.mounts)
+            return wallfit.fit_line(self._frame().horizontal, d)
+        return wallfit.fit_free(self.mounts, d)
 
     def _believable(self, fit) -> bool:
         if not wallfit.is_consistent(fit, self.settings.sigma_range_m):

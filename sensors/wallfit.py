@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from functools import lru_cache
+from types import SimpleNamespace
 from typing import NamedTuple
 
 import numpy as np
@@ -104,20 +105,13 @@ def _valid(r: float) -> bool:
     return 0.0 < r < math.inf
 
 
-class _ScalarOps:
-    """The few NumPy functions the shared fits use, on the plain floats of one cycle."""
-
-    cos = staticmethod(math.cos)
-    sin = staticmethod(math.sin)
-    sqrt = staticmethod(math.sqrt)
-    minimum = staticmethod(min)
-
-    @staticmethod
-    def where(condition, x, y):
-        return x if condition else y
+def _where(condition, x, y):
+    return x if condition else y
 
 
-SCALAR = _ScalarOps()  # or the module numpy: columns (n,) of n cycles
+# The few NumPy functions the shared fits use, for the plain floats of one cycle; or pass the
+# module numpy itself, for columns (n,) of n cycles.
+SCALAR = SimpleNamespace(cos=math.cos, sin=math.sin, sqrt=math.sqrt, minimum=min, where=_where)
 
 
 def _levelling_of(roll_rad, pitch_rad, xp=SCALAR) -> Mat3:
@@ -336,7 +330,7 @@ def fit_lines(horizontal, distances, xp=SCALAR) -> LineFits:
         w = ok * 1.0
         r = xp.where(ok, r, 0.0)  # (NaN * 0 is NaN)
         x, y = (sx + r * ax) * w, (sy + r * ay) * w
-        points.append((x, y, w))
+        points.append((x, y, w, ax, ay))
         used.append(ok)
         bx += ax * w
         by += ay * w
@@ -351,21 +345,19 @@ def fit_lines(horizontal, distances, xp=SCALAR) -> LineFits:
     safe_length, safe_count = xp.where(length > 0.0, length, 1.0), xp.where(count, count, 1.0)
     cx, cy, mx, my = -by / safe_length, bx / safe_length, r0 / safe_count, r1 / safe_count
     spread = 0.0
-    for x, y, w in points:
+    for x, y, w, _, _ in points:
         across = ((x - mx) * cx + (y - my) * cy) * w
         spread += across * across
     det = a * d - b * b  # 0: the line passes through the origin
     safe_det = xp.where(det != 0.0, det, 1.0)
     x0, x1 = (d * r0 - b * r1) / safe_det, (a * r1 - b * r0) / safe_det
-    residual2 = 0.0
-    for x, y, w in points:
-        residual = (x * x0 + y * x1 - 1.0) * w
-        residual2 += residual * residual
     norm = xp.sqrt(x0 * x0 + x1 * x1)
     safe_norm = xp.where(norm > 0.0, norm, 1.0)
     nx, ny = x0 / safe_norm, x1 / safe_norm
-    facing = math.inf
-    for (_, _, ax, ay), (_, _, w) in zip(horizontal, points, strict=True):
+    residual2, facing = 0.0, math.inf
+    for x, y, w, ax, ay in points:
+        residual = (x * x0 + y * x1 - 1.0) * w
+        residual2 += residual * residual
         # The smallest cosine of a used beam: an unused one adds 2, so it is >= 1 (>= any).
         facing = xp.minimum(facing, ax * nx + ay * ny + (1.0 - w) * 2.0)
     ok = (count >= 2.0) & (length > 0.0) & (spread / safe_count >= _MIN_SPREAD2) & (det != 0.0)
