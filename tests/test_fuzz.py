@@ -124,7 +124,7 @@ def test_replay_reader_on_mutated_files_parses_or_names_the_row(tmp_path, mutati
         named = ("row ", "missing column", "empty file", "cannot read")
         assert any(n in message for n in named), message
     else:
-        assert all(len(event) == 4 for event in log.events)
+        assert len(log.t) == len(log.lidar_m) == len(log.uwb_ned) == len(log.attitude)
 
 
 # --- the configuration loader -------------------------------------------------------------
