@@ -135,7 +135,9 @@ class Estimator:
         self._pending: dict[int, float] = {}  # sensor -> range (NaN when invalid)
         self._pending_t = -math.inf
         self._heard = [-math.inf] * m  # last sample of each sensor, valid or not
-        self._first_t = math.nan  # the first LIDAR sample: until stale, all sensors are alive
+        # The first LIDAR sample, or the first after every sensor fell silent: for a stale time
+        # from then every sensor counts as alive, so the first cycle waits for all of them.
+        self._first_t = -math.inf
         self._previous = [math.nan] * m  # last valid range, for the stuck test
         self._unchanged = [0] * m
         self._attitude: AttitudeSample | None = None
@@ -187,9 +189,9 @@ class Estimator:
         pending[index] = range_m
         if t > self._pending_t:
             self._pending_t = t
-        self._heard[index] = t
-        if self._first_t != self._first_t:  # NaN: the first sample
+        if max(self._heard) < t - self.settings.lidar_stale_s:  # a (re)start: see _first_t
             self._first_t = t
+        self._heard[index] = t
         if len(pending) == self._m:
             self._fit_pending()
             return
@@ -210,6 +212,8 @@ class Estimator:
         m = self._m
         # One cycle when every prefix of the samples would wait for the last sensor.
         since = t - self.settings.lidar_stale_s
+        if max(self._heard) < since:
+            self._first_t = t
         if self._pending or not (m == 1 or self._first_t >= since or self._heard[-1] >= since):
             for i, r in enumerate(ranges):  # not one cycle: the general path
                 self._on_range(t, i, r)

@@ -111,3 +111,18 @@ def test_bad_settings_name_the_key():
     for key in ("[estimator].fusion", "[estimator].sigma_range_m", "[estimator].wall_normal_ned"):
         assert key in text
     assert "[estimator].sigmaa: unknown key" in text
+
+
+def test_after_every_lidar_fell_silent_the_first_cycle_waits_for_all_of_them():
+    # Rows of four equal ranges, 1 cm closer each 10 ms, a 0.5 s gap (> lidar_stale_s) in the
+    # middle. Each cycle must fit one row's samples: the distance is that row's range exactly.
+    # (Were the first sample back fitted alone, every later cycle would mix sensor 1 of one row
+    # with sensors 2-4 of the row before, 1 cm apart.)
+    estimator = Estimator(CONFIG)
+    times = [k / 100 for k in range(50)] + [1.0 + k / 100 for k in range(50)]
+    for k, t in enumerate(times):
+        range_m = 2.0 - 0.01 * k
+        for i in range(4):
+            estimator.on_lidar(LidarSample(t, i, range_m, 100, True))
+        wall = estimator.wall_estimate
+        assert (wall.t, wall.distance_m) == pytest.approx((t, range_m), abs=1e-9), t
