@@ -41,7 +41,7 @@ class Section:
         self.name = name
         self.problems = problems
         if not isinstance(data, dict):
-            self._fail("", f"expected a table, got {data!r}")
+            self.fail("", f"expected a table, got {data!r}")
             data = {}
         self.data = data
         self._read: set[str] = set()
@@ -51,7 +51,7 @@ class Section:
             return key
         return f"[{self.name}].{key}" if key else f"[{self.name}]"
 
-    def _fail(self, key: str, message: str) -> None:
+    def fail(self, key: str, message: str) -> None:
         self.problems.append(f"{self._key(key)}: {message}")
 
     def _get(self, key: str, default: Any) -> Any:
@@ -59,7 +59,7 @@ class Section:
         if key in self.data:
             return self.data[key]
         if default is _MISSING:
-            self._fail(key, "missing")
+            self.fail(key, "missing")
         return default
 
     def has(self, key: str) -> bool:
@@ -84,7 +84,7 @@ class Section:
             bounds = " > 0" if positive else ""
             if min is not None or max is not None:
                 bounds += f" in [{'-inf' if min is None else min}, {'inf' if max is None else max}]"
-            self._fail(key, f"expected a finite number{bounds}, got {value!r}")
+            self.fail(key, f"expected a finite number{bounds}, got {value!r}")
             return math.nan
         return float(value)
 
@@ -98,7 +98,7 @@ class Section:
             or (min is not None and value < min)
         ):
             bound = "" if min is None else f" >= {min}"
-            self._fail(key, f"expected an integer{bound}, got {value!r}")
+            self.fail(key, f"expected an integer{bound}, got {value!r}")
             return 0
         return value
 
@@ -107,7 +107,7 @@ class Section:
         if value is _MISSING:
             return False
         if not isinstance(value, bool):
-            self._fail(key, f"expected true or false, got {value!r}")
+            self.fail(key, f"expected true or false, got {value!r}")
             return False
         return value
 
@@ -117,7 +117,7 @@ class Section:
             return ""
         if not isinstance(value, str) or (choices and value not in choices):
             expected = f"one of {', '.join(repr(c) for c in choices)}" if choices else "a string"
-            self._fail(key, f"expected {expected}, got {value!r}")
+            self.fail(key, f"expected {expected}, got {value!r}")
             return choices[0] if choices else ""
         return value
 
@@ -135,7 +135,7 @@ class Section:
             ok = False
         if not ok:
             what = f"a list of {n} finite numbers" + (" (non-zero)" if unit else "")
-            self._fail(key, f"expected {what}, got {value!r}")
+            self.fail(key, f"expected {what}, got {value!r}")
             return (math.nan,) * n
         values = tuple(float(v) for v in value)
         if unit:
@@ -153,10 +153,10 @@ class Section:
         if value is _MISSING:
             return []
         if not isinstance(value, list):
-            self._fail(key, f"expected an array of tables ([[{key}]]), got {value!r}")
+            self.fail(key, f"expected an array of tables ([[{key}]]), got {value!r}")
             return []
         if len(value) < min_count:
-            self._fail(key, f"expected at least {min_count} entries, got {len(value)}")
+            self.fail(key, f"expected at least {min_count} entries, got {len(value)}")
         prefix = f"{self.name}.{key}" if self.name else key
         return [Section(v, f"{prefix}[{i}]", self.problems) for i, v in enumerate(value)]
 
@@ -164,7 +164,7 @@ class Section:
         """Flag keys nobody read: a typo must not silently fall back to a default."""
         for key in self.data:
             if key not in self._read:
-                self._fail(key, "unknown key")
+                self.fail(key, "unknown key")
 
 
 # --- the schema -------------------------------------------------------------------------
@@ -261,7 +261,7 @@ def _vehicle(s: Section) -> Vehicle:
     thrusters = tuple(_read_all(s.tables("thrusters"), _thruster))
     propulsion = s.string("propulsion", "thrusters", choices=("thrusters", "tilt"))
     if propulsion == "thrusters" and len(thrusters) < 3:
-        s._fail("thrusters", f"propulsion = 'thrusters' needs at least 3, got {len(thrusters)}")
+        s.fail("thrusters", f"propulsion = 'thrusters' needs at least 3, got {len(thrusters)}")
     return Vehicle(
         name=s.string("name", "vehicle"),
         mass_kg=s.number("mass_kg", positive=True),
@@ -291,7 +291,7 @@ def _anchor(s: Section) -> UwbAnchor:
 def _uwb(s: Section) -> Uwb:
     anchors = tuple(_read_all(s.tables("anchors", min_count=3), _anchor))
     if len({a.id for a in anchors}) != len(anchors):
-        s._fail("anchors", "anchor ids must be unique")
+        s.fail("anchors", "anchor ids must be unique")
     return Uwb(
         port=s.string("port"),
         baudrate=s.integer("baudrate", 115200, min=1200),

@@ -72,10 +72,10 @@ def parse_link_settings(config: Config) -> LinkSettings:
         origin = s.vector("ekf_origin")  # missing: one error naming the key
         finite = all(math.isfinite(v) for v in origin)  # else vector() has said so
         if finite and not (-90 <= origin[0] <= 90 and -180 <= origin[1] <= 180):
-            s._fail("ekf_origin", f"expected [lat_deg, lon_deg, alt_m], got {list(origin)}")
+            s.fail("ekf_origin", f"expected [lat_deg, lon_deg, alt_m], got {list(origin)}")
         gcs_system_id = s.integer("gcs_system_id", d.gcs_system_id, min=1)
         if gcs_system_id > 255:
-            s._fail("gcs_system_id", f"expected 1..255 (SYSID_MYGCS), got {gcs_system_id}")
+            s.fail("gcs_system_id", f"expected 1..255 (SYSID_MYGCS), got {gcs_system_id}")
     settings = LinkSettings(
         url=s.string("url", d.url),
         autopilot=autopilot,

@@ -70,17 +70,15 @@ def parse_thruster_output(config: Config) -> ThrusterOutputConfig:
         board_watchdog_s=s.number("board_watchdog_ms", 200.0, min=20.0, max=5000.0) / 1000,
     )
     if out.px4_first_actuator > 3:
-        s._fail("px4_first_actuator", f"expected 1..3 (4 of 6 slots), got {out.px4_first_actuator}")
+        s.fail("px4_first_actuator", f"expected 1..3 (4 of 6 slots), got {out.px4_first_actuator}")
     if out.rc_first_channel > RC_PASSTHROUGH_LAST - 3:
-        s._fail("rc_first_channel", f"expected 9..13 (RCIN9..16), got {out.rc_first_channel}")
+        s.fail("rc_first_channel", f"expected 9..13 (RCIN9..16), got {out.rc_first_channel}")
     if out.backend == "rc_override":
         _check_rc_channels(config, out.rc_first_channel, s)
     needs = BACKEND_AUTOPILOT.get(out.backend)
     autopilot = _autopilot(config)
     if needs is not None and autopilot in FLAVOURS and needs != autopilot:
-        s._fail(
-            "backend", f'"{out.backend}" works on {needs} only; [link].autopilot is {autopilot}'
-        )
+        s.fail("backend", f'"{out.backend}" works on {needs} only; [link].autopilot is {autopilot}')
     s.finish()
     if problems:
         raise ConfigError(config.source, problems)
@@ -95,7 +93,7 @@ def _check_rc_channels(config: Config, first: int, s: Section) -> None:
         key = f"{name}_channel"
         channel = _as_written(config, ("modes", "rc"), key, getattr(RcConfig(), key))
         if isinstance(channel, int) and first <= channel <= first + 3:
-            s._fail("rc_first_channel", f"channels {first}..{first + 3} include [modes.rc].{key}")
+            s.fail("rc_first_channel", f"channels {first}..{first + 3} include [modes.rc].{key}")
 
 
 def _autopilot(config: Config) -> str | None:

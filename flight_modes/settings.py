@@ -38,13 +38,13 @@ def _rc(s: Section) -> RcConfig:
     }
     for name, channel in channels.items():
         if channel > MAX_CHANNEL:
-            s._fail(f"{name}_channel", f"expected 1..{MAX_CHANNEL}, got {channel}")
+            s.fail(f"{name}_channel", f"expected 1..{MAX_CHANNEL}, got {channel}")
     used = [c for c in channels.values() if c]
     if len(set(used)) != len(used):
-        s._fail("", f"two functions share an RC channel: {channels}")
+        s.fail("", f"two functions share an RC channel: {channels}")
     reversed_axes = s._get("reversed_axes", [])
     if not isinstance(reversed_axes, list) or any(a not in AXES for a in reversed_axes):
-        s._fail("reversed_axes", f"expected a list of {', '.join(AXES)}, got {reversed_axes!r}")
+        s.fail("reversed_axes", f"expected a list of {', '.join(AXES)}, got {reversed_axes!r}")
         reversed_axes = []
     rc = RcConfig(
         **{f"{name}_channel": c for name, c in channels.items()},
@@ -61,9 +61,9 @@ def _rc(s: Section) -> RcConfig:
         timeout_s=s.number("timeout_s", d.timeout_s, positive=True),
     )
     if not all(rc.min_us < trim < rc.max_us for trim in rc.trims_us):
-        s._fail("trims_us", f"each trim must lie inside min_us..max_us, got {rc.trims_us}")
+        s.fail("trims_us", f"each trim must lie inside min_us..max_us, got {rc.trims_us}")
     if not rc.switch_low_us < rc.switch_high_us:
-        s._fail("switch_high_us", "must be above switch_low_us")
+        s.fail("switch_high_us", "must be above switch_low_us")
     s.finish()
     return rc
 
@@ -79,7 +79,7 @@ def _altitude(s: Section) -> AltitudeConfig:
     }
     a = AltitudeConfig(**values)
     if not a.min_thrust < a.hover_thrust < a.max_thrust:
-        s._fail("hover_thrust", "must lie between min_thrust and max_thrust")
+        s.fail("hover_thrust", "must lie between min_thrust and max_thrust")
     s.finish()
     return a
 
@@ -105,7 +105,7 @@ def _modes(s: Section, tool_reach_m: float, tool_clearance_m: float) -> ModesCon
         offboard_timeout_s=s.number("offboard_timeout_s", d.offboard_timeout_s, positive=True),
     )
     if not m.hold_max_m >= m.min_hold_m:
-        s._fail(
+        s.fail(
             "hold_max_m",
             f"must be >= {m.min_hold_m:.3f} m (hold_min_m, or tool reach + clearance + margin)",
         )

@@ -83,7 +83,7 @@ def read_settings(section: Section) -> MpcSettings:
         fallback_kd_per_s=section.number("fallback_kd_per_s", d.fallback_kd_per_s, min=0.0),
     )
     if settings.move_blocks > settings.horizon_stages:
-        section._fail("move_blocks", f"expected at most horizon_stages, got {settings.move_blocks}")
+        section.fail("move_blocks", f"expected at most horizon_stages, got {settings.move_blocks}")
     section.finish()
     return settings
 

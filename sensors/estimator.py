@@ -72,7 +72,7 @@ def parse_estimator_settings(raw: dict, problems: list[str]) -> EstimatorSetting
     d = EstimatorSettings()
     normal = s.vector("wall_normal_ned", d.wall_normal_ned, unit=True)
     if math.isfinite(normal[2]) and abs(normal[2]) > 1e-6:
-        s._fail("wall_normal_ned", f"the wall must be vertical (down component 0), got {normal!r}")
+        s.fail("wall_normal_ned", f"the wall must be vertical (down component 0), got {normal!r}")
     settings = EstimatorSettings(
         fusion=s.string("fusion", d.fusion, choices=FUSIONS),
         fit=s.string("fit", d.fit, choices=FITS),

@@ -271,7 +271,7 @@ def _actions(sections: list[Section]) -> tuple[GcsAction, ...]:
     for a in sections:
         t = a.number("t", min=0.0)
         if actions and t < actions[-1].t:
-            a._fail("t", f"must not be earlier than the action before ({actions[-1].t} s)")
+            a.fail("t", f"must not be earlier than the action before ({actions[-1].t} s)")
         command = a.string("command", choices=GCS_COMMANDS)
         altitude = math.nan
         if command == "takeoff":
@@ -293,7 +293,7 @@ def _read_fault(s: Section, config: Config) -> Fault:
     things = "thruster" if fault.kind == "thruster_stuck" else "LIDAR"
     count = len(config.vehicle.thrusters) if things == "thruster" else len(config.lidars)
     if fault.index >= count:
-        s._fail("index", f"expected a {things} index below {count}, got {fault.index}")
+        s.fail("index", f"expected a {things} index below {count}, got {fault.index}")
     s.finish()
     return fault
 
@@ -330,7 +330,7 @@ def _pilot(s: Section) -> RcScript | None:
     for k in s.tables("keyframes", min_count=1):
         t = k.number("t", min=0.0)
         if keyframes and t <= keyframes[-1][0]:
-            k._fail("t", f"must be later than the keyframe before ({keyframes[-1][0]} s)")
+            k.fail("t", f"must be later than the keyframe before ({keyframes[-1][0]} s)")
         values: dict[str, float | str] = {}
         if k.has("mode_switch"):
             values["mode_switch"] = k.string("mode_switch", choices=MODES)
