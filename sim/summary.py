@@ -120,13 +120,17 @@ def in_flight_at(t: np.ndarray, truth: dict, in_flight: np.ndarray) -> np.ndarra
     return np.interp(t, truth["t_mono"], in_flight.astype(float)) > 0.5
 
 
+COMPANION_MODES = ("OFFBOARD", "GUIDED_NOGPS")  # PX4's, ArduCopter's: the companion flies
+
+
 def under_offboard(t: np.ndarray, modes: list[str], handover_s: float = HANDOVER_S):
-    """Samples where the companion flies the vehicle: the autopilot in OFFBOARD, past the
-    handover_s in which the attitude the autopilot's own controller left levels out."""
+    """Samples where the companion flies the vehicle: the autopilot in OFFBOARD (ArduCopter
+    GUIDED_NOGPS), past the handover_s in which the attitude the autopilot's own controller
+    left levels out."""
     keep = np.zeros(len(t), bool)
     since = None
     for i, mode in enumerate(modes):
-        since = (since if since is not None else t[i]) if mode == "OFFBOARD" else None
+        since = (since if since is not None else t[i]) if mode in COMPANION_MODES else None
         keep[i] = since is not None and t[i] - since >= handover_s
     return keep
 
