@@ -27,11 +27,12 @@ DIR/soak.json holds every figure, DIR/soak.md the verdict and the faults' table.
 from __future__ import annotations
 
 import argparse
+import bisect
 import json
 import math
 import shutil
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -55,7 +56,7 @@ from sim.fault_campaign import (
     simulator_max_gap_s,
     tick_log,
 )
-from sim.pilot import RcScript
+from sim.pilot import PilotInputs, RcScript, to_channels
 from sim.scenario import FAULT_KINDS, Fault, Scenario, load_scenario
 from sim.sitl_command import run_sitl
 from sim.summary import read_csv
@@ -63,7 +64,10 @@ from sim.summary import read_csv
 SOAK_KINDS = tuple(k for k in FAULT_KINDS if not k.startswith("companion_"))
 # In Manual the autopilot's hold needs the companion's vision, which stops without the UWB or
 # (the attitude going stale) without the autopilot's telemetry: its hold then lands.
-MANUAL_KINDS = tuple(k for k in SOAK_KINDS if k not in ("uwb_outage", "link_lost"))
+# A gust or a dead thruster there would test the autopilot's hold alone (thrusters are off).
+MANUAL_KINDS = tuple(
+    k for k in SOAK_KINDS if k not in ("uwb_outage", "link_lost", "gust", "thruster_stuck")
+)
 HORIZONTAL = ("auto_horizontal", "manual_horizontal")
 # The failsafe(s) a fault must cause, by the mode it found: one of these must come.
 EXPECTED = {
@@ -92,6 +96,9 @@ TRAVERSE_S = 3.0  # Auto-horizontal: full roll stick along the wall, then back
 MOVE_S = 2.0  # Manual-horizontal: each move at MOVE_STICK
 MOVE_STICK = 0.6
 CLOSEST_START_M = 1.0  # retreat long enough to reach hold_max_m from this near
+DEADBAND_M = 0.2  # SoakPilot: off the wall's middle by more, it steers back ...
+CORRECTION_PER_M = 0.5  # ... at this much roll stick per metre beyond the deadband ...
+MAX_CORRECTION = 0.3  # ... at most (0.09 m/s along the wall in Auto-horizontal)
 
 
 @dataclass(frozen=True)
@@ -101,6 +108,70 @@ class Hold:
     start: float
     end: float
     mode: str
+
+
+class SoakPilot:
+    """The soak's transmitter: its script, and in the horizontal holds what a pilot watching
+    the vehicle does there: while the companion flies it (the autopilot in OFFBOARD), a roll
+    stick back towards the middle of the wall once the vehicle is more than DEADBAND_M off
+    it. Auto-horizontal holds the distance but only a velocity along the wall, and that
+    velocity comes from the UWB: over an hour the open-loop vehicle wanders into a side
+    wall. ``watch`` gives it the simulator's truth log to look at (its newest row, 50 Hz);
+    without it the pilot is the script alone."""
+
+    def __init__(self, script: RcScript, holds: list[Hold], along_ned: np.ndarray):
+        self.script, self.holds, self.along = script, holds, along_ned
+        self._starts = [h.start for h in holds]
+        self._truth_path: Path | None = None
+        self._truth = None
+        self._columns: list[str] = []
+        self._partial = ""
+        self._newest: list[str] = []
+
+    def watch(self, truth_csv: Path) -> None:
+        """Look at truth_csv from now on (opened once the simulator has created it)."""
+        self._truth_path = truth_csv
+
+    def close(self) -> None:
+        if self._truth is not None:
+            self._truth.close()
+
+    def inputs_at(self, t: float) -> PilotInputs:
+        return self.script.inputs_at(t)
+
+    def channels_at(self, t: float) -> tuple[int, ...]:
+        inputs = self.script.inputs_at(t)
+        i = bisect.bisect_right(self._starts, t) - 1
+        hold = self.holds[i] if i >= 0 and t < self.holds[i].end else None
+        row = self._newest_row() if hold is not None and hold.mode in HORIZONTAL else None
+        if row is not None and row["mode"] == "OFFBOARD":
+            along = float(row["n"]) * self.along[0] + float(row["e"]) * self.along[1]
+            inputs = replace(inputs, roll=towards_middle(along))
+        return to_channels(inputs, self.script.channel_map)
+
+    def _newest_row(self) -> dict | None:
+        if self._truth is None:
+            if self._truth_path is None or not self._truth_path.exists():
+                return None
+            self._truth = open(self._truth_path)  # noqa: SIM115 - read as it grows
+        lines = (self._partial + self._truth.read()).split("\n")
+        self._partial = lines.pop()
+        if lines and not self._columns:
+            self._columns = lines.pop(0).split(",")
+        if lines:
+            self._newest = lines[-1].split(",")
+        if len(self._newest) != len(self._columns):
+            return None
+        return dict(zip(self._columns, self._newest, strict=True))
+
+
+def towards_middle(along_m: float) -> float:
+    """The roll stick (-1..1, + = right) that steers a vehicle along_m (m, + = right when
+    facing the wall) off the wall's middle back towards it, past a deadband."""
+    off = abs(along_m) - DEADBAND_M
+    if off <= 0:
+        return 0.0
+    return -math.copysign(min(CORRECTION_PER_M * off, MAX_CORRECTION), along_m)
 
 
 @dataclass
@@ -150,11 +221,20 @@ def soak_scenario(
         wind=base.wind,
         initial_position_ned=base.initial_position_ned,
         initial_yaw_rad=base.initial_yaw_rad,
-        pilot=RcScript(script.frames, interpolation="hold"),
+        pilot=SoakPilot(
+            RcScript(script.frames, interpolation="hold"), script.holds, _along_wall(base)
+        ),
         conveyor=None,
         actions=base.actions,
         faults=tuple(f for f in faults if f is not None),
     )
+
+
+def _along_wall(scenario: Scenario) -> np.ndarray:
+    """The horizontal unit vector along the wall (world NED north, east), + to the right of
+    a vehicle facing it; the wall's middle is at 0 (the lab's wall spans -2..2 m east)."""
+    n = scenario.world.wall().normal
+    return np.array([-n[1], n[0]])
 
 
 def _auto_horizontal(script: _Script, t: float, rng, modes, retreat_from: float) -> float:
@@ -308,8 +388,12 @@ def soak(out: Path, duration_s: float, seed: int, kinds: tuple[str, ...] = SOAK_
     config = load_config(DEFAULT_CONFIG)
     scenario = soak_scenario(duration_s, seed, config, kinds)
     print(f"soak: {duration_s:g} s, {len(scenario.faults)} faults, seed {seed}", file=sys.stderr)
-    with RunQueueMonitor(out / RUN_QUEUE_CSV):
-        run_sitl(scenario, out, config_path=DEFAULT_CONFIG)
+    scenario.pilot.watch(out / "truth.csv")  # written by the simulator from its start
+    try:
+        with RunQueueMonitor(out / RUN_QUEUE_CSV):
+            run_sitl(scenario, out, config_path=DEFAULT_CONFIG)
+    finally:
+        scenario.pilot.close()
     result = {"seed": seed, "run_dir": str(out), **assess_soak(out, scenario, config)}
     (out / "soak.json").write_text(json.dumps(result, indent=2))
     (out / "soak.md").write_text(report(result, config))

@@ -24,7 +24,7 @@ CONFIG = load_config()
 
 def test_the_same_seed_gives_the_same_flight_and_another_seed_another():
     a, b = (soak.soak_scenario(600, 7, CONFIG) for _ in range(2))
-    assert a.faults == b.faults and a.pilot.frames == b.pilot.frames
+    assert a.faults == b.faults and a.pilot.script.frames == b.pilot.script.frames
     assert soak.soak_scenario(600, 8, CONFIG).faults != a.faults
 
 
@@ -80,6 +80,28 @@ def test_no_fault_that_stops_the_vision_in_manual_where_the_autopilots_hold_woul
     for f in scenario.faults:
         if f.kind in ("uwb_outage", "link_lost"):
             assert scenario.pilot.inputs_at(f.t).mode_switch in soak.HORIZONTAL
+
+
+def test_the_pilot_steers_back_to_the_middle_only_in_a_horizontal_hold_it_flies(tmp_path):
+    scenario = soak.soak_scenario(300, 2, CONFIG)
+    pilot = scenario.pilot
+    auto = next(h for h in pilot.holds if h.mode == "auto_horizontal")
+    manual = next(h for h in pilot.holds if h.mode == "manual")
+    roll_channel = pilot.script.channel_map.roll - 1
+    truth = tmp_path / "truth.csv"
+    pilot.watch(truth)
+    assert pilot.channels_at(auto.start + 1.0)[roll_channel] == 1500  # no log yet: the script
+    # The simulator's log: 0.8 m right of the middle, the companion flying (OFFBOARD).
+    truth.write_text("t,n,e,mode\n0.0,-1.2,0.8,OFFBOARD\n0.02,-1.2,0.8,OFF")  # a row half written
+    left = pilot.channels_at(auto.start + 1.0)[roll_channel]
+    # Roll stick -0.5 per m beyond the 0.2 m deadband: -0.3 (the cap), 150 us below centre.
+    assert left == 1500 - 150
+    assert pilot.channels_at(manual.start + 1.0)[roll_channel] == 1500  # Manual: the script's
+    with open(truth, "a") as f:
+        f.write("BOARD\n0.04,-1.2,0.8,POSCTL\n")  # the autopilot flies: hands off
+    assert pilot.channels_at(auto.start + 1.0)[roll_channel] == 1500
+    pilot.close()
+    assert soak.towards_middle(0.1) == 0.0 and soak.towards_middle(-0.4) == pytest.approx(0.1)
 
 
 # --- SITL: a short soak -----------------------------------------------------------------------
