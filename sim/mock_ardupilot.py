@@ -35,16 +35,14 @@ above home, then LOITER holds.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
-import threading
 from collections.abc import Mapping
 from enum import Enum
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.config import ConfigError, load_config
+from companion.config import ConfigError
 from sim.interfaces import RotorCommand
 from sim.mock_autopilot import (
     ACCEPTED,
@@ -52,11 +50,12 @@ from sim.mock_autopilot import (
     AttitudeSetpoint,
     MockPx4,
     _setpoint,
+    for_vehicle,
+    serve,
 )
 from sim.mock_autopilot import DEFAULT_PARAMS as PX4_PARAMS
 from sim.px4_modes import Px4Mode
 from sim.vehicle import VehicleSim
-from sim.world import paper_lab
 
 FAILED = mavlink.MAV_RESULT_FAILED
 RC_UNSET, RC_RELEASE_HIGH = 65535, 65534
@@ -348,40 +347,20 @@ def ardupilot_for_vehicle(
     **kwargs,
 ) -> MockArduPilot:
     """A MockArduPilot flying a VehicleSim: mass, thruster count, dt and rest height from it."""
-    return MockArduPilot(
-        vehicle_step=vehicle.step,
+    return for_vehicle(
+        vehicle,
         listen_port=listen_port,
         companion_port=companion_port,
+        mock_class=MockArduPilot,
         params=params,
-        mass_kg=vehicle.mass,
-        n_thrusters=len(vehicle.vehicle.thrusters),
-        dt=vehicle.dt,
-        rest_height_m=vehicle.airframe.rest_height_m,
         **kwargs,
     )
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m sim.mock_ardupilot",
-        description="Run the mock ArduCopter on loopback UDP, flying the simulated vehicle in "
-        "the paper's lab (real time, Ctrl-C to stop).",
+    return serve(
+        argv, prog="python -m sim.mock_ardupilot", name="ArduCopter", make=ardupilot_for_vehicle
     )
-    parser.add_argument("--port", type=int, default=14580, help="UDP port it listens on")
-    parser.add_argument("--config", default=None, help="vehicle configuration (TOML)")
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args(argv)
-    config = load_config(args.config)
-    vehicle = VehicleSim(config.vehicle, paper_lab(), seed=args.seed)
-    mock = ardupilot_for_vehicle(vehicle, listen_port=args.port, seed=args.seed)
-    print(f"mock ArduCopter on udp 127.0.0.1:{mock.port}: udpout://127.0.0.1:{mock.port}")
-    try:
-        mock.run_realtime(threading.Event())
-    except KeyboardInterrupt:
-        return 130
-    finally:
-        mock.close()
-    return 0
 
 
 if __name__ == "__main__":

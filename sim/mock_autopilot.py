@@ -1261,10 +1261,16 @@ class MockPx4:
 
 
 def for_vehicle(
-    vehicle: VehicleSim, *, listen_port: int, companion_port: int | None = None, **kwargs
+    vehicle: VehicleSim,
+    *,
+    listen_port: int,
+    companion_port: int | None = None,
+    mock_class: type[MockPx4] = MockPx4,
+    **kwargs,
 ) -> MockPx4:
-    """A MockPx4 flying a VehicleSim: mass, thruster count, dt and rest height from it."""
-    return MockPx4(
+    """A MockPx4 (or the flavour mock_class) flying a VehicleSim: mass, thruster count, dt and
+    rest height from it."""
+    return mock_class(
         vehicle_step=vehicle.step,
         listen_port=listen_port,
         companion_port=companion_port,
@@ -1276,10 +1282,12 @@ def for_vehicle(
     )
 
 
-def main(argv: list[str] | None = None) -> int:
+def serve(argv: list[str] | None, *, prog: str, name: str, make=for_vehicle) -> int:
+    """The command line of a mock autopilot: make(vehicle, listen_port=, companion_port=,
+    seed=) flying the simulated vehicle in the paper's lab, in real time until Ctrl-C."""
     parser = argparse.ArgumentParser(
-        prog="python -m sim.mock_autopilot",
-        description="Run the mock PX4 autopilot on loopback UDP, flying the simulated vehicle "
+        prog=prog,
+        description=f"Run the mock {name} on loopback UDP, flying the simulated vehicle "
         "in the paper's lab (real time, Ctrl-C to stop).",
     )
     parser.add_argument("--port", type=int, default=14580, help="UDP port it listens on")
@@ -1291,10 +1299,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     config = load_config(args.config)
     vehicle = VehicleSim(config.vehicle, paper_lab(), seed=args.seed)
-    mock = for_vehicle(
-        vehicle, listen_port=args.port, companion_port=args.companion_port, seed=args.seed
-    )
-    print(f"mock PX4 on udp 127.0.0.1:{mock.port}: connect with udpout://127.0.0.1:{mock.port}")
+    mock = make(vehicle, listen_port=args.port, companion_port=args.companion_port, seed=args.seed)
+    print(f"mock {name} on udp 127.0.0.1:{mock.port}: connect with udpout://127.0.0.1:{mock.port}")
     try:
         mock.run_realtime(threading.Event())
     except KeyboardInterrupt:
@@ -1302,6 +1308,10 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         mock.close()
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return serve(argv, prog="python -m sim.mock_autopilot", name="PX4 autopilot")
 
 
 if __name__ == "__main__":
