@@ -24,29 +24,18 @@ from companion.thruster_output import (
 )
 
 
-class Px4ActuatorOutput:
-    def __init__(self, link, first_actuator: int):
-        self.link, self.first_actuator = link, first_actuator
+class LinkOutput:
+    """A backend through the autopilot link: each tick's commands as one message, built by
+    ``encode`` and sent by ``send_message``. Nothing to do at close: on PX4 the zeros sent last
+    hold; on ArduPilot they hold until it drops the override (RC_OVERRIDE_TIME) and the outputs
+    follow the receiver's channels."""
+
+    def __init__(self, send_message, encode):
+        self.send_message, self.encode = send_message, encode
         self.sent = 0
 
     def send(self, commands) -> None:
-        self.link.send_actuators(px4_actuator_command(tuple(commands), self.first_actuator))
-        self.sent += 1
-
-    def close(self) -> None:
-        pass
-
-
-class RcOverrideOutput:
-    """Nothing to do at close: the zeros sent last hold until ArduPilot drops the override
-    (RC_OVERRIDE_TIME) and the outputs follow the receiver's channels."""
-
-    def __init__(self, link, first_channel: int):
-        self.link, self.first_channel = link, first_channel
-        self.sent = 0
-
-    def send(self, commands) -> None:
-        self.link.send_rc_override(rc_override_fields(tuple(commands), self.first_channel))
+        self.send_message(self.encode(tuple(commands)))
         self.sent += 1
 
     def close(self) -> None:
@@ -96,5 +85,7 @@ def make_thruster_output(config: Config, link):
     if settings.backend == "board":
         return BoardOutput(settings.board_port, settings.board_baudrate)
     if settings.backend == "rc_override":
-        return RcOverrideOutput(link, settings.rc_first_channel)
-    return Px4ActuatorOutput(link, settings.px4_first_actuator)
+        first = settings.rc_first_channel
+        return LinkOutput(link.send_rc_override, lambda c: rc_override_fields(c, first))
+    first = settings.px4_first_actuator
+    return LinkOutput(link.send_actuators, lambda c: px4_actuator_command(c, first))
