@@ -42,7 +42,6 @@ from enum import Enum
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.config import ConfigError
 from sim.interfaces import RotorCommand
 from sim.mock_autopilot import (
     ACCEPTED,
@@ -364,8 +363,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except ConfigError as e:
-        print(f"mock ardupilot: {e}", file=sys.stderr)
-        sys.exit(2)
+    sys.exit(main())

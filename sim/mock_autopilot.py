@@ -1297,7 +1297,11 @@ def serve(argv: list[str] | None, *, prog: str, name: str, make=for_vehicle) -> 
     parser.add_argument("--config", default=None, help="vehicle configuration (TOML)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    config = load_config(args.config)
+    try:
+        config = load_config(args.config)
+    except ConfigError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return 2
     vehicle = VehicleSim(config.vehicle, paper_lab(), seed=args.seed)
     mock = make(vehicle, listen_port=args.port, companion_port=args.companion_port, seed=args.seed)
     print(f"mock {name} on udp 127.0.0.1:{mock.port}: connect with udpout://127.0.0.1:{mock.port}")
@@ -1315,8 +1319,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except ConfigError as e:
-        print(f"mock autopilot: {e}", file=sys.stderr)
-        sys.exit(2)
+    sys.exit(main())
