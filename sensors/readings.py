@@ -59,3 +59,13 @@ class AttitudeSample:
     roll_rad: float
     pitch_rad: float
     yaw_rad: float
+
+
+@dataclass(frozen=True)
+class AccelSample:
+    """The autopilot's accelerometer: specific force (m/s^2, body FRD), what an IMU measures
+    (about (0, 0, -9.81) level at rest), as HIGHRES_IMU (PX4) or SCALED_IMU (ArduPilot)
+    report it."""
+
+    t: float
+    specific_force_frd: Vec3
