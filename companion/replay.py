@@ -19,6 +19,7 @@ import math
 import operator
 import sys
 import time
+import warnings
 from itertools import chain
 from typing import NamedTuple
 
@@ -89,21 +90,69 @@ def _first_problem(path: str, rows: list, pick, width: int) -> str:
     return f"{path}: unreadable rows"
 
 
-def _rows(path: str) -> tuple[list[str], list[list[str]]]:
-    """The header (stripped) and the rows of the CSV file."""
+def _text(path: str) -> str:
+    """The file's text with every line ended by \n."""
     try:
         with open(path, newline="") as f:
             text = f.read()
     except (OSError, UnicodeDecodeError) as e:
         raise UsageError(f"cannot read {path}: {e}") from None
-    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
-    if lines[-1] == "":
-        lines.pop()
-    if not lines:
+    text = text.replace("\r\n", "\n").replace("\r", "\n")
+    if not text:
         raise UsageError(f"{path}: empty file, expected a header {','.join(INPUT_COLUMNS)}")
+    return text if text.endswith("\n") else text + "\n"
+
+
+def _rows(text: str) -> tuple[list[str], list[list[str]]]:
+    """The header (stripped) and the rows of the CSV text."""
+    lines = text.split("\n")[:-1]
     # Plain numbers need no CSV quoting rules: split, unless a cell is quoted.
     rows = list(csv.reader(lines)) if '"' in text else [line.split(",") for line in lines]
     return [h.strip() for h in rows[0]], rows[1:]
+
+
+# The bytes of a plain file: numbers (digits, sign, point, exponent, nan, inf, infinity),
+# commas and line ends. Over these NumPy's parser reads a cell exactly as float() does.
+_PLAIN = np.zeros(256, bool)
+_PLAIN[list(b"0123456789+-.eEnNaAiIfFtTyY,\n")] = True
+
+
+def _plain_numbers(text: str, width: int, columns: list[int]):
+    """The cells of columns (indices into the header) of a plain file, every row `width`
+    cells of numbers or nothing, as _as_numbers gives them; None for any other file.
+
+    The cells are found on the file's bytes and parsed in one call of NumPy's C parser (a
+    tenth of the time of a Python string per cell); the general path reads the others and
+    names what is wrong in them.
+    """
+    data = np.frombuffer(text.partition("\n")[2].encode(), np.uint8)
+    if not len(data) or not _PLAIN[data].all():
+        return None
+    ends = np.flatnonzero((data == ord(",")) | (data == ord("\n")))  # each cell's end
+    rows = len(ends) // width
+    line_ends = ends[width - 1 :: width]
+    if len(ends) != rows * width or not (data[line_ends] == ord("\n")).all():
+        return None
+    if np.count_nonzero(data == ord("\n")) != rows:
+        return None
+    starts = np.concatenate(([0], ends[:-1] + 1))
+    filled = (ends > starts).reshape(rows, width)
+    wanted = np.zeros(width, bool)
+    wanted[columns] = True
+    taken = filled & wanted
+    cells = data[np.repeat(taken.ravel(), ends - starts + 1)]  # with their ends
+    cells[cells == ord("\n")] = ord(",")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # a cell that is not a number warns, or raises
+            numbers = np.fromstring(cells.tobytes(), sep=",")
+    except (ValueError, DeprecationWarning):
+        return None
+    if len(numbers) != np.count_nonzero(taken):
+        return None
+    values = np.full((rows, width), math.nan)
+    values[taken] = numbers
+    return values[:, columns], filled[:, columns]
 
 
 def _as_numbers(cells: list[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -132,16 +181,21 @@ def read_log(path: str) -> Log:
     The cells are converted all at once; only a bad file is walked row by row, to name the
     first bad row.
     """
-    header, rows = _rows(path)
+    text = _text(path)
+    header = _rows(text[: text.index("\n") + 1])[0]
     missing = [c for c in INPUT_COLUMNS if c not in header]
     if missing:
         raise UsageError(f"{path}: missing column(s) {', '.join(missing)}")
-    pick = operator.itemgetter(*(header.index(c) for c in INPUT_COLUMNS))
-    if rows and min(map(len, rows)) < len(header):
-        raise UsageError(_first_problem(path, rows, pick, len(header)))
-    numbers = _numbers(list(chain.from_iterable(map(pick, rows))))
+    columns = [header.index(c) for c in INPUT_COLUMNS]
+    pick = operator.itemgetter(*columns)
+    numbers = _plain_numbers(text, len(header), columns)
     if numbers is None:
-        raise UsageError(_first_problem(path, rows, pick, len(header)))
+        rows = _rows(text)[1]
+        if rows and min(map(len, rows)) < len(header):
+            raise UsageError(_first_problem(path, rows, pick, len(header)))
+        numbers = _numbers(list(chain.from_iterable(map(pick, rows))))
+        if numbers is None:
+            raise UsageError(_first_problem(path, rows, pick, len(header)))
     values, filled = numbers
     t = values[:, 0]
     monotone = np.all(t[1:] >= t[:-1]) if len(t) > 1 else True
@@ -149,7 +203,7 @@ def read_log(path: str) -> Log:
     if not (filled[:, 0].all() and np.isfinite(t).all() and monotone) or any(
         p.any() for p in partial
     ):
-        raise UsageError(_first_problem(path, rows, pick, len(header)))
+        raise UsageError(_first_problem(path, _rows(text)[1], pick, len(header)))
     dropped = {}
     groups = []
     for name, g in (("uwb_invalid", _UWB), ("attitude_invalid", _ATTITUDE)):

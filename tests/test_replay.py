@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from companion import cli
+from companion import replay as replay_module
 from companion.config import load_config
 from companion.replay import INPUT_COLUMNS, read_log
 from sensors.estimator import OUTPUT_COLUMNS, Estimator
@@ -145,3 +146,46 @@ def test_any_cells_end_in_output_or_one_line(tmp_path, capfd, rows):
     err = capfd.readouterr().err.strip()
     assert code in (0, 2)
     assert len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+NUMBERS = ["", "", "1.5", "-2", "+.5", "1e-3", "nan", "-inf", "Infinity", "1e999", "0"]
+GROUP = st.just([""] * 3) | st.lists(st.sampled_from(NUMBERS), min_size=3, max_size=3)
+ROW = st.tuples(st.lists(st.sampled_from(NUMBERS), min_size=4, max_size=4), GROUP, GROUP)
+NOT_PLAIN = ["x", " 1", "1_0", "nan(1)", "1e", "0x1", '"2"', "١", "7,8"]  # general path
+
+
+@settings(
+    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    rows=st.lists(ROW.map(lambda groups: sum(groups, [])), min_size=1, max_size=5),
+    other=st.none() | st.tuples(st.integers(0, 49), st.sampled_from(NOT_PLAIN)),
+)
+def test_the_plain_file_reader_equals_the_general_one(tmp_path, monkeypatch, rows, other):
+    # read_log parses plain files on their bytes in C; the general path (a Python string per
+    # cell) must give the same log, or the same error, for any cells: numbers, and one cell
+    # of another kind (in a LIDAR, UWB or attitude column, or in the note, which is ignored).
+    cells = [[f"{k * 0.01}", *row, "7"] for k, row in enumerate(rows)]
+    if other is not None:
+        k, cell = other
+        cells[k // 12 % len(cells)][1 + k % 11] = cell
+    lines = [",".join(row) for row in cells]
+    src = tmp_path / "in.csv"
+    src.write_text(HEADER + ",note\n" + "\n".join(lines) + "\n")
+
+    def read():
+        try:
+            return read_log(str(src))
+        except cli.UsageError as e:
+            return str(e)
+
+    fast = read()
+    with monkeypatch.context() as m:
+        m.setattr(replay_module, "_plain_numbers", lambda *args: None)
+        general = read()
+    if isinstance(general, str):
+        assert fast == general
+        return
+    for x, y in zip(fast[:5], general[:5], strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert fast.dropped == general.dropped
