@@ -207,8 +207,8 @@ class Estimator:
 
     def _on_cycle(self, t: float, ranges: list[float], cycle) -> None:
         """A sample of every sensor at t, in sensor order (NaN/inf/<= 0: invalid), as
-        _on_range would take them one by one; cycle: their beams and fit (see _fit_cycle),
-        computed in advance."""
+        _on_range would take them one by one; cycle, computed in advance: the ranges with NaN
+        for the invalid, how many are invalid, and their beams and fit (see _fit_cycle)."""
         m = self._m
         # One cycle when every prefix of the samples would wait for the last sensor.
         since = t - self.settings.lidar_stale_s
@@ -219,7 +219,10 @@ class Estimator:
                 self._on_range(t, i, r)
             return
         self._heard = [t] * m
-        self._fit_cycle(t, self._valid(ranges), cycle)
+        d, invalid, prepared = cycle
+        if invalid:
+            self.counts["lidar_invalid"] += invalid
+        self._fit_cycle(t, d, prepared)
 
     # --- the LIDAR cycle --------------------------------------------------------------
 
@@ -237,31 +240,27 @@ class Estimator:
         a = self._attitude
         return (0.0 if a is None else a.yaw_rad) + self._heading_offset
 
-    def _valid(self, ranges) -> list[float]:
-        """The ranges with NaN for the invalid ones, counted."""
-        d = [r if 0.0 < r < math.inf else math.nan for r in ranges]
-        invalid = sum([r != r for r in d])
-        if invalid:
-            self.counts["lidar_invalid"] += invalid
-        return d
-
     def _drop_stuck(self, d: list[float]) -> bool:
         """Drop the stuck readings from d; whether there were any."""
         previous, unchanged, limit = self._previous, self._unchanged, self.settings.stuck_cycles
-        changed = [r == r and r != p for r, p in zip(d, previous, strict=True)]  # r == r: valid
-        moved, dropped = any(changed), False
+        moved, same = False, []  # whether a valid reading changed; the valid unchanged ones
         for i, r in enumerate(d):
-            if r == r:
-                if changed[i]:
-                    unchanged[i] = 0
-                elif moved:
-                    unchanged[i] += 1
-                previous[i] = r
-            if unchanged[i] >= limit:
-                if r == r:
-                    self.counts["lidar_stuck"] += 1
-                    dropped = True
-                d[i] = math.nan
+            if r != previous[i]:
+                if r == r:  # valid
+                    previous[i], unchanged[i], moved = r, 0, True
+            else:
+                same.append(i)
+        if moved:
+            for i in same:
+                unchanged[i] += 1
+        dropped = False
+        if max(unchanged) >= limit:
+            for i, count in enumerate(unchanged):
+                if count >= limit:
+                    if d[i] == d[i]:
+                        self.counts["lidar_stuck"] += 1
+                        dropped = True
+                    d[i] = math.nan
         return dropped
 
     def _levelled_normal(self) -> tuple[float, float]:
@@ -347,13 +346,14 @@ class Estimator:
         """The wall offset D with the filtered normal n (levelled): the mean of n . p_i over
         the fit's beams (or, without a fit, the agreeing ones); sigma as the paper's."""
         c, s = normal = self._levelled_normal()
+        used = fit.used if fit is not None else [r == r for r in d]  # the fit's are valid
         offsets = [
-            c * x + s * y if r == r else math.nan for (x, y, _, _), r in zip(beams, d, strict=True)
+            c * x + s * y if u else math.nan for (x, y, _, _), u in zip(beams, used, strict=True)
         ]
-        used = fit.used if fit is not None else self._agreeing(offsets)
-        known = wallfit.offset_fit(
-            [o if u else math.nan for o, u in zip(offsets, used, strict=True)]
-        )
+        if fit is None:
+            agreeing = self._agreeing(offsets)
+            offsets = [o if a else math.nan for o, a in zip(offsets, agreeing, strict=True)]
+        known = wallfit.offset_fit(offsets)
         if known is None:
             return None
         distance, sigma, used = known
@@ -408,9 +408,10 @@ class Estimator:
             self._wall = (t, None, attitude, reason)
             self._wall_sigma, self._lidars_used = math.nan, (False,) * self._m
             return
-        redundancy = fit.redundancy
+        used = sum(fit.used)
+        redundancy = used - fit.parameters
         spread = fit.sigma_m**2 / redundancy if redundancy > 0 else 0.0
-        variance = max(self.settings.sigma_range_m**2, spread) / sum(fit.used)
+        variance = max(self.settings.sigma_range_m**2, spread) / used
         self.fusion.on_wall(t, fit.distance_m, variance, fit.sigma_m)
         self._wall = (t, fit, attitude, "")
         self._wall_sigma, self._lidars_used = fit.sigma_m, fit.used
@@ -588,14 +589,19 @@ def _row_attitudes(estimator: Estimator, attitude, known) -> tuple[np.ndarray, n
 
 
 def _complete_cycles(estimator: Estimator, complete, lidar_m, roll, pitch) -> list:
-    """(beams, fit) as _fit_cycle takes them, for each row with every sensor: the beams
-    (Estimator._beams) and the levelled fit (wallfit.fit_lines; None: no fit, and _UNFITTED
-    for the free fit, which is fitted in the cycle)."""
+    """What Estimator._on_cycle takes for each row with every sensor: the ranges with NaN for
+    the invalid, their number, and (beams, fit) for _fit_cycle, the beams (Estimator._beams)
+    and the levelled fit (wallfit.fit_lines; None: no fit, and _UNFITTED for the free fit,
+    which is fitted in the cycle)."""
     rows = np.flatnonzero(complete)
     if not len(rows):
         return []
     frames = estimator.mounts.levelled(roll[rows], pitch[rows], np)
-    d = list(lidar_m[rows].T)
+    ranges = lidar_m[rows]
+    with np.errstate(invalid="ignore"):
+        valid = np.where((ranges > 0.0) & (ranges < math.inf), ranges, math.nan)
+    invalid = np.isnan(valid).sum(axis=1)
+    d = list(ranges.T)
     with np.errstate(invalid="ignore"):  # inf * 0 in the beams of invalid ranges: unused
         columns = [c for beam in wallfit.levelled_beams(frames.horizontal, d) for c in beam]
     beams = np.stack(np.broadcast_arrays(*columns), axis=1).reshape(len(rows), -1, 4).tolist()
@@ -610,7 +616,8 @@ def _complete_cycles(estimator: Estimator, complete, lidar_m, roll, pitch) -> li
                 *(np.asarray(c).tolist() for c in values), used, strict=True
             )
         ]
-    return list(zip(beams, fits, strict=True))
+    prepared = zip(beams, fits, strict=True)
+    return list(zip(valid.tolist(), invalid.tolist(), prepared, strict=True))
 
 
 def _tag_offsets(estimator: Estimator, with_uwb, roll, pitch) -> list:

@@ -401,15 +401,13 @@ def offset_fit(offsets: Sequence[float]) -> tuple[float, float, tuple[bool, ...]
     """The wall offset D for a known normal from each beam's own offset n . p_i (m, NaN where
     unused): their mean, sigma the root-sum-square of the residuals (NaN for one beam), and
     the beams used. None without an offset."""
-    used = tuple([o == o for o in offsets])
-    m = sum(used)
+    valid = [o for o in offsets if o == o]
+    m = len(valid)
     if not m:
         return None
-    distance = sum([o for o in offsets if o == o]) / m
-    sigma = math.nan
-    if m > 1:
-        sigma = math.sqrt(sum([(o - distance) * (o - distance) for o in offsets if o == o]))
-    return distance, sigma, used
+    distance = sum(valid) / m
+    sigma = math.sqrt(sum([(o - distance) * (o - distance) for o in valid])) if m > 1 else math.nan
+    return distance, sigma, tuple([o == o for o in offsets])
 
 
 def fit_with_normal(mounts: Mounts, distances: Sequence[float], normal: Vec3) -> PlaneFit | None:
