@@ -38,7 +38,7 @@ from companion.config import Config, Section
 from sensors import wallfit
 from sensors.estimate import NwpsEstimate, WallEstimate
 from sensors.fusion import CHI2_3DOF_999, FUSIONS, WallPose, make_fusion
-from sensors.readings import AttitudeSample, LidarSample, UwbFix
+from sensors.readings import AccelSample, AttitudeSample, LidarSample, UwbFix
 
 FITS = ("levelled", "free")
 _UNFITTED = object()  # no fit known in advance: Estimator._fit computes it
@@ -56,6 +56,10 @@ class EstimatorSettings:
     stuck_cycles: int = 20
     yaw_time_constant_s: float = 0.5
     accel_noise: float = 0.1  # m^2/s^3: white-acceleration density of the Kalman filter
+    # ... and what is left of it when the autopilot's accelerometer gives the acceleration:
+    # its noise, bias and the attitude's error (1 deg: 0.17 m/s^2) over ~1 s, see docs.
+    imu_accel_noise: float = 0.003
+    imu_stale_s: float = 0.1  # an accelerometer sample older than this is not used
     uwb_sigma_m: float = 0.10
     uwb_gate_chi2: float = CHI2_3DOF_999
     uwb_reset_after: int = 25
@@ -82,6 +86,8 @@ def parse_estimator_settings(raw: dict, problems: list[str]) -> EstimatorSetting
         stuck_cycles=s.integer("stuck_cycles", d.stuck_cycles, min=2),
         yaw_time_constant_s=s.number("yaw_time_constant_s", d.yaw_time_constant_s, min=0.0),
         accel_noise=s.number("accel_noise", d.accel_noise, positive=True),
+        imu_accel_noise=s.number("imu_accel_noise", d.imu_accel_noise, positive=True),
+        imu_stale_s=s.number("imu_stale_s", d.imu_stale_s, positive=True),
         uwb_sigma_m=s.number("uwb_sigma_m", d.uwb_sigma_m, positive=True),
         uwb_gate_chi2=s.number("uwb_gate_chi2", d.uwb_gate_chi2, positive=True),
         uwb_reset_after=s.integer("uwb_reset_after", d.uwb_reset_after, min=1),
@@ -93,6 +99,23 @@ def parse_estimator_settings(raw: dict, problems: list[str]) -> EstimatorSetting
     )
     s.finish()
     return settings
+
+
+GRAVITY_MPS2 = 9.80665
+
+
+def body_to_ned(specific_force_frd, roll: float, pitch: float, yaw: float) -> tuple:
+    """An accelerometer's specific force (body FRD, m/s^2) as the acceleration (world NED,
+    m/s^2) at that attitude (rad, FRD w.r.t. NED, Z-Y-X): R(roll, pitch, yaw) f + g."""
+    fx, fy, fz = specific_force_frd
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    # the body vector levelled (pitch, roll), then turned to the heading
+    x = cp * fx + sp * (sr * fy + cr * fz)
+    y = cr * fy - sr * fz
+    down = -sp * fx + cp * (sr * fy + cr * fz)
+    return (cy * x - sy * y, sy * x + cy * y, down + GRAVITY_MPS2)
 
 
 def _wrap(angle: float) -> float:
@@ -125,6 +148,8 @@ class Estimator:
             uwb_gate_chi2=s.uwb_gate_chi2,
             reset_after=s.uwb_reset_after,
             stale_s=max(s.lidar_stale_s, s.uwb_stale_s),
+            imu_accel_noise=s.imu_accel_noise,
+            imu_stale_s=s.imu_stale_s,
         )
         self._levelled_fit = s.fit == "levelled"
         self._wall_heading = self.wall.heading_rad
@@ -160,6 +185,20 @@ class Estimator:
             self._heading_offset = _wrap(self._heading_offset - sample.yaw_rad)
         self._attitude = sample
         self._levelled = None
+
+    def on_accel(self, sample: AccelSample) -> None:
+        """The autopilot's accelerometer (specific force, body FRD) as the vehicle's
+        acceleration in world NED (gravity added back), rotated by the latest attitude with
+        the heading the estimator believes; ignored before any attitude."""
+        attitude = self._attitude
+        if attitude is None:
+            return
+        self.fusion.on_accel(
+            sample.t,
+            body_to_ned(
+                sample.specific_force_frd, attitude.roll_rad, attitude.pitch_rad, self._heading()
+            ),
+        )
 
     def on_uwb(self, fix: UwbFix) -> None:
         """A tag position (world NED): moved to the body origin, then fused."""

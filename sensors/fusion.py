@@ -11,6 +11,12 @@ normal on the first axis: q = (n . p, along the wall, down). The LIDAR measures 
   LIDAR noise comes from the fit's sigma; UWB fixes are gated by their Mahalanobis distance
   (chi-square, 3 dof), so spikes do not come through; after ``reset_after`` rejections in a
   row the filter restarts from the UWB (it, not the UWB, was wrong) and counts a reset.
+  Given the autopilot's accelerometer (``on_accel``), the prediction integrates the measured
+  acceleration and needs only the accelerometer's small noise (``imu_accel_noise``) instead
+  of the unknown acceleration's (``accel_noise``): the velocity then follows the IMU, and a
+  burst of consistent UWB errors (multipath) moves the position a little and the velocity
+  hardly, where the unaided filter turned it into a phantom velocity and then gated the good
+  fixes that followed. Without a fresh sample (``imu_stale_s``) it predicts as before.
 - ``BlendFusion``: the paper's idea, a weighted mean of the LIDAR and UWB wall coordinates
   with no memory. ``fuzzy_weight`` is the paper's fuzzy-logic weight (the rule base below);
   ``lidar`` and ``uwb`` are the single-source baselines (weight 1 and 0).
@@ -85,14 +91,18 @@ class _Axis:
         self.p, self.v = p, 0.0
         self.a, self.b, self.c = variance, 0.0, velocity_variance
 
-    def predicted(self, dt: float, q: float) -> tuple[float, float, float, float, float]:
-        """(p, v, a, b, c) after dt s of white acceleration noise of density q (m^2/s^3)."""
+    def predicted(
+        self, dt: float, q: float, accel: float = 0.0, accel_s: float = 0.0
+    ) -> tuple[float, float, float, float, float]:
+        """(p, v, a, b, c) after dt s of white acceleration noise of density q (m^2/s^3) and
+        a known acceleration accel (m/s^2) during the first accel_s (<= dt) of them."""
         a = self.a + dt * (2 * self.b + dt * self.c) + q * dt**3 / 3
         b = self.b + dt * self.c + q * dt**2 / 2
-        return self.p + dt * self.v, self.v, a, b, self.c + q * dt
+        p = self.p + dt * self.v + accel * accel_s * (dt - 0.5 * accel_s)
+        return p, self.v + accel * accel_s, a, b, self.c + q * dt
 
-    def predict(self, dt: float, q: float) -> None:
-        self.p, self.v, self.a, self.b, self.c = self.predicted(dt, q)
+    def predict(self, dt: float, q: float, accel: float = 0.0, accel_s: float = 0.0) -> None:
+        self.p, self.v, self.a, self.b, self.c = self.predicted(dt, q, accel, accel_s)
 
     def update(self, z: float, r: float) -> None:
         s = self.a + r
@@ -102,6 +112,8 @@ class _Axis:
         self.v += kb * y
         self.a, self.b, self.c = self.a - ka * self.a, self.b - ka * self.b, self.c - kb * self.b
 
+
+_NO_ACCEL: Vec3 = (0.0, 0.0, 0.0)
 
 # chi-square 99.9 % quantile, 3 degrees of freedom: the default UWB gate.
 CHI2_3DOF_999 = 16.27
@@ -121,9 +133,13 @@ class KalmanFusion:
         uwb_gate_chi2: float = CHI2_3DOF_999,
         reset_after: int = 25,
         velocity_sigma_mps: float = 1.0,
+        imu_accel_noise: float = 0.003,
+        imu_stale_s: float = 0.1,
     ):
         self.wall = wall
         self.q = accel_noise  # white-acceleration density, m^2/s^3
+        self.q_imu = imu_accel_noise  # the same, left over when the IMU gives the acceleration
+        self.imu_stale_s = imu_stale_s
         self.uwb_variance = uwb_sigma_m**2
         self.gate = uwb_gate_chi2
         self.reset_after = reset_after
@@ -133,14 +149,33 @@ class KalmanFusion:
         self.resets = 0
         self.uwb_rejected = 0
         self._rejected_in_row = 0
+        self._accel = _NO_ACCEL  # wall frame, m/s^2
+        self._accel_t = -math.inf
+
+    def _motion(self, dt: float) -> tuple[Vec3, float, float]:
+        """For a prediction dt s on from self.t: the IMU's last acceleration (wall frame,
+        m/s^2), for how long of dt it still holds (until imu_stale_s after its sample), and
+        the noise density (m^2/s^3): the IMU's if it holds throughout, else accel_noise."""
+        fresh_s = self._accel_t + self.imu_stale_s - self.t
+        if fresh_s <= 0.0:
+            return _NO_ACCEL, 0.0, self.q
+        return self._accel, min(dt, fresh_s), self.q_imu if dt <= fresh_s else self.q
 
     def _advance(self, t: float) -> None:
         if t > self.t:
             dt = t - self.t if math.isfinite(self.t) else 0.0
-            for axis in self.axes:
+            accel, accel_s, q = self._motion(dt)
+            for axis, a in zip(self.axes, accel, strict=True):
                 if axis is not None:
-                    axis.predict(dt, self.q)
+                    axis.predict(dt, q, a, accel_s)
             self.t = t
+
+    def on_accel(self, t: float, accel_ned) -> None:
+        """The vehicle's acceleration (world NED, m/s^2, gravity removed) measured at t (s):
+        the prediction from t on integrates it."""
+        self._advance(t)
+        self._accel = _to_wall_frame(self.wall, accel_ned)
+        self._accel_t = t
 
     def _measure(self, k: int, z: float, r: float) -> None:
         axis = self.axes[k]
@@ -184,7 +219,9 @@ class KalmanFusion:
         axis = self.axes[0]
         if axis is None:
             return None
-        p, _, var, _, _ = axis.predicted(max(t - self.t, 0.0), self.q)
+        dt = max(t - self.t, 0.0)
+        accel, accel_s, q = self._motion(dt)
+        p, _, var, _, _ = axis.predicted(dt, q, accel[0], accel_s)
         return self.wall.offset_m - p, var
 
     def position(self, t: float) -> tuple[Vec3, float] | None:
@@ -193,7 +230,11 @@ class KalmanFusion:
         if axes[0] is None:
             return None
         dt = max(t - self.t, 0.0)
-        q = [math.nan if axis is None else axis.p + dt * axis.v for axis in axes]
+        accel, accel_s, _ = self._motion(dt)
+        q = [
+            math.nan if axis is None else axis.p + dt * axis.v + a * accel_s * (dt - 0.5 * accel_s)
+            for axis, a in zip(axes, accel, strict=True)
+        ]
         return _vector_to_ned(self.wall, q), self.wall.offset_m - q[0]
 
     def fused(self, t: float) -> Fused | None:
@@ -201,10 +242,11 @@ class KalmanFusion:
         if self.axes[0] is None:
             return None
         dt = max(t - self.t, 0.0)
+        accel, accel_s, q = self._motion(dt)
         p, v, var = [math.nan] * 3, [math.nan] * 3, [math.inf] * 3
         for k, axis in enumerate(self.axes):
             if axis is not None:
-                p[k], v[k], var[k], _, _ = axis.predicted(dt, self.q)
+                p[k], v[k], var[k], _, _ = axis.predicted(dt, q, accel[k], accel_s)
         return _to_ned(self.wall, p, v, var)
 
     def state(self, t: float) -> FusedState | None:
@@ -327,6 +369,9 @@ class BlendFusion:
         self._track(t)
         return True
 
+    def on_accel(self, t: float, accel_ned) -> None:
+        """The blend has no motion model: the acceleration is not used."""
+
     def _blend(self, t: float) -> tuple[list[float], list[float]] | None:
         q, var = [math.nan] * 3, [math.inf] * 3
         if self._uwb is not None and t - self._uwb[0] <= self.stale_s:
@@ -391,6 +436,8 @@ def make_fusion(
     uwb_gate_chi2: float,
     reset_after: int,
     stale_s: float,
+    imu_accel_noise: float,
+    imu_stale_s: float,
 ) -> KalmanFusion | BlendFusion:
     """A fusion by name (one of FUSIONS); the Kalman options are ignored by the blends."""
     if name == "kalman":
@@ -400,6 +447,8 @@ def make_fusion(
             uwb_sigma_m=uwb_sigma_m,
             uwb_gate_chi2=uwb_gate_chi2,
             reset_after=reset_after,
+            imu_accel_noise=imu_accel_noise,
+            imu_stale_s=imu_stale_s,
         )
     weights = {"fuzzy": fuzzy_weight, "lidar": lambda s, d: 1.0, "uwb": lambda s, d: 0.0}
     if name not in weights:

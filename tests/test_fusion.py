@@ -74,10 +74,26 @@ def test_wall_pose_is_a_parameter():
 
 def test_blends_single_sources():
     lidar = make_fusion(
-        "lidar", WALL, accel_noise=1, uwb_sigma_m=0.1, uwb_gate_chi2=16, reset_after=5, stale_s=0.2
+        "lidar",
+        WALL,
+        accel_noise=1,
+        uwb_sigma_m=0.1,
+        uwb_gate_chi2=16,
+        reset_after=5,
+        stale_s=0.2,
+        imu_accel_noise=0.01,
+        imu_stale_s=0.1,
     )
     uwb = make_fusion(
-        "uwb", WALL, accel_noise=1, uwb_sigma_m=0.1, uwb_gate_chi2=16, reset_after=5, stale_s=0.2
+        "uwb",
+        WALL,
+        accel_noise=1,
+        uwb_sigma_m=0.1,
+        uwb_gate_chi2=16,
+        reset_after=5,
+        stale_s=0.2,
+        imu_accel_noise=0.01,
+        imu_stale_s=0.1,
     )
     for fusion in (lidar, uwb):
         fusion.on_uwb(0.0, np.array([-1.9, 0.2, -1.5]))
@@ -108,3 +124,63 @@ def test_fuzzy_weight_is_a_monotone_weight(sigma, more, distance, farther):
     assert 0.0 <= w <= 1.0
     assert fuzzy_weight(sigma + more, distance) <= w + 1e-12  # worse fit: less LIDAR
     assert fuzzy_weight(sigma, distance + farther) <= w + 1e-12  # farther: less LIDAR
+
+
+# --- the accelerometer as the filter's input --------------------------------------------------
+
+
+def hover_with_burst(fusion, rng, *, imu: bool, burst_m=0.4, seconds=13.0):
+    """A vehicle hovering at north -1.5, east 0: LIDAR at 100 Hz, UWB at 25 Hz (10 cm), the
+    accelerometer at 50 Hz (bias 0.05 m/s^2, noise 0.03 m/s^2: a calibrated MEMS IMU at
+    hover); at 10 s (the filter settled) a multipath burst of 7 consistent UWB fixes burst_m
+    along the wall (the soak's failure). Returns the largest along-wall velocity error from
+    the burst on (m/s)."""
+    worst = 0.0
+    for k in range(int(seconds * 100)):
+        t = k / 100
+        if imu and k % 2 == 0:
+            fusion.on_accel(t, np.array([0.05, 0.05, -0.05]) + rng.normal(0, 0.03, 3))
+        fusion.on_wall(t, 1.5 + rng.normal(0, 0.01), 0.01**2, 0.02)
+        if k % 4 == 0:
+            along = burst_m if 1000 <= k < 1028 else 0.0
+            fusion.on_uwb(t, np.array([-1.5, along, -1.0]) + rng.normal(0, 0.1, 3))
+        if t >= 10.0:
+            worst = max(worst, abs(fusion.fused(t).velocity_ned[1]))
+    return worst
+
+
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_the_accelerometer_keeps_a_multipath_burst_out_of_the_velocity(seed):
+    aided = hover_with_burst(KalmanFusion(WALL), np.random.default_rng(seed), imu=True)
+    unaided = hover_with_burst(KalmanFusion(WALL), np.random.default_rng(seed), imu=False)
+    # 0.4 m over 0.28 s read as motion is ~1.4 m/s: the unaided filter believes about half of
+    # it (0.72 m/s in the soak). Aided, the velocity moves only as far as imu_accel_noise
+    # lets the UWB teach it: the error (its steady noise, ~0.1 m/s, included) stays under the
+    # pilot's full sideways speed in Auto-horizontal (0.3 m/s) and half the unaided one.
+    assert unaided > 0.5
+    assert aided < min(0.3, unaided / 2)
+
+
+def test_the_filter_integrates_a_measured_acceleration():
+    fusion = KalmanFusion(WALL)
+    fusion.on_uwb(0.0, (-1.5, 0.0, -1.0))
+    fusion.on_wall(0.0, 1.5, 1e-4, 0.01)
+    for k in range(51):  # 1 m/s^2 along the wall (east) for 1 s, no other measurement
+        fusion.on_accel(k * 0.02, (0.0, 1.0, 0.0))
+    state = fusion.state(1.0)
+    assert state.velocity_ned[1] == pytest.approx(1.0, abs=1e-9)
+    assert state.position_ned[1] == pytest.approx(0.5, abs=1e-9)
+    assert state.velocity_ned[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_stale_accelerometer_is_not_integrated():
+    fusion = KalmanFusion(WALL, imu_stale_s=0.1)
+    fusion.on_uwb(0.0, (-1.5, 0.0, -1.0))
+    fusion.on_accel(0.0, (0.0, 1.0, 0.0))
+    # 1 m/s^2 for the 0.1 s it holds, then coasting at 0.1 m/s: 5 mm + 0.9 s * 0.1 m/s.
+    assert fusion.state(0.05).position_ned[1] == pytest.approx(0.5 * 0.05**2)
+    predicted = fusion.state(1.0)
+    assert predicted.velocity_ned[1] == pytest.approx(0.1)
+    assert predicted.position_ned[1] == pytest.approx(0.005 + 0.09)
+    fusion.on_wall(1.0, 1.5, 1e-4, 0.01)  # the filter moving on to 1 s: the same motion
+    assert (fusion.axes[1].p, fusion.axes[1].v) == pytest.approx((0.095, 0.1))
