@@ -5,7 +5,8 @@ simulator, in real time) of the scenario faults_near_wall in Auto- or Manual-hor
 holding about 1.2 m from the wall, with the fault injected at FAULT_T. Each run is judged
 from its own logs: what the companion did (failsafes and modes from events.jsonl and
 ticks.csv), whether the vehicle stayed safe (truth.csv: the tool never closer than
-[mpc].clearance_m, contact speed, tilt) and whether the companion's log is complete (every
+[mpc].clearance_m, contact speed, tilt; the speed along the wall after the fault, judged
+where the case sets a target) and whether the companion's log is complete (every
 row parses, no gap beyond GAP_PERIODS control periods). A run in which the simulator itself
 fell behind real time (a truth.csv gap over SIM_MAX_GAP_S: a loaded machine starves it, and
 the autopilot then sees RC loss) tests nothing: it is run again, up to RETRIES times, and
@@ -33,6 +34,7 @@ import numpy as np
 from companion.config import DEFAULT_CONFIG, Config, dump_toml, load_config
 from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output
+from sim.faults import along_wall
 from sim.scenario import Fault, load_scenario
 from sim.sitl_command import run_sitl
 from sim.summary import read_csv, under_offboard
@@ -52,6 +54,7 @@ MODES = {
 QUICK = ("lidar_port_lost", "lidar_garbage", "thruster_stuck")
 IN_TURN_S = 2.5  # the in-turn LIDAR cases: one LIDAR's fault starts this long after the last
 BACK_S = (0.5, 1.5)  # after a LIDAR fault ends, the estimate must use it again in this window
+ALONG_AFTER_S = 3.0  # the along-wall speed: from the fault's onset to this long after its end
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,6 +64,7 @@ class Case:
     faults: tuple[Fault, ...] = ()
     config: dict = dataclasses.field(default_factory=dict)  # {section: {key: value}} overrides
     duration_s: float | None = None  # the flight's, when the faults need more than its 20 s
+    max_along_wall_speed_mps: float | None = None  # a target for this case, when set
 
 
 def _f(kind: str, duration_s: float = 4.0, **kw) -> tuple[Fault, ...]:
@@ -120,6 +124,16 @@ CASES = (
         "every UWB fix 0.3 m towards the wall from 12 s to the end",
         _f("uwb_bias_step", math.inf, magnitude=0.3),
     ),
+    Case(
+        "uwb_multipath",
+        "every UWB fix 0.4 m along the wall (east) for 0.3 s: a multipath burst, ~7 fixes",
+        _f("uwb_multipath", 0.3, magnitude=0.4),
+        # The fixes move 0.4 m in 0.3 s, a phantom 1.3 m/s along the wall, and move back. The
+        # estimate may take some of it, but the vehicle must not fly after it: no faster
+        # along the wall than the pilot's full-stick traverse in Auto-horizontal (0.3 m/s),
+        # where the hour soak's bursts flew it at 1.2-1.5 m/s into a side wall.
+        max_along_wall_speed_mps=0.3,
+    ),
     Case("rc_lost", "no RC_CHANNELS for 4 s", _f("rc_lost")),
     Case(
         "mode_switch_glitch",
@@ -163,9 +177,9 @@ CASES = (
 # --- judging one run ------------------------------------------------------------------------
 
 
-def assess(run_dir: Path, case: Case, config: Config) -> dict:
+def assess(run_dir: Path, case: Case, config: Config, along_ned: np.ndarray) -> dict:
     """The figures of one run from its logs (see the module docstring), against the
-    configuration it flew with."""
+    configuration it flew with; along_ned is the wall's horizontal direction (world NED)."""
     truth = read_csv(run_dir / "truth.csv")
     events = read_events(run_dir / "companion" / "events.jsonl")
     onset_mono = _fault_onset_mono(truth, case)
@@ -182,6 +196,8 @@ def assess(run_dir: Path, case: Case, config: Config) -> dict:
     killed = any(f.kind == "companion_sigkill" for f in case.faults)
     exit_code = json.loads((run_dir / "summary.json").read_text())["companion_exit_code"]
     safe, safety_checks = safety(truth, config)
+    start = min((f.t for f in case.faults), default=0.0)
+    end_s = max((f.t + f.duration_s for f in case.faults), default=0.0) + ALONG_AFTER_S
     figures = {
         "first_reaction": reaction,
         "failsafes": sorted({e["reason"] for e in failsafes}),
@@ -189,6 +205,7 @@ def assess(run_dir: Path, case: Case, config: Config) -> dict:
             [m for t, m in zip(ticks["t"], ticks["mode"], strict=True) if onset_mono <= t <= end]
         ),
         **safe,
+        "max_along_wall_speed_mps": max_along_wall_speed(truth, along_ned, start, end_s),
         "log": log,
         "companion_exit_code": exit_code,
         "exceptions": exceptions(events),
@@ -198,6 +215,10 @@ def assess(run_dir: Path, case: Case, config: Config) -> dict:
         "log_complete": log_complete(log),
         "no_crash": not figures["exceptions"] and exit_code == (-9 if killed else 0),
     }
+    if case.max_along_wall_speed_mps is not None:
+        figures["checks"]["along_wall_speed"] = (
+            figures["max_along_wall_speed_mps"] <= case.max_along_wall_speed_mps
+        )
     if not killed and any(f.kind.startswith("lidar_") for f in case.faults):
         figures["lidars_back"] = lidars_back(case.faults, truth, ticks)
         figures["checks"]["lidars_back"] = all(b["used"] > 0.5 for b in figures["lidars_back"])
@@ -239,6 +260,14 @@ def safety(truth: dict, config: Config) -> tuple[dict, dict]:
         "tilt": figures["max_tilt_deg"] <= MAX_TILT_DEG,
     }
     return figures, checks
+
+
+def max_along_wall_speed(truth: dict, along_ned: np.ndarray, start: float, end: float) -> float:
+    """The vehicle's largest speed along the wall (truth.csv; along_ned: the wall's horizontal
+    unit vector, world NED) from scenario time start to end (s), m/s."""
+    window = (truth["t"] >= start) & (truth["t"] <= end)
+    speed = np.abs(truth["vn"] * along_ned[0] + truth["ve"] * along_ned[1])
+    return float(speed[window].max()) if window.any() else math.nan
 
 
 def lidars_back(faults, truth: dict, ticks: dict) -> list[dict]:
@@ -419,6 +448,7 @@ def run_case(case: Case, mode: str, out: Path) -> dict:
         scenario = dataclasses.replace(scenario, duration_s=case.duration_s)
     with RunQueueMonitor(out / RUN_QUEUE_CSV):
         run_sitl(scenario, out, config_path=config_path)
+    along = along_wall(scenario.world.wall().normal)
     return {
         "case": case.name,
         "mode": mode,
@@ -427,7 +457,7 @@ def run_case(case: Case, mode: str, out: Path) -> dict:
         "config": case.config,
         "run_dir": str(out),
         "load_average_1min": load,
-        **assess(out, case, config),
+        **assess(out, case, config, along),
     }
 
 
@@ -472,13 +502,15 @@ def write_reports(results: list[dict], out: Path, quick: bool) -> None:
         f"Faults from {FAULT_T:g} s of each run, holding ~1.2 m from the wall. Targets: tool "
         f"clearance >= {clearance} m, contact speed <= {MAX_CONTACT_SPEED_MPS} m/s, tilt <= "
         f"{MAX_TILT_DEG} deg while the companion flies (the autopilot's own modes in brackets, "
-        f"not judged), every tick row parsed and no gap > {GAP_PERIODS} "
-        "control periods, no exception, exit code 0 (-9 when killed). A run is invalid when "
-        f"the simulator itself fell more than {SIM_MAX_GAP_S * 1000:.0f} ms behind real time.",
+        f"not judged), the speed along the wall from the onset to {ALONG_AFTER_S:g} s after "
+        "the fault's end where the case sets a target, every tick row parsed and no gap > "
+        f"{GAP_PERIODS} control periods, no exception, exit code 0 (-9 when killed). A run is "
+        f"invalid when the simulator itself fell more than {SIM_MAX_GAP_S * 1000:.0f} ms "
+        "behind real time.",
         "",
         "| mode | fault | injected | companion's first reaction | modes after | min clearance m "
-        "| contact m/s | max tilt deg | log | result |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| contact m/s | max tilt deg | max along-wall m/s | log | result |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         reaction = r["first_reaction"]
@@ -493,7 +525,8 @@ def write_reports(results: list[dict], out: Path, quick: bool) -> None:
             f"| {r['mode']} | {r['case']} | {r['injected']} | {took} | "
             f"{' > '.join(r['modes_after_fault'])} | {r['min_tool_clearance_m']:.3f} | "
             f"{r['max_contact_speed_mps']:.3f} | {r['max_tilt_deg']:.2f} "
-            f"({r['max_tilt_autopilot_deg']:.2f}) | {log_text} | "
+            f"({r['max_tilt_autopilot_deg']:.2f}) | {r['max_along_wall_speed_mps']:.2f} | "
+            f"{log_text} | "
             f"{verdict(r)} |"
         )
     (out / "faults.md").write_text("\n".join(lines) + "\n")

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sensors.pozyx import anchors_ned
 from sensors.tfmini import FRAME_LEN, HEADER, checksum, encode_frame
 from sim.devices import PozyxDevice, TfminiDevice
 from sim.pilot import DEFAULT_CHANNELS, ChannelMap
@@ -103,6 +104,20 @@ def gust_force_ned(faults: Sequence[Fault], towards_wall: np.ndarray) -> np.ndar
     return newtons * np.asarray(towards_wall, float)
 
 
+def along_wall(towards_wall: np.ndarray) -> np.ndarray:
+    """The horizontal unit vector along the wall (world NED), + to the right of a vehicle
+    facing it, for the wall's normal ``towards_wall`` (world NED)."""
+    n = np.asarray(towards_wall, float)
+    return np.array([-n[1], n[0], 0.0]) / math.hypot(n[0], n[1])
+
+
+def multipath_shift_ned(faults: Sequence[Fault], towards_wall: np.ndarray) -> np.ndarray:
+    """The displacement (world NED, m) the active uwb_multipath faults give every UWB fix:
+    ``magnitude`` (signed) along the wall (``along_wall``)."""
+    metres = sum(f.magnitude for f in faults if f.kind == "uwb_multipath")
+    return metres * along_wall(towards_wall)
+
+
 def uwb_fix(
     fix: np.ndarray | None,
     faults: Sequence[Fault],
@@ -111,10 +126,11 @@ def uwb_fix(
 ) -> np.ndarray | None:
     """A UWB fix (world NED, m) under the active faults: uwb_bias_step moves it ``magnitude``
     towards the wall; uwb_spikes moves it ``magnitude`` along ``spike_direction`` (a unit
-    vector when this fix spikes, else None)."""
+    vector when this fix spikes, else None); uwb_multipath moves every fix alike
+    (``multipath_shift_ned``)."""
     if fix is None:
         return None
-    out = np.array(fix, float)
+    out = np.array(fix, float) + multipath_shift_ned(faults, towards_wall)
     for f in faults:
         if f.kind == "uwb_bias_step":
             out = out + f.magnitude * np.asarray(towards_wall, float)
@@ -134,6 +150,23 @@ def uwb_ranges(
             if f.kind == "uwb_bias_step" or (f.kind == "uwb_spikes" and anchor == spiked_anchor):
                 out[anchor] += f.magnitude
     return out
+
+
+def displaced_ranges(
+    ranges: dict[int, float],
+    shift_ned: np.ndarray,
+    tag_ned: np.ndarray,
+    anchors_ned: dict[int, np.ndarray],
+) -> dict[int, float]:
+    """Two-way ranges (m, by anchor id) as a tag seen shift_ned (world NED, m) from tag_ned
+    (world NED, m) measures them: each changed by the change in its anchor's distance, so
+    that the ranges agree with one displaced position (uwb_multipath in ranges mode)."""
+    tag, shift = np.asarray(tag_ned, float), np.asarray(shift_ned, float)
+    return {
+        i: r
+        + float(np.linalg.norm(tag + shift - anchors_ned[i]) - np.linalg.norm(tag - anchors_ned[i]))
+        for i, r in ranges.items()
+    }
 
 
 # --- shells: the devices the sensor rig sends through -------------------------------------
@@ -188,6 +221,8 @@ class FaultyPozyx:
 
     def __init__(self, device: PozyxDevice, towards_wall: np.ndarray, period_s: float, rng):
         self._device, self._towards, self._period, self._rng = device, towards_wall, period_s, rng
+        self._anchors = anchors_ned(device.uwb)
+        self._tag: np.ndarray | None = None  # the latest true solution (ranges mode's tag)
         self.path = device.path
         self.faults: tuple[Fault, ...] = ()
 
@@ -196,6 +231,7 @@ class FaultyPozyx:
         return rate > 0 and self._rng.random() < rate * self._period
 
     def set_position_ned(self, p_ned) -> None:
+        self._tag = p_ned
         direction = None
         if self._spikes():
             angle = self._rng.uniform(0.0, 2.0 * math.pi)  # horizontal: where the wall is
@@ -206,7 +242,11 @@ class FaultyPozyx:
         spiked = None
         if ranges_m and self._spikes():
             spiked = list(ranges_m)[int(self._rng.integers(len(ranges_m)))]
-        self._device.set_ranges(uwb_ranges(ranges_m, self.faults, spiked))
+        ranges = uwb_ranges(ranges_m, self.faults, spiked)
+        shift = multipath_shift_ned(self.faults, self._towards)
+        if self._tag is not None and shift.any():
+            ranges = displaced_ranges(ranges, shift, self._tag, self._anchors)
+        self._device.set_ranges(ranges)
 
     def close(self) -> None:
         self._device.close()

@@ -96,6 +96,7 @@ FAULT_KINDS = (
     "uwb_outage",  # the Pozyx tag fails every positioning
     "uwb_spikes",  # UWB fixes jump `magnitude` m (random direction) at `rate_hz` on average
     "uwb_bias_step",  # every UWB fix moves `magnitude` m towards the wall
+    "uwb_multipath",  # every UWB fix moves `magnitude` m along the wall (signed: + to the right)
     "mode_switch_glitch",  # the mode switch flickers to the other positions (sim.faults)
     "pilot_takeover",  # the autopilot leaves OFFBOARD on its own (the pilot switched)
     "thruster_stuck",  # thruster `index` gives no force whatever its command
@@ -113,7 +114,7 @@ class Fault:
     kind: str  # one of FAULT_KINDS
     duration_s: float = math.inf
     index: int = 0  # lidar_* faults: which LIDAR, thruster_stuck: which thruster (config order)
-    magnitude: float = 0.0  # m (lidar_noisy, lidar_opening, uwb_*) or N (gust)
+    magnitude: float = 0.0  # m (lidar_noisy, lidar_opening, uwb_*; signed: uwb_multipath), N (gust)
     rate_hz: float = 0.0  # uwb_spikes: mean spikes per second
 
     def active(self, t: float) -> bool:
@@ -282,12 +283,15 @@ def _actions(sections: list[Section]) -> tuple[GcsAction, ...]:
 
 
 def _read_fault(s: Section, config: Config) -> Fault:
+    t = s.number("t", min=0.0)
+    kind = s.string("kind", choices=FAULT_KINDS)
     fault = Fault(
-        t=s.number("t", min=0.0),
-        kind=s.string("kind", choices=FAULT_KINDS),
+        t=t,
+        kind=kind,
         duration_s=s.number("duration_s", positive=True) if s.has("duration_s") else math.inf,
         index=s.integer("index", 0, min=0),
-        magnitude=s.number("magnitude", 0.0, min=0.0),
+        # a multipath displacement goes either way along the wall; the others are sizes
+        magnitude=s.number("magnitude", 0.0, min=None if kind == "uwb_multipath" else 0.0),
         rate_hz=s.number("rate_hz", 0.0, min=0.0),
     )
     things = "thruster" if fault.kind == "thruster_stuck" else "LIDAR"

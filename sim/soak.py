@@ -5,11 +5,12 @@ run_sitl: the real companion against the simulator, in real time). After the tak
 scripted pilot flies cycles of: Auto-horizontal (the distance target pulled back to
 [modes].hold_max_m, then forward to a random hold distance, a sideways traverse along the
 wall and back, a hold), Manual (a hold by the autopilot), Manual-horizontal (moves away
-from the wall and back, left and right and back, a hold). Every cycle starts with the switch
-at Manual, so a failsafe that locked the horizontal modes is re-armed and the mode engaged
-again. In each hold a random recoverable fault (FAULT_KINDS without the companion's signals)
-falls, with probability FAULT_PROBABILITY, at a random time that leaves its reaction room
-before the hold ends.
+from the wall and back, sideways and back, a hold). A sideways move goes to a random side,
+or towards the middle of the wall when the vehicle is off it (SoakPilot). Every cycle starts
+with the switch at Manual, so a failsafe that locked the horizontal modes is re-armed and the
+mode engaged again. In each hold a random recoverable fault (FAULT_KINDS without the
+companion's signals) falls, with probability FAULT_PROBABILITY, at a random time that leaves
+its reaction room before the hold ends.
 
 The pilot is open-loop: it cannot see a failsafe. After one the autopilot flies its own mode
 (ALTCTL when the position was lost, where a stick tilts the vehicle), so the faults fall only
@@ -32,6 +33,7 @@ import json
 import math
 import shutil
 import sys
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -51,11 +53,13 @@ from sim.fault_campaign import (
     exceptions,
     lidars_back,
     log_complete,
+    max_along_wall_speed,
     read_events,
     safety,
     simulator_max_gap_s,
     tick_log,
 )
+from sim.faults import along_wall
 from sim.pilot import PilotInputs, RcScript, to_channels
 from sim.scenario import FAULT_KINDS, Fault, Scenario, load_scenario
 from sim.sitl_command import run_sitl
@@ -85,7 +89,12 @@ DURATION_S = (1.5, 5.0)  # a fault lasts this long (uniform): rc_lost is seen af
 # vehicle in the autopilot's ALTCTL with the lateral speed the brake gave it (it holds a
 # frozen lateral velocity: docs/faults.md), which only a pilot who sees it can stop; the
 # campaign's 4 s outage covers that case.
-DURATIONS_S = {"uwb_outage": (1.0, 1.5), "pilot_takeover": (0.1, 0.1)}
+# A multipath burst is short: the hour soak's lasted ~0.25 s (several fixes 0.3-0.5 m off).
+DURATIONS_S = {
+    "uwb_outage": (1.0, 1.5),
+    "pilot_takeover": (0.1, 0.1),
+    "uwb_multipath": (0.2, 0.4),
+}
 ANSWER_S = 3.0  # a failsafe this long after a fault's end is its answer (BRAKE takes 2 s)
 HOLD_DISTANCES_M = (1.1, 1.2, 1.5, 2.0)  # Auto-horizontal holds: tool tip 0.3 m .. 1.2 m away
 HOLD_S = 12.0  # each hold, where a fault may fall
@@ -96,7 +105,7 @@ TRAVERSE_S = 3.0  # Auto-horizontal: full roll stick along the wall, then back
 MOVE_S = 2.0  # Manual-horizontal: each move at MOVE_STICK
 MOVE_STICK = 0.6
 CLOSEST_START_M = 1.0  # retreat long enough to reach hold_max_m from this near
-DEADBAND_M = 0.2  # SoakPilot: off the wall's middle by more, it steers back ...
+DEADBAND_M = 0.2  # SoakPilot: off the wall's middle by more, it traverses inwards, steers back ...
 CORRECTION_PER_M = 0.5  # ... at this much roll stick per metre beyond the deadband ...
 MAX_CORRECTION = 0.3  # ... at most (0.09 m/s along the wall in Auto-horizontal)
 
@@ -110,18 +119,38 @@ class Hold:
     mode: str
 
 
-class SoakPilot:
-    """The soak's transmitter: its script, and in the horizontal holds what a pilot watching
-    the vehicle does there: while the companion flies it (the autopilot in OFFBOARD), a roll
-    stick back towards the middle of the wall once the vehicle is more than DEADBAND_M off
-    it. Auto-horizontal holds the distance but only a velocity along the wall, and that
-    velocity comes from the UWB: over an hour the open-loop vehicle wanders into a side
-    wall. ``watch`` gives it the simulator's truth log to look at (its newest row, 50 Hz);
-    without it the pilot is the script alone."""
+@dataclass(frozen=True)
+class Traverse:
+    """A sideways move along the wall and back in a horizontal mode (scenario time, s): the
+    script's roll stick to ``side`` (+1 right, -1 left), then as long the other way."""
 
-    def __init__(self, script: RcScript, holds: list[Hold], along_ned: np.ndarray):
-        self.script, self.holds, self.along = script, holds, along_ned
-        self._starts = [h.start for h in holds]
+    start: float
+    end: float
+    mode: str
+    side: float
+
+
+class SoakPilot:
+    """The soak's transmitter: its script, and what a pilot watching the vehicle does. In the
+    horizontal holds, while the companion flies it (the autopilot in OFFBOARD), a roll stick
+    back towards the middle of the wall once the vehicle is more than DEADBAND_M off it:
+    Auto-horizontal holds the distance but only a velocity along the wall, and that velocity
+    comes from the UWB, so over an hour the open-loop vehicle wanders into a side wall. Each
+    sideways traverse goes to the side ``traverse_side`` picks from where the vehicle is at
+    its start, there and back (``traverses_flown`` records each). ``watch`` gives it the
+    simulator's truth log to look at (its newest row, 50 Hz); without it the pilot is the
+    script alone."""
+
+    def __init__(
+        self,
+        script: RcScript,
+        holds: list[Hold],
+        along_ned: np.ndarray,
+        traverses: Sequence[Traverse] = (),
+    ):
+        self.script, self.holds, self.along, self.traverses = script, holds, along_ned, traverses
+        self.traverses_flown: list[dict] = []  # the side each traverse took, in flight order
+        self._sides: dict[Traverse, float] = {}
         self._truth_path: Path | None = None
         self._truth = None
         self._columns: list[str] = []
@@ -141,13 +170,34 @@ class SoakPilot:
 
     def channels_at(self, t: float) -> tuple[int, ...]:
         inputs = self.script.inputs_at(t)
-        i = bisect.bisect_right(self._starts, t) - 1
-        hold = self.holds[i] if i >= 0 and t < self.holds[i].end else None
-        row = self._newest_row() if hold is not None and hold.mode in HORIZONTAL else None
-        if row is not None and row["mode"] == "OFFBOARD":
-            along = float(row["n"]) * self.along[0] + float(row["e"]) * self.along[1]
-            inputs = replace(inputs, roll=towards_middle(along))
+        hold, traverse = _during(self.holds, t), _during(self.traverses, t)
+        if traverse is not None:  # the script's roll, mirrored to the side it goes
+            inputs = replace(inputs, roll=inputs.roll * self._side(traverse) * traverse.side)
+        elif hold is not None and hold.mode in HORIZONTAL:
+            row = self._newest_row()
+            if row is not None and row["mode"] == "OFFBOARD":
+                inputs = replace(inputs, roll=towards_middle(self._along_of(row)))
         return to_channels(inputs, self.script.channel_map)
+
+    def _side(self, traverse: Traverse) -> float:
+        """The side of a traverse: picked at its first look, kept for its way back."""
+        if traverse not in self._sides:
+            row = self._newest_row()
+            along = None if row is None else self._along_of(row)
+            side = traverse_side(traverse.side, along)
+            self._sides[traverse] = side
+            self.traverses_flown.append(
+                {
+                    **asdict(traverse),
+                    "along_m": along,
+                    "flown": side,
+                    "flipped": side != traverse.side,
+                }
+            )
+        return self._sides[traverse]
+
+    def _along_of(self, row: dict) -> float:
+        return float(row["n"]) * self.along[0] + float(row["e"]) * self.along[1]
 
     def _newest_row(self) -> dict | None:
         if self._truth is None:
@@ -165,6 +215,21 @@ class SoakPilot:
         return dict(zip(self._columns, self._newest, strict=True))
 
 
+def _during(stretches, t: float):
+    """The stretch (a Hold or Traverse, sorted by start, not overlapping) t falls in, or None."""
+    i = bisect.bisect_right([s.start for s in stretches], t) - 1
+    return stretches[i] if i >= 0 and t < stretches[i].end else None
+
+
+def traverse_side(scripted: float, along_m: float | None) -> float:
+    """The side (+1 right, -1 left) a sideways traverse goes to, for a vehicle along_m (m, +
+    right when facing the wall; None: not seen) off the wall's middle: the script's within
+    DEADBAND_M of the middle, else towards the middle (never off the end of the wall)."""
+    if along_m is None or abs(along_m) <= DEADBAND_M:
+        return scripted
+    return -math.copysign(1.0, along_m)
+
+
 def towards_middle(along_m: float) -> float:
     """The roll stick (-1..1, + = right) that steers a vehicle along_m (m, + = right when
     facing the wall) off the wall's middle back towards it, past a deadband."""
@@ -178,6 +243,7 @@ def towards_middle(along_m: float) -> float:
 class _Script:
     frames: list[tuple[float, dict]] = field(default_factory=list)
     holds: list[Hold] = field(default_factory=list)
+    traverses: list[Traverse] = field(default_factory=list)
 
     def at(self, t: float, **values) -> None:
         if self.frames and math.isclose(self.frames[-1][0], t):
@@ -222,19 +288,15 @@ def soak_scenario(
         initial_position_ned=base.initial_position_ned,
         initial_yaw_rad=base.initial_yaw_rad,
         pilot=SoakPilot(
-            RcScript(script.frames, interpolation="hold"), script.holds, _along_wall(base)
+            RcScript(script.frames, interpolation="hold"),
+            script.holds,
+            along_wall(base.world.wall().normal)[:2],
+            script.traverses,
         ),
         conveyor=None,
         actions=base.actions,
         faults=tuple(f for f in faults if f is not None),
     )
-
-
-def _along_wall(scenario: Scenario) -> np.ndarray:
-    """The horizontal unit vector along the wall (world NED north, east), + to the right of
-    a vehicle facing it; the wall's middle is at 0 (the lab's wall spans -2..2 m east)."""
-    n = scenario.world.wall().normal
-    return np.array([-n[1], n[0]])
 
 
 def _auto_horizontal(script: _Script, t: float, rng, modes, retreat_from: float) -> float:
@@ -249,7 +311,8 @@ def _auto_horizontal(script: _Script, t: float, rng, modes, retreat_from: float)
     script.at(t, pitch=1.0)
     t += (modes.hold_max_m - distance) / rate
     script.at(t, pitch=0.0)
-    t = _there_and_back(script, t + SETTLE_S, "roll", float(rng.choice((-1.0, 1.0))), TRAVERSE_S)
+    side = float(rng.choice((-1.0, 1.0)))
+    t = _traverse(script, t + SETTLE_S, "auto_horizontal", side, 1.0, TRAVERSE_S)
     script.holds.append(Hold(t + SETTLE_S, t + SETTLE_S + HOLD_S, "auto_horizontal"))
     return t + SETTLE_S + HOLD_S
 
@@ -260,9 +323,18 @@ def _manual_horizontal(script: _Script, t: float, rng) -> float:
     script.at(t, mode_switch="manual_horizontal")
     t = _there_and_back(script, t + 1.0, "pitch", -MOVE_STICK, MOVE_S)
     side = float(rng.choice((-1.0, 1.0)))
-    t = _there_and_back(script, t + 1.0, "roll", side * MOVE_STICK, MOVE_S)
+    t = _traverse(script, t + 1.0, "manual_horizontal", side, MOVE_STICK, MOVE_S)
     script.holds.append(Hold(t + SETTLE_S, t + SETTLE_S + HOLD_S, "manual_horizontal"))
     return t + SETTLE_S + HOLD_S
+
+
+def _traverse(
+    script: _Script, t: float, mode: str, side: float, stick: float, move_s: float
+) -> float:
+    """A roll stick of ``stick`` to ``side`` and back from t (the pilot may mirror it)."""
+    end = _there_and_back(script, t, "roll", side * stick, move_s)
+    script.traverses.append(Traverse(t, end, mode, side))
+    return end
 
 
 def _there_and_back(script: _Script, t: float, stick: str, value: float, move_s: float) -> float:
@@ -288,6 +360,7 @@ def _fault(rng, hold: Hold, kinds: tuple[str, ...], limit: tuple[int, int]) -> F
         "lidar_opening": (rng.uniform(0.5, 2.0), 0.0),
         "uwb_spikes": (rng.uniform(0.3, 1.0), rng.uniform(0.5, 3.0)),
         "uwb_bias_step": (rng.uniform(0.1, 0.3), 0.0),
+        "uwb_multipath": (rng.choice((-1.0, 1.0)) * rng.uniform(0.3, 0.5), 0.0),  # either way
         "gust": (rng.uniform(1.0, 3.0), 0.0),
     }.get(kind, (0.0, 0.0))
     return Fault(
@@ -312,7 +385,8 @@ def assess_soak(run_dir: Path, scenario: Scenario, config: Config) -> dict:
     )
     exit_code = json.loads((run_dir / "summary.json").read_text())["companion_exit_code"]
     safe, safety_checks = safety(truth, config)
-    faults = [_answer(f, truth, ticks, events) for f in scenario.faults]
+    along = along_wall(scenario.world.wall().normal)
+    faults = [_answer(f, truth, ticks, events, along) for f in scenario.faults]
     windows = [(f["onset_mono"], f["onset_mono"] + f["duration_s"] + ANSWER_S) for f in faults]
     unprovoked = [
         e
@@ -352,9 +426,12 @@ def assess_soak(run_dir: Path, scenario: Scenario, config: Config) -> dict:
     return figures
 
 
-def _answer(fault: Fault, truth: dict, ticks: dict, events: list[dict]) -> dict:
+def _answer(
+    fault: Fault, truth: dict, ticks: dict, events: list[dict], along_ned: np.ndarray
+) -> dict:
     """What the companion did about one fault: the first failsafe from its onset to
-    ANSWER_S after its end, and whether that is the one it must cause (EXPECTED)."""
+    ANSWER_S after its end, and whether that is the one it must cause (EXPECTED); and the
+    vehicle's largest speed along the wall (along_ned: world NED) in the same time."""
     onset = float(np.interp(fault.t, truth["t"], truth["t_mono"]))
     before = np.searchsorted(ticks["t"], onset, side="right") - 1
     mode = ticks["mode"][max(before, 0)]
@@ -375,6 +452,9 @@ def _answer(fault: Fault, truth: dict, ticks: dict, events: list[dict]) -> dict:
         "reaction": reaction,
         "after_s": taken[0]["t"] - onset if taken else None,
         "answered": reaction in expected if expected else True,
+        "max_along_wall_speed_mps": max_along_wall_speed(
+            truth, along_ned, fault.t, fault.t + fault.duration_s + ANSWER_S
+        ),
     }
 
 
@@ -394,7 +474,12 @@ def soak(out: Path, duration_s: float, seed: int, kinds: tuple[str, ...] = SOAK_
             run_sitl(scenario, out, config_path=DEFAULT_CONFIG)
     finally:
         scenario.pilot.close()
-    result = {"seed": seed, "run_dir": str(out), **assess_soak(out, scenario, config)}
+    result = {
+        "seed": seed,
+        "run_dir": str(out),
+        **assess_soak(out, scenario, config),
+        "traverses": scenario.pilot.traverses_flown,
+    }
     (out / "soak.json").write_text(json.dumps(result, indent=2))
     (out / "soak.md").write_text(report(result, config))
     return result
@@ -403,7 +488,7 @@ def soak(out: Path, duration_s: float, seed: int, kinds: tuple[str, ...] = SOAK_
 def report(result: dict, config: Config) -> str:
     checks = result["checks"]
     failed = [k for k, ok in checks.items() if not ok]
-    log = result["log"]
+    log, traverses = result["log"], result["traverses"]
     lines = [
         f"# Soak: {result['duration_s']:.0f} s, seed {result['seed']}: "
         + ("every target met" if not failed else "FAILED: " + ", ".join(failed)),
@@ -427,16 +512,20 @@ def report(result: dict, config: Config) -> str:
         f"{result['simulator_gaps']} over {SIM_MAX_GAP_S * 1000:.0f} ms",
         f"- events: {result['events']}, exceptions: {len(result['exceptions'])}, exit code "
         f"{result['companion_exit_code']}",
+        f"- sideways traverses: {len(traverses)}, {sum(t['flipped'] for t in traverses)} of "
+        f"them towards the middle against the script's side (the vehicle more than "
+        f"{DEADBAND_M} m off it at their start)",
         "",
-        "| t (s) | fault | duration (s) | mode | expected | reaction | after (s) | answered |",
-        "|---|---|---|---|---|---|---|---|",
+        "| t (s) | fault | duration (s) | mode | expected | reaction | after (s) | answered "
+        "| max along-wall m/s |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for f in result["faults"]:
         after = "" if f["after_s"] is None else f"{f['after_s']:.2f}"
         lines.append(
             f"| {f['t']:.1f} | {_describe(f)} | {f['duration_s']:.1f} | {f['mode']} | "
             f"{' or '.join(f['expected'])} | {f['reaction']} | {after} | "
-            f"{'yes' if f['answered'] else 'NO'} |"
+            f"{'yes' if f['answered'] else 'NO'} | {f['max_along_wall_speed_mps']:.2f} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -4,7 +4,8 @@ The pure tests check what each fault makes of a value against the driver or the 
 that must cope with it. The SITL tests (marked ``sitl``) run the campaign's --quick mode
 once (three real-time runs of the companion, ~80 s) and check its files and, from the runs'
 own logs, what the three faults did: a LIDAR port that vanishes and comes back, garbage on a
-LIDAR line, a dead thruster.
+LIDAR line, a dead thruster; and fly the campaign's UWB multipath burst once (~25 s), expected
+to fail until the estimator is IMU-aided (marked xfail).
 """
 
 from __future__ import annotations
@@ -18,14 +19,19 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from companion.config import load_config
+from companion.config import ConfigError, load_config
 from flight_modes.rc import RcConfig, SwitchPosition, debouncer
+from sensors.multilateration import multilaterate
+from sensors.pozyx import anchors_ned
+from sensors.readings import UwbRanges
 from sensors.serial_readers import TfminiReader
 from sensors.tfmini import TfminiParser, encode_frame
 from sim import fault_campaign
 from sim.faults import (
     FLICKER_DWELL_S,
     FaultyTfmini,
+    along_wall,
+    displaced_ranges,
     garbage_before,
     glitched_channels,
     gust_force_ned,
@@ -35,7 +41,7 @@ from sim.faults import (
 )
 from sim.interfaces import RotorCommand
 from sim.pilot import DEFAULT_CHANNELS, RcScript
-from sim.scenario import Fault
+from sim.scenario import Fault, load_scenario
 from sim.summary import read_csv
 from sim.vehicle import VehicleSim, rng_for
 from sim.world import paper_lab
@@ -110,6 +116,55 @@ def test_uwb_faults_move_fixes_and_ranges():
     ranges = {1: 2.0, 2: 3.0}
     assert uwb_ranges(ranges, [bias], None) == {1: 2.3, 2: 3.3}
     assert uwb_ranges(ranges, [spikes], 2) == {1: 2.0, 2: 4.0}
+
+
+def test_multipath_moves_every_fix_alike_along_the_wall_either_way():
+    fix = np.array([-1.2, 0.3, -1.5])
+    east, west = Fault(0, "uwb_multipath", magnitude=0.4), Fault(0, "uwb_multipath", magnitude=-0.4)
+    # The wall is north of the room: to the right of a vehicle facing it is east.
+    assert np.allclose(along_wall(TOWARDS_WALL), [0.0, 1.0, 0.0])
+    assert np.allclose(uwb_fix(fix, [east], TOWARDS_WALL, None), fix + [0.0, 0.4, 0.0])
+    assert np.allclose(uwb_fix(fix, [west], TOWARDS_WALL, None), fix - [0.0, 0.4, 0.0])
+    bias = Fault(0, "uwb_bias_step", magnitude=0.3)
+    assert np.allclose(uwb_fix(fix, [east, bias], TOWARDS_WALL, None), fix + [0.3, 0.4, 0.0])
+    assert uwb_fix(None, [east], TOWARDS_WALL, None) is None
+
+
+ANCHORS = anchors_ned(CONFIG.uwb)
+
+
+@given(
+    north=st.floats(-3.5, -0.8),
+    east=st.floats(-1.5, 1.5),
+    down=st.floats(-2.5, -0.5),
+    shift=st.floats(-0.5, 0.5),
+)
+def test_multipath_ranges_agree_with_one_displaced_position(north, east, down, shift):
+    """In ranges mode the burst must look like the tag elsewhere, not like one bad range the
+    multilateration would reject: every anchor's range moves with the displaced tag."""
+    tag = np.array([north, east, down])
+    exact = {i: float(np.linalg.norm(tag - a)) for i, a in ANCHORS.items()}
+    moved = displaced_ranges(exact, shift * along_wall(TOWARDS_WALL), tag, ANCHORS)
+    ranges = UwbRanges(0.0, tuple(moved), tuple(moved.values()))
+    fix = multilaterate(ranges, ANCHORS, initial_ned=tag)
+    assert fix is not None and not fix.rejected_ids
+    # Exact ranges: the solver's convergence (1 mm) is the tolerance.
+    assert np.allclose(fix.position_ned, tag + [0.0, shift, 0.0], atol=1e-3)
+
+
+def test_a_multipath_fault_is_signed_and_the_other_sizes_are_not(tmp_path):
+    def load(kind: str):
+        path = tmp_path / f"{kind}.toml"
+        path.write_text(
+            "duration_s = 5.0\n[pilot]\n[[pilot.keyframes]]\nt = 0.0\nthrottle = 0.5\n"
+            f'[[faults]]\nt = 1.0\nkind = "{kind}"\nduration_s = 0.3\nmagnitude = -0.4\n'
+        )
+        return load_scenario(path, CONFIG)
+
+    (fault,) = load("uwb_multipath").faults
+    assert fault.magnitude == -0.4 and fault.duration_s == 0.3
+    with pytest.raises(ConfigError, match="magnitude"):
+        load("uwb_bias_step")
 
 
 def test_a_gust_pushes_the_vehicle_towards_the_wall():
@@ -264,6 +319,30 @@ def test_a_stuck_thruster_degrades_the_hold_gracefully(quick):
     assert np.all(np.isfinite(error)) and np.max(np.abs(error)) < 0.1
     # ... and the tool never comes closer than the clearance.
     assert np.min(truth["tool_clearance_m"]) >= CLEARANCE_M
+
+
+# --- SITL: one UWB multipath burst ----------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def multipath(tmp_path_factory):
+    case = next(c for c in fault_campaign.CASES if c.name == "uwb_multipath")
+    return fault_campaign.run_case(case, "auto_horizontal", tmp_path_factory.mktemp("multipath"))
+
+
+@pytest.mark.sitl
+@pytest.mark.xfail(reason="needs IMU-aided fusion", strict=False)
+def test_a_uwb_multipath_burst_does_not_fly_the_vehicle_along_the_wall(multipath):
+    """The hour soak's failure: a burst of consistent UWB fixes 0.4 m off along the wall for
+    0.3 s (~7 fixes at 25 Hz), each inside the Kalman gate, in the Auto-horizontal hold."""
+    _skip_invalid([multipath])
+    checks = multipath["checks"]
+    assert checks["clearance"] and checks["contact_speed"] and checks["tilt"], multipath
+    assert multipath["failsafes"] in ([], ["deadline_missed"]), multipath["failsafes"]
+    # The campaign's target for the case (its comment says why): the vehicle along the wall
+    # no faster than the pilot's full-stick traverse from the onset to 3 s after the end.
+    assert multipath["max_along_wall_speed_mps"] <= 0.3, multipath["max_along_wall_speed_mps"]
+    assert checks["along_wall_speed"]
 
 
 def _result(quick, case: str) -> dict:

@@ -2,7 +2,8 @@
 
 The pure tests check the generated scenario against what the soak promises: the same seed
 gives the same flight, every fault lies in a hold with room for its answer, the pilot's
-moves cancel out, no fault the autopilot cannot survive in Manual is put there. The SITL
+moves cancel out, no fault the autopilot cannot survive in Manual is put there, a sideways
+traverse goes towards the middle of the wall from off it. The SITL
 test (marked ``sitl``) flies 40 s, a UWB outage in the Auto-horizontal hold, and judges it;
 then the same logs with the failsafe struck out must fail the judgement.
 """
@@ -102,6 +103,60 @@ def test_the_pilot_steers_back_to_the_middle_only_in_a_horizontal_hold_it_flies(
     assert pilot.channels_at(auto.start + 1.0)[roll_channel] == 1500
     pilot.close()
     assert soak.towards_middle(0.1) == 0.0 and soak.towards_middle(-0.4) == pytest.approx(0.1)
+
+
+def _traverse_scripted_right(pilot, mode: str):
+    return next(t for t in pilot.traverses if t.mode == mode and t.side == 1.0)
+
+
+def _roll_stick(pilot, t: float) -> int:
+    """The roll channel's offset from centre (us) the pilot sends at t."""
+    return pilot.channels_at(t)[pilot.script.channel_map.roll - 1] - 1500
+
+
+@pytest.mark.parametrize("mode", soak.HORIZONTAL)
+def test_a_traverse_off_the_middle_goes_towards_it_there_and_back(tmp_path, mode):
+    pilot = soak.soak_scenario(600, 2, CONFIG).pilot
+    traverse = _traverse_scripted_right(pilot, mode)
+    truth = tmp_path / "truth.csv"
+    pilot.watch(truth)
+    # 1.5 m east of the middle (right, facing the wall), where the script goes further east.
+    truth.write_text("t,n,e,mode\n0.0,-1.2,1.5,OFFBOARD\n")
+    half = (traverse.end - traverse.start - 1.0) / 2  # each way, with 1 s centred between
+    there = _roll_stick(pilot, traverse.start + 0.5 * half)
+    with open(truth, "a") as f:  # on the way back the vehicle is somewhere else ...
+        f.write("0.02,-1.2,-1.5,OFFBOARD\n")
+    back = _roll_stick(pilot, traverse.start + 1.5 * half + 1.0)
+    assert there < 0 < back and there == -back  # ... but it comes back as it went: west
+    (flown,) = pilot.traverses_flown
+    assert flown["flown"] == -1.0 and flown["flipped"] and flown["along_m"] == 1.5
+    pilot.close()
+
+
+@pytest.mark.parametrize("mode", soak.HORIZONTAL)
+def test_a_traverse_near_the_middle_or_unseen_goes_to_the_scripts_side(tmp_path, mode):
+    pilot = soak.soak_scenario(600, 2, CONFIG).pilot
+    traverse = _traverse_scripted_right(pilot, mode)
+    scripted = pilot.script.inputs_at(traverse.start + 0.5).roll
+    assert _roll_stick(pilot, traverse.start + 0.5) > 0 and scripted > 0  # no truth: the script
+    later = next(t for t in pilot.traverses if t.start > traverse.start and t.mode == mode)
+    truth = tmp_path / "truth.csv"
+    pilot.watch(truth)
+    # Inside the deadband on the side the script goes to: not turned back towards the middle.
+    truth.write_text(f"t,n,e,mode\n0.0,-1.2,{0.9 * soak.DEADBAND_M * later.side},MANUAL\n")
+    assert np.sign(_roll_stick(pilot, later.start + 0.5)) == later.side
+    assert [t["flipped"] for t in pilot.traverses_flown] == [False, False]
+    pilot.close()
+    assert soak.traverse_side(-1.0, 0.2) == -1.0 and soak.traverse_side(-1.0, -0.3) == 1.0
+
+
+def test_soak_multipath_bursts_are_short_either_way_and_in_every_mode():
+    scenario = soak.soak_scenario(1800, 3, CONFIG, kinds=("uwb_multipath",))
+    faults = scenario.faults
+    assert all(0.3 <= abs(f.magnitude) <= 0.5 and 0.2 <= f.duration_s <= 0.4 for f in faults)
+    assert {np.sign(f.magnitude) for f in faults} == {-1.0, 1.0}
+    modes = {scenario.pilot.inputs_at(f.t).mode_switch for f in faults}
+    assert modes == {"manual", *soak.HORIZONTAL}
 
 
 # --- SITL: a short soak -----------------------------------------------------------------------
