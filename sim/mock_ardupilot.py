@@ -26,6 +26,11 @@ sitl_configs/ardupilot_nwps.parm):
   RC_OVERRIDE_TIME s; the receiver's value takes over again.
 - Thrusters on SERVO9-12 in [[vehicle.thrusters]] order: SERVOn_FUNCTION 51..66 passes
   RCIN1..16 through, 1500 us +- 500 us = command 0 +- 1; any other function leaves it at trim.
+- The accelerometer: SCALED_IMU (IMU 0), AP_InertialSensor's low-passed get_accel() in mG
+  (accel * 1000 / GRAVITY_MSS, cast to int16), gyro in mrad/s, time_boot_ms
+  (GCS_MAVLINK::send_scaled_imu). It is in no SRn_ stream group (RAW_SENS holds RAW_IMU and
+  SCALED_IMU2/3: ArduCopter/GCS_Mavlink.cpp), so it comes only when SET_MESSAGE_INTERVAL asks.
+  HIGHRES_IMU (boards with more than 1 MB of flash only) is not modelled.
 
 Stricter than ArduCopter, on purpose: GUIDED_NOGPS is refused without a vision fix and the
 origin (ArduCopter itself needs no position for it; the companion must not ask before its
@@ -45,14 +50,18 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim.interfaces import RotorCommand
 from sim.mock_autopilot import (
     ACCEPTED,
+    IMU_NOISE_MPS2,
+    IMU_SAMPLE_S,
     SYSID,
     AttitudeSetpoint,
+    G,
     MockPx4,
     _setpoint,
     for_vehicle,
     serve,
 )
 from sim.mock_autopilot import DEFAULT_PARAMS as PX4_PARAMS
+from sim.mock_autopilot import DEFAULT_RATES_HZ as PX4_RATES_HZ
 from sim.px4_modes import Px4Mode
 from sim.vehicle import VehicleSim
 
@@ -100,6 +109,19 @@ FROM_ARDUPILOT = {
     "RC_MAP_THROTTLE": ("RCMAP_THROTTLE", 1),
     "RC_MAP_YAW": ("RCMAP_YAW", 1),
 }
+
+# PX4's streams and rates, but the IMU is SCALED_IMU, off until asked for (0 Hz).
+ARDUPILOT_RATES_HZ = {name: hz for name, hz in PX4_RATES_HZ.items() if name != "HIGHRES_IMU"}
+ARDUPILOT_RATES_HZ["SCALED_IMU"] = 0.0
+# SCALED_IMU is the accelerometer after INS_ACCEL_FILTER (20 Hz by default, a 2-pole
+# Butterworth, whose noise bandwidth is fc * (pi/4) / sin(pi/4) = 22 Hz). The IMU's white
+# noise (variance IMU_NOISE_MPS2^2 spread over 0..1/(2 dt), dt = 2 ms) in that band: 0.03 m/s^2
+# per message, about 3 mG; the int16 mG cast adds up to 1 mG.
+INS_ACCEL_FILTER_HZ = 20.0
+SCALED_IMU_NOISE_MPS2 = IMU_NOISE_MPS2 * math.sqrt(
+    2 * IMU_SAMPLE_S * INS_ACCEL_FILTER_HZ * (math.pi / 4) / math.sin(math.pi / 4)
+)
+INT16_MAX = 32767
 
 CAPABILITIES = (
     mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -149,6 +171,8 @@ class MockArduPilot(MockPx4):
     """
 
     DEFAULT_PARAMS = ARDUPILOT_PARAMS
+    DEFAULT_RATES_HZ = ARDUPILOT_RATES_HZ
+    ACCEL_NOISE_MPS2 = SCALED_IMU_NOISE_MPS2
     AUTOPILOT = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     CAPABILITIES = CAPABILITIES
     FLIGHT_SW_VERSION = FLIGHT_SW_VERSION
@@ -289,6 +313,18 @@ class MockArduPilot(MockPx4):
                 return
         error = max(error, float(self.params["VISO_POS_M_NSE"]))
         self._fuse_vision(now, xyz, [error**2] * 3, reset_counter)
+
+    # --- the accelerometer ----------------------------------------------------------------------
+    def _send_scaled_imu(self, now: float) -> None:
+        """SCALED_IMU: the accelerometer in mG and the truth's rates in mrad/s (body FRD), cast
+        to int16 as C does (towards zero); no compass, temperature 0."""
+
+        def int16(value: float) -> int:
+            return int(max(-INT16_MAX, min(INT16_MAX, value)))
+
+        accel = [int16(a * 1000 / G) for a in self._accel_message_frd()]
+        gyro = [int16(r * 1000) for r in self.truth.rates_frd]
+        self._mav.scaled_imu_send(int(now * 1e3), *accel, *gyro, 0, 0, 0, 0)
 
     # --- RC and the thrusters -------------------------------------------------------------------
     def _on_rc_channels_override(self, msg, now: float) -> None:

@@ -34,7 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from companion.config import ConfigError, load_config
 from sim.interfaces import RotorCommand, TruthState
 from sim.px4_modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, Px4Mode
-from sim.vehicle import X930, VehicleSim
+from sim.vehicle import X930, VehicleSim, rng_for
 from sim.world import paper_lab
 
 G = 9.80665
@@ -51,6 +51,13 @@ HEIGHT_SENSOR_PERIOD_S = 0.02  # barometer / rangefinder at 50 Hz
 BARO_NOISE_M, RANGE_NOISE_M = 0.05, 0.02  # 1-sigma: a good baro indoors, a TFMini-class ranger
 IMU_BIAS_MPS2 = 0.03  # residual accelerometer bias after calibration, 1 sigma per axis
 IMU_NOISE_MPS2 = 0.1  # white accelerometer noise per 2 ms sample (~4.5 mm/s^2/sqrt(Hz))
+IMU_SAMPLE_S = 0.002  # the sample IMU_NOISE_MPS2 is given for
+# HIGHRES_IMU is PX4's vehicle_imu: the accelerometer integrated over IMU_INTEG_RATE's window
+# (200 Hz: 5 ms), as delta velocity / dt, minus the EKF's bias estimate (streams/HIGHRES_IMU.hpp).
+# The mean of 2.5 samples of white noise: 0.1 / sqrt(2.5) = 0.063 m/s^2 per message.
+PX4_IMU_WINDOW_S = 0.005
+HIGHRES_IMU_NOISE_MPS2 = IMU_NOISE_MPS2 * math.sqrt(IMU_SAMPLE_S / PX4_IMU_WINDOW_S)
+HIGHRES_IMU_ACCEL_GYRO = 0b111111  # fields_updated: xacc..zgyro, set by PX4 in every message
 LANDED_HEIGHT_M, AIRBORNE_HEIGHT_M = 0.10, 0.30
 FORCE_ARM_MAGIC = 21196  # ARM_DISARM param2 that skips the checks, as in PX4
 PARAM_INT32, PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32
@@ -98,6 +105,7 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "EXTENDED_SYS_STATE": 1.0,
     "RC_CHANNELS": 20.0,
     "HIL_STATE_QUATERNION": 50.0,
+    "HIGHRES_IMU": 50.0,  # PX4's onboard-mode rate (mavlink_main.cpp)
 }
 
 CAPABILITIES = (
@@ -352,6 +360,8 @@ class MockPx4:
     """
 
     DEFAULT_PARAMS: Mapping[str, int | float] = DEFAULT_PARAMS
+    DEFAULT_RATES_HZ: Mapping[str, float] = DEFAULT_RATES_HZ  # 0: only on request
+    ACCEL_NOISE_MPS2 = HIGHRES_IMU_NOISE_MPS2  # white noise of the streamed accelerometer
     AUTOPILOT = mavlink.MAV_AUTOPILOT_PX4
     CAPABILITIES = CAPABILITIES
     FLIGHT_SW_VERSION = FLIGHT_SW_VERSION
@@ -382,6 +392,8 @@ class MockPx4:
         # A MEMS accelerometer as the EKF sees it after calibration: a small constant bias
         # per axis and white noise (so the velocity it feeds the companion is not the truth's).
         self._imu_bias = self._rng.normal(0.0, IMU_BIAS_MPS2, 3)
+        # Its own stream: whether the companion asks for the IMU leaves the flight unchanged.
+        self._accel_message_rng = rng_for(seed, "accelerometer message")
 
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(("127.0.0.1", listen_port))
@@ -426,8 +438,8 @@ class MockPx4:
         self._offboard_yaw_rate = math.nan
         self._sp_t = -math.inf
         self._sp_stream_start = math.inf
-        self._stream_period = {n: 1.0 / hz for n, hz in DEFAULT_RATES_HZ.items()}
-        self._next_send = dict.fromkeys(DEFAULT_RATES_HZ, 0.0)
+        self._stream_period = {n: self._default_period(n) for n in self.DEFAULT_RATES_HZ}
+        self._next_send = dict.fromkeys(self.DEFAULT_RATES_HZ, 0.0)
         self._handlers: dict[str, Callable] = {
             "COMMAND_LONG": self._on_command_long,
             "COMMAND_INT": self._on_command_int,
@@ -733,14 +745,17 @@ class MockPx4:
         if interval_us < 0:
             self._stream_period[name] = math.inf
         else:
-            default = 1.0 / DEFAULT_RATES_HZ[name]
+            default = self._default_period(name)
             self._stream_period[name] = interval_us * 1e-6 if interval_us > 0 else default
         self._next_send[name] = now
         return ACCEPTED
 
-    @staticmethod
-    def _stream_name(msg_id: int) -> str | None:
-        for name in DEFAULT_RATES_HZ:
+    def _default_period(self, name: str) -> float:
+        rate_hz = self.DEFAULT_RATES_HZ[name]
+        return 1.0 / rate_hz if rate_hz > 0 else math.inf
+
+    def _stream_name(self, msg_id: int) -> str | None:
+        for name in self.DEFAULT_RATES_HZ:
             if getattr(mavlink, f"MAVLINK_MSG_ID_{name}") == msg_id:
                 return name
         return None
@@ -981,6 +996,19 @@ class MockPx4:
     def _imu_error(self) -> np.ndarray:
         return self._imu_bias + self._rng.normal(0.0, IMU_NOISE_MPS2, 3)
 
+    def _specific_force_frd(self) -> np.ndarray:
+        """The truth's specific force (m/s^2, body FRD): R_ned->body (a_ned - g_ned), with the
+        acceleration of the last step (what a 2 ms sample of the IMU sees)."""
+        rotation = _rotation(*self.truth.attitude_rpy)
+        return rotation.T @ (self._accel - np.array([0.0, 0.0, G]))
+
+    def _accel_message_frd(self) -> np.ndarray:
+        """The accelerometer as the autopilot streams it (m/s^2, body FRD): the truth's
+        specific force, the IMU's bias (for PX4: what its EKF's bias estimate leaves) and the
+        message's own white noise (ACCEL_NOISE_MPS2)."""
+        noise = self._accel_message_rng.normal(0.0, self.ACCEL_NOISE_MPS2, 3)
+        return self._specific_force_frd() + self._imu_bias + noise
+
     def _takeoff_reached(self) -> bool:
         return abs(self.estimator.position[2] - self._takeoff_target[2]) < 0.1
 
@@ -1130,7 +1158,7 @@ class MockPx4:
     # ------------------------------------------------------------------ sending
     def _send_streams(self, now: float) -> None:
         for name, period in self._stream_period.items():
-            if now >= self._next_send[name]:
+            if now >= self._next_send[name] and math.isfinite(period):
                 due = self._next_send[name] + period
                 self._next_send[name] = due if due > now else now + period
                 self._send_stream(name, now)
@@ -1218,8 +1246,7 @@ class MockPx4:
         n, e, d = truth.position_ned
         lat = REF_LAT_DEG + math.degrees(n / EARTH_RADIUS_M)
         lon = REF_LON_DEG + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(REF_LAT_DEG))))
-        rotation = _rotation(*truth.attitude_rpy)
-        specific = rotation.T @ (self._accel - np.array([0.0, 0.0, G])) / G * 1000  # mG, FRD
+        specific = self._specific_force_frd() / G * 1000  # mG, FRD
         vel_cm = [int(max(-32767, min(32767, v * 100))) for v in truth.velocity_ned]
         self._mav.hil_state_quaternion_send(
             int(now * 1e6),
@@ -1232,6 +1259,14 @@ class MockPx4:
             0,
             0,
             *[int(max(-32767, min(32767, a))) for a in specific],
+        )
+
+    def _send_highres_imu(self, now: float) -> None:
+        """PX4's HIGHRES_IMU: the accelerometer (m/s^2) and the truth's rates (rad/s), body FRD.
+        The mock has no magnetometer or barometer sample to add: 0, their bits clear."""
+        accel = (float(a) for a in self._accel_message_frd())
+        self._mav.highres_imu_send(
+            int(now * 1e6), *accel, *self.truth.rates_frd, *(0.0,) * 7, HIGHRES_IMU_ACCEL_GYRO
         )
 
     def _send_autopilot_version(self) -> None:

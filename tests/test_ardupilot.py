@@ -32,7 +32,13 @@ from companion.core import CompanionCore
 from companion.link import AutopilotLink, LinkError
 from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output, rc_override_fields
-from sim.mock_ardupilot import CopterMode, MockArduPilot, ardupilot_for_vehicle
+from sim.mock_ardupilot import (
+    SCALED_IMU_NOISE_MPS2,
+    CopterMode,
+    MockArduPilot,
+    ardupilot_for_vehicle,
+)
+from sim.mock_autopilot import IMU_BIAS_MPS2
 from sim.px4_modes import Px4Mode
 from sim.scenario import Fault
 from sim.vehicle import VehicleSim
@@ -352,6 +358,36 @@ def test_any_override_pulse_gives_a_bounded_command(pulses):
         for pulse, u in zip(pulses, mock.thruster_commands, strict=True):
             live = 800 <= pulse <= 2200  # a pulse a servo output can carry; else trim
             assert u == pytest.approx(max(-1.0, min(1.0, (pulse - 1500) / 500)) if live else 0.0)
+    finally:
+        client.close()
+        mock.close()
+
+
+def test_scaled_imu_comes_only_when_asked_in_milli_g():
+    """ArduCopter streams SCALED_IMU in no SRn_ group: SET_MESSAGE_INTERVAL starts it (here
+    at 50 Hz) and stops it (-1). Level at rest it reads (0, 0, -1000) mG within 5 sigma of the
+    IMU's bias and of the mean's noise (sim/mock_ardupilot.py), plus 1 mG for the int16 cast."""
+    mock = MockArduPilot(vehicle_step=None, listen_port=0)
+    client = Client(mock.port)
+    client.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    sim = SimTime(mock, client)
+    interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    try:
+        sim.run(1.0)
+        assert not client.of("SCALED_IMU") and not client.of("HIGHRES_IMU")
+        client.command(interval, mavlink.MAVLINK_MSG_ID_SCALED_IMU, 20_000)
+        sim.run(2.0)
+        imu = client.of("SCALED_IMU")
+        assert client.ack(interval) == mavlink.MAV_RESULT_ACCEPTED
+        assert abs(len(imu) - 100) <= 1
+        milli_g = np.array([(m.xacc, m.yacc, m.zacc) for m in imu])
+        sigma_mg = (5 * IMU_BIAS_MPS2 + 5 * SCALED_IMU_NOISE_MPS2 / math.sqrt(len(imu))) / 9.80665
+        assert milli_g.mean(axis=0) == pytest.approx([0, 0, -1000], abs=1000 * sigma_mg + 1)
+        client.command(interval, mavlink.MAVLINK_MSG_ID_SCALED_IMU, -1)
+        sim.run(0.1)
+        stopped = len(client.of("SCALED_IMU"))
+        sim.run(1.0)
+        assert len(client.of("SCALED_IMU")) == stopped
     finally:
         client.close()
         mock.close()

@@ -20,9 +20,13 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.config import load_config
+from sim.interfaces import TruthState
 from sim.mock_autopilot import (
     DEFAULT_PARAMS,
+    HIGHRES_IMU_NOISE_MPS2,
+    IMU_BIAS_MPS2,
     Estimator,
+    G,
     MockPx4,
     for_vehicle,
     int_to_param_float,
@@ -585,3 +589,73 @@ def test_companion_port_is_talked_to_before_it_speaks():
     messages = mavlink.MAVLink(None).parse_buffer(data)
     assert messages[0].get_type() == "HEARTBEAT"
     assert messages[0].autopilot == mavlink.MAV_AUTOPILOT_PX4
+
+
+# ---------------------------------------------------------------------- the accelerometer
+# The streamed accelerometer is the truth's specific force + the IMU's bias (IMU_BIAS_MPS2,
+# 1 sigma per axis) + white noise (HIGHRES_IMU_NOISE_MPS2 per message): a mean of N messages
+# lies within 5 sigma of the bias and 5 sigma / sqrt(N) of the noise of the truth's.
+
+
+def _accel_bound(n: int) -> float:
+    return 5 * IMU_BIAS_MPS2 + 5 * HIGHRES_IMU_NOISE_MPS2 / math.sqrt(n)
+
+
+def test_highres_imu_streams_at_50_hz_the_specific_force_at_rest(link_only):
+    c = link_only.client
+    link_only.run(0.5)
+    start = len(c.of("HIGHRES_IMU"))
+    link_only.run(2.0)
+    imu = c.of("HIGHRES_IMU")[start:]
+    assert abs(len(imu) - 100) <= 1  # 50 Hz for 2 s of simulated time
+    accel = np.array([(m.xacc, m.yacc, m.zacc) for m in imu])
+    assert accel.mean(axis=0) == pytest.approx([0.0, 0.0, -G], abs=_accel_bound(len(imu)))
+    # the noise per message as modelled: the std of 100 draws is within 30 % (4 sigma)
+    assert accel.std(axis=0) == pytest.approx([HIGHRES_IMU_NOISE_MPS2] * 3, rel=0.3)
+    assert all(m.fields_updated & 0b111111 == 0b111111 for m in imu)  # accelerometer and gyro
+    assert all(b.time_usec > a.time_usec for a, b in zip(imu, imu[1:], strict=False))
+
+
+def _scripted(attitude_rpy, accel_ned, dt: float = 0.002):
+    """A vehicle held at attitude_rpy (rad) accelerating at accel_ned (m/s^2, world NED)."""
+    clock = [0.0]
+
+    def step(_rotor, _thrusters) -> TruthState:
+        clock[0] += dt
+        velocity = tuple(a * clock[0] for a in accel_ned)
+        zero = (0.0, 0.0, 0.0)
+        return TruthState(
+            clock[0], zero, velocity, attitude_rpy, zero, (0.0,) * 4, zero, False, 0.0, 0.0
+        )
+
+    return step
+
+
+@pytest.mark.parametrize(
+    "attitude_deg, accel_ned, expected_frd",
+    [
+        # Facing east (yaw 90), nose up 10 deg, accelerating east at 1 m/s^2: f_ned = (0, 1, -g);
+        # in the heading frame (1, 0, -g); pitched: x = cos10 * 1 + sin10 * g = 2.688,
+        # z = sin10 * 1 - cos10 * g = -9.484 (nose up: gravity's reaction is along +x).
+        ((0.0, 10.0, 90.0), (0.0, 1.0, 0.0), (2.688, 0.0, -9.484)),
+        # At rest, rolled right 20 deg (right side down): y = -g sin20 = -3.354,
+        # z = -g cos20 = -9.215.
+        ((20.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, -3.354, -9.215)),
+    ],
+)
+def test_highres_imu_rotates_the_specific_force_into_the_body(
+    attitude_deg, accel_ned, expected_frd
+):
+    attitude = tuple(math.radians(a) for a in attitude_deg)
+    mock = MockPx4(vehicle_step=_scripted(attitude, accel_ned), listen_port=0)
+    client = Client(mock.port)
+    client.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    try:
+        SimTime(mock, client).run(1.0)
+        imu = client.of("HIGHRES_IMU")
+        accel = np.array([(m.xacc, m.yacc, m.zacc) for m in imu])
+        bound = _accel_bound(len(imu)) + 0.001  # + the hand-worked figures' rounding
+        assert accel.mean(axis=0) == pytest.approx(expected_frd, abs=bound)
+    finally:
+        client.close()
+        mock.close()
