@@ -30,7 +30,7 @@ from companion.core import CompanionCore, LinkInputs, TickResult
 from companion.link import AutopilotLink, LinkError
 from companion.logger import EventLog, TickLog
 from companion.outputs import make_thruster_output
-from sensors.readings import AttitudeSample
+from sensors.readings import AccelSample, AttitudeSample
 from sensors.serial_readers import PozyxReader, TfminiReader
 
 LIDAR_FRAME_S = 0.01  # TFMini frames at 100 Hz
@@ -61,6 +61,7 @@ class Companion:
         self._last_tick = -math.inf
         self._newest_lidar_t = -math.inf
         self._attitude_t = -math.inf
+        self._accel_t = -math.inf
         self._telemetry_tick = 0
         self._telemetry_every = max(
             1, round(self.settings.control_rate_hz / self.settings.telemetry_rate_hz)
@@ -137,6 +138,10 @@ class Companion:
         if state.attitude is not None and state.attitude_t > self._attitude_t:
             self._attitude_t = state.attitude_t
             self.core.on_attitude(AttitudeSample(state.attitude_t, *state.attitude))
+        # after the attitude: the estimator rotates the accelerometer with the newest one
+        if state.accel_frd is not None and state.accel_t > self._accel_t:
+            self._accel_t = state.accel_t
+            self.core.on_accel(AccelSample(state.accel_t, state.accel_frd))
         return fresh
 
     def _uwb_worker(self) -> None:

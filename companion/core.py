@@ -2,6 +2,7 @@
 
     core = CompanionCore(config)
     core.on_lidar(sample) / core.on_uwb(reading) / core.on_attitude(sample)   # as they arrive
+    core.on_accel(sample)                                 # the autopilot's IMU, if it sends it
     result = core.tick(LinkInputs(...))                                       # each control tick
 
 No I/O and no clock: the shell (companion/app.py) passes the time in and carries the result
@@ -52,7 +53,7 @@ from sensors.estimate import NwpsEstimate
 from sensors.estimator import Estimator, parse_estimator_settings
 from sensors.multilateration import multilaterate
 from sensors.pozyx import anchors_ned
-from sensors.readings import AttitudeSample, LidarSample, UwbFix, UwbRanges
+from sensors.readings import AccelSample, AttitudeSample, LidarSample, UwbFix, UwbRanges
 
 AUTOPILOT_STATE_MAX_AGE_S = 0.2
 VISION_MAX_AGE_S = 0.2
@@ -146,6 +147,9 @@ class CompanionCore:
 
     def on_attitude(self, sample: AttitudeSample) -> None:
         self.estimator.on_attitude(sample)
+
+    def on_accel(self, sample: AccelSample) -> None:
+        self.estimator.on_accel(sample)
 
     def _uwb_guess(self):
         return None if not math.isfinite(self._uwb[0]) else self._uwb

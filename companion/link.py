@@ -1,7 +1,7 @@
 """The autopilot link: MAVSDK 4.x (native binding) for connection, telemetry, offboard and mocap;
-its raw-message plugin (MavlinkDirect) for RC_CHANNELS, HEARTBEAT (times, mode, armed),
-DISTANCE_SENSOR, NAMED_VALUE_FLOAT, STATUSTEXT, DO_SET_MODE, the streamed DO_SET_ACTUATOR or
-RC_CHANNELS_OVERRIDE, and SET_GPS_GLOBAL_ORIGIN.
+its raw-message plugin (MavlinkDirect) for RC_CHANNELS, HEARTBEAT (times, mode, armed), the
+accelerometer (HIGHRES_IMU or SCALED_IMU), DISTANCE_SENSOR, NAMED_VALUE_FLOAT, STATUSTEXT,
+DO_SET_MODE, the streamed DO_SET_ACTUATOR or RC_CHANNELS_OVERRIDE, and SET_GPS_GLOBAL_ORIGIN.
 
 PX4 or ArduPilot ([link].autopilot, companion.settings.Flavour); where they differ:
 - entering the horizontal modes: PX4 OFFBOARD through MAVSDK's offboard.start(); ArduCopter
@@ -64,6 +64,9 @@ ORIGIN_RETRY_S = 1.0
 ARDUPILOT_ANGLE_VARIANCE = 0.1**2
 # What the tick reads, at PX4's default rates: ATTITUDE, LOCAL_POSITION_NED, RC_CHANNELS.
 ARDUPILOT_STREAMS = {30: 50.0, 32: 30.0, 65: 20.0}
+# The accelerometer for the estimator's prediction, asked of both flavours (PX4 streams it at
+# this rate in onboard mode only; ArduPilot only when asked).
+IMU_RATE_HZ = 50.0
 MAV_SENSOR_ROTATION_NONE = 0  # forward-facing
 MAV_DISTANCE_SENSOR_LASER = 0
 ACK_WAIT_S = 3.0  # MAVSDK retries a command for about 1.5 s before it reports TIMEOUT
@@ -93,7 +96,19 @@ class LinkState:
     local_ned: tuple[float, float, float, float, float, float] | None = None
     local_t: float = -math.inf
     origin_set: bool = False  # ArduPilot has confirmed its EKF origin (GPS_GLOBAL_ORIGIN)
-    counters: dict = field(default_factory=lambda: {"rc": 0, "heartbeat": 0, "attitude": 0})
+    # The accelerometer: specific force (m/s^2, body FRD), about (0, 0, -9.81) level at rest;
+    # None while the autopilot sends none (older firmware: the estimator does without).
+    accel_frd: tuple[float, float, float] | None = None
+    accel_t: float = -math.inf
+    counters: dict = field(
+        default_factory=lambda: {
+            "rc": 0,
+            "heartbeat": 0,
+            "attitude": 0,
+            "accel": 0,
+            "accel_dropped": 0,
+        }
+    )
     send_errors: dict = field(default_factory=dict)  # per-tick sends MAVSDK refused, by kind
     last_send_error: str = ""
 
@@ -138,9 +153,11 @@ class AutopilotLink:
         self._direct_sync = MavlinkDirect(raw)
         self._subscribe()
         self.state.heartbeat_t = self.clock()  # first_autopilot has just heard one
+        streams = {self.flavour.imu_message_id: IMU_RATE_HZ}
         if self.ardupilot:  # ArduPilot streams what its SRn_ parameters say: ask for ours
-            for message_id, rate_hz in ARDUPILOT_STREAMS.items():
-                self.request_stream(message_id, rate_hz)
+            streams |= ARDUPILOT_STREAMS
+        for message_id, rate_hz in streams.items():
+            self.request_stream(message_id, rate_hz)
 
     def _subscribe(self) -> None:
         s = self.state
@@ -178,12 +195,21 @@ class AutopilotLink:
             s.rc_t = self.clock()
             s.counters["rc"] += 1
 
+        def on_imu(fields, t):
+            accel = accel_frd(fields, self.flavour.accel_to_mps2)
+            if accel is None:
+                s.counters["accel_dropped"] += 1
+                return
+            s.accel_frd, s.accel_t = accel, t  # the value first: a fresh time has a fresh value
+            s.counters["accel"] += 1
+
         self._telemetry.subscribe_attitude_euler(on_attitude)
         self._telemetry.subscribe_position_velocity_ned(on_local)
         self._direct_sync.subscribe_message("HEARTBEAT", on_heartbeat)
         if self.ardupilot:
             self._direct_sync.subscribe_message("GPS_GLOBAL_ORIGIN", on_origin)
         self._direct_sync.subscribe_message("RC_CHANNELS", on_rc)
+        self._subscribe_raw_now(self.flavour.imu_message, on_imu)
         for name, callback in self._raw_subscriptions:
             self._subscribe_raw_now(name, callback)
 
@@ -411,6 +437,16 @@ def _reason(error: Exception) -> str:
     """MAVSDK's error text without its "; origin: ...(<object at 0x...>)" tail, so that one
     kind of failure reads the same each time (the log records each new kind once)."""
     return str(error).splitlines()[0].split(";")[0]
+
+
+def accel_frd(fields: dict, to_mps2: float) -> tuple[float, float, float] | None:
+    """The specific force (m/s^2, body FRD) of an IMU message's xacc, yacc, zacc fields in
+    units of to_mps2 m/s^2; None if one is missing or not a finite number."""
+    try:
+        accel = tuple(float(fields[axis]) * to_mps2 for axis in ("xacc", "yacc", "zacc"))
+    except (KeyError, TypeError, ValueError, OverflowError):
+        return None
+    return accel if all(math.isfinite(a) for a in accel) else None
 
 
 def _quiet_mavsdk_log(level, _message, _file, _line) -> bool:

@@ -3,8 +3,9 @@
 
 A flavour is what differs between PX4 and ArduPilot for the companion's mode logic: the mode
 names and numbers, the mode the horizontal modes fly in, and the modes assumed or fallen back
-to. How each one enters that mode, its vision message and its thruster output live in the
-link (companion/link.py) and the outputs (companion/outputs.py).
+to; and the message that carries the accelerometer. How each one enters that mode, its
+vision message and its thruster output live in the link (companion/link.py) and the outputs
+(companion/outputs.py).
 """
 
 from __future__ import annotations
@@ -25,10 +26,23 @@ class Flavour:
     offboard_mode: str  # where the horizontal modes fly (attitude setpoints from us)
     pilot_mode: str  # assumed to be the pilot's until the autopilot reports one
     fallback_mode: str  # handed back to when the pilot's mode is refused (it needs a position)
+    imu_message: str  # the accelerometer's message: xacc, yacc, zacc in body FRD
+    imu_message_id: int
+    accel_to_mps2: float  # its unit in m/s^2
 
 
 FLAVOURS: dict[str, Flavour] = {
-    "px4": Flavour("px4", px4.PX4_MODES, px4.mode_name, "OFFBOARD", "POSCTL", "ALTCTL"),
+    "px4": Flavour(
+        "px4",
+        px4.PX4_MODES,
+        px4.mode_name,
+        "OFFBOARD",
+        "POSCTL",
+        "ALTCTL",
+        imu_message="HIGHRES_IMU",  # float m/s^2, minus the EKF's bias estimate
+        imu_message_id=105,
+        accel_to_mps2=1.0,
+    ),
     "ardupilot": Flavour(
         "ardupilot",
         ardupilot.COPTER_MODES,
@@ -36,6 +50,9 @@ FLAVOURS: dict[str, Flavour] = {
         "GUIDED_NOGPS",  # SET_ATTITUDE_TARGET without a position controller
         "LOITER",
         "ALT_HOLD",
+        imu_message="SCALED_IMU",  # int16 mG (HIGHRES_IMU only on boards with > 1 MB flash)
+        imu_message_id=26,
+        accel_to_mps2=9.80665 / 1000,  # ArduPilot's GRAVITY_MSS
     ),
 }
 
