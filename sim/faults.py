@@ -161,12 +161,13 @@ def displaced_ranges(
     """Two-way ranges (m, by anchor id) as a tag seen shift_ned (world NED, m) from tag_ned
     (world NED, m) measures them: each changed by the change in its anchor's distance, so
     that the ranges agree with one displaced position (uwb_multipath in ranges mode)."""
-    tag, shift = np.asarray(tag_ned, float), np.asarray(shift_ned, float)
-    return {
-        i: r
-        + float(np.linalg.norm(tag + shift - anchors_ned[i]) - np.linalg.norm(tag - anchors_ned[i]))
-        for i, r in ranges.items()
-    }
+    tag = np.asarray(tag_ned, float)
+    moved = tag + np.asarray(shift_ned, float)
+
+    def longer(i: int) -> float:
+        return float(np.linalg.norm(moved - anchors_ned[i]) - np.linalg.norm(tag - anchors_ned[i]))
+
+    return {i: r + longer(i) for i, r in ranges.items()}
 
 
 # --- shells: the devices the sensor rig sends through -------------------------------------
@@ -222,7 +223,7 @@ class FaultyPozyx:
     def __init__(self, device: PozyxDevice, towards_wall: np.ndarray, period_s: float, rng):
         self._device, self._towards, self._period, self._rng = device, towards_wall, period_s, rng
         self._anchors = anchors_ned(device.uwb)
-        self._tag: np.ndarray | None = None  # the latest true solution (ranges mode's tag)
+        self._tag: np.ndarray | None = None  # the rig's latest solution, before the faults
         self.path = device.path
         self.faults: tuple[Fault, ...] = ()
 
