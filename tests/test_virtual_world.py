@@ -187,8 +187,8 @@ def test_hil_is_asked_for_when_the_autopilot_does_not_stream_it():
         thread.join(timeout=2.0)
         gcs.close()
         mock.close()
-    interval_acks = [a for a in mock.acks if a[1] == mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
-    assert len(interval_acks) >= 2  # turned off by the ground station, back on by the bridge
+    # turned off by the ground station before the bridge connected, streaming again after
+    assert math.isfinite(mock._stream_period["HIL_STATE_QUATERNION"])
     assert pose is not None and pose.source == "hil"
     assert pose.position_ned == (-2.5, 0.0, -0.3)  # the first sample is the scenario's start
 
