@@ -113,8 +113,7 @@ def _rows(text: str) -> tuple[list[str], list[list[str]]]:
 
 # The bytes of a plain file: numbers (digits, sign, point, exponent, nan, inf, infinity),
 # commas and line ends. Over these NumPy's parser reads a cell exactly as float() does.
-_PLAIN = np.zeros(256, bool)
-_PLAIN[list(b"0123456789+-.eEnNaAiIfFtTyY,\n")] = True
+_PLAIN = b"0123456789+-.eEnNaAiIfFtTyY,\n"
 
 
 def _plain_numbers(text: str, width: int, columns: list[int]):
@@ -125,9 +124,10 @@ def _plain_numbers(text: str, width: int, columns: list[int]):
     tenth of the time of a Python string per cell); the general path reads the others and
     names what is wrong in them.
     """
-    data = np.frombuffer(text.partition("\n")[2].encode(), np.uint8)
-    if not len(data) or not _PLAIN[data].all():
+    body = text.partition("\n")[2].encode()
+    if not body or body.translate(None, _PLAIN):  # what is left without the plain bytes
         return None
+    data = np.frombuffer(body, np.uint8)
     ends = np.flatnonzero((data == ord(",")) | (data == ord("\n")))  # each cell's end
     rows = len(ends) // width
     line_ends = ends[width - 1 :: width]

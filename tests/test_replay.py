@@ -151,7 +151,31 @@ def test_any_cells_end_in_output_or_one_line(tmp_path, capfd, rows):
 NUMBERS = ["", "", "1.5", "-2", "+.5", "1e-3", "nan", "-inf", "Infinity", "1e999", "0"]
 GROUP = st.just([""] * 3) | st.lists(st.sampled_from(NUMBERS), min_size=3, max_size=3)
 ROW = st.tuples(st.lists(st.sampled_from(NUMBERS), min_size=4, max_size=4), GROUP, GROUP)
-NOT_PLAIN = ["x", " 1", "1_0", "nan(1)", "1e", "0x1", '"2"', "١", "7,8"]  # general path
+NOT_PLAIN = ["x", " 1", "1_0", "nan(1)", "1e", "0x1", '"2"', "\u0661", "7,8"]  # general path
+
+
+def read_both_ways(path, monkeypatch):
+    """read_log's log (or its error) with the plain-file reader and with the general one."""
+
+    def read():
+        try:
+            return read_log(str(path))
+        except cli.UsageError as e:
+            return str(e)
+
+    fast = read()
+    with monkeypatch.context() as m:
+        m.setattr(replay_module, "_plain_numbers", lambda *args: None)
+        return fast, read()
+
+
+def assert_same_log(fast, general):
+    if isinstance(general, str):
+        assert fast == general
+        return
+    for x, y in zip(fast[:5], general[:5], strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert fast.dropped == general.dropped
 
 
 @settings(
@@ -169,23 +193,14 @@ def test_the_plain_file_reader_equals_the_general_one(tmp_path, monkeypatch, row
     if other is not None:
         k, cell = other
         cells[k // 12 % len(cells)][1 + k % 11] = cell
-    lines = [",".join(row) for row in cells]
     src = tmp_path / "in.csv"
-    src.write_text(HEADER + ",note\n" + "\n".join(lines) + "\n")
+    src.write_text(HEADER + ",note\n" + "\n".join(",".join(row) for row in cells) + "\n")
+    assert_same_log(*read_both_ways(src, monkeypatch))
 
-    def read():
-        try:
-            return read_log(str(src))
-        except cli.UsageError as e:
-            return str(e)
 
-    fast = read()
-    with monkeypatch.context() as m:
-        m.setattr(replay_module, "_plain_numbers", lambda *args: None)
-        general = read()
-    if isinstance(general, str):
-        assert fast == general
-        return
-    for x, y in zip(fast[:5], general[:5], strict=True):
-        np.testing.assert_array_equal(x, y)
-    assert fast.dropped == general.dropped
+@pytest.mark.parametrize("cell", NOT_PLAIN)
+def test_a_cell_that_is_not_plain_reads_as_in_the_general_reader(tmp_path, monkeypatch, cell):
+    # Some are numbers to the general reader (" 1", '"2"', the Arabic-Indic 1), some errors.
+    src = tmp_path / "in.csv"
+    src.write_text(f"{HEADER}\n0.0,2,2,2,2,,,,0,0,0\n0.01,2,{cell},2,2,,,,0,0,0\n")
+    assert_same_log(*read_both_ways(src, monkeypatch))
