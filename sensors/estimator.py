@@ -118,8 +118,11 @@ def body_to_ned(specific_force_frd, roll: float, pitch: float, yaw: float) -> tu
     return (cy * x - sy * y, sy * x + cy * y, down + GRAVITY_MPS2)
 
 
+_TWO_PI = 2 * math.pi
+
+
 def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
+    return (angle + math.pi) % _TWO_PI - math.pi
 
 
 class Estimator:
@@ -152,6 +155,10 @@ class Estimator:
             imu_stale_s=s.imu_stale_s,
         )
         self._levelled_fit = s.fit == "levelled"
+        # The sources healthy() requires: the levelled fit needs the attitude, and the fusion
+        # the LIDAR, the UWB or both.
+        self._needs_attitude = s.fusion != "uwb" and self._levelled_fit
+        self._needs_lidar, self._needs_uwb = s.fusion != "uwb", s.fusion != "lidar"
         self._wall_heading = self.wall.heading_rad
         self._wall_normal = self.wall.normal_ned[:2]
         self._max_incidence_rad = math.radians(s.max_incidence_deg)
@@ -487,15 +494,13 @@ class Estimator:
     def healthy(self, t: float) -> bool:
         """Every source the chosen fusion relies on has reported within its stale time."""
         s = self.settings
-        attitude = self._attitude
-        attitude_ok = attitude is not None and t - attitude.t <= s.attitude_stale_s
-        if s.fusion != "uwb" and self._levelled_fit and not attitude_ok:
-            return False  # the levelled fit needs the attitude
-        lidar_ok = t - self._wall_t <= s.lidar_stale_s
-        uwb_ok = t - self._uwb_t <= s.uwb_stale_s
-        if s.fusion == "uwb":
-            return uwb_ok
-        return lidar_ok if s.fusion == "lidar" else lidar_ok and uwb_ok
+        if self._needs_attitude:
+            attitude = self._attitude
+            if attitude is None or not t - attitude.t <= s.attitude_stale_s:
+                return False
+        if self._needs_lidar and not t - self._wall_t <= s.lidar_stale_s:
+            return False
+        return not self._needs_uwb or t - self._uwb_t <= s.uwb_stale_s
 
     def _heading_now(self) -> tuple[float, float]:
         """The world heading and the relative yaw (rad), NaN before any attitude or fit."""

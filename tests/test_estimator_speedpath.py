@@ -12,6 +12,7 @@ same arithmetic, so the two agree to rounding as well.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -297,3 +298,37 @@ def test_batch_replay_equals_the_online_calls_row_by_row(settings_, monkeypatch)
     assert walls[0].used == walls[1].used and walls[0].valid == walls[1].valid
     numbers = [(w.t, w.distance_m, w.yaw_rad, *w.normal_body, w.sigma_m) for w in walls]
     np.testing.assert_allclose(*numbers, rtol=0, atol=TOL)
+
+
+def fed(settings_: EstimatorSettings, lidar_t: float, uwb_t: float, attitude_t: float):
+    """An estimator given one LIDAR cycle (a wall 2 m ahead), one UWB fix and one attitude
+    sample at those times, in time order."""
+    estimator = Estimator(CONFIG, settings_)
+    for t, source in sorted([(lidar_t, "lidar"), (uwb_t, "uwb"), (attitude_t, "attitude")]):
+        if source == "lidar":
+            for i in range(4):
+                estimator.on_lidar(LidarSample(t, i, 2.0, 100, True))
+        elif source == "uwb":
+            estimator.on_uwb(UwbFix(t, (-2.0, 0.0, -1.5)))
+        else:
+            estimator.on_attitude(AttitudeSample(t, 0.0, 0.0, 0.0))
+    return estimator
+
+
+@pytest.mark.parametrize("fit", ["levelled", "free"])
+@pytest.mark.parametrize("fusion", ["kalman", "fuzzy", "lidar", "uwb"])
+def test_healthy_needs_the_sources_of_its_fusion(fusion, fit):
+    # healthy() decides once which sources a configuration needs: every fusion but "uwb"
+    # needs the LIDAR, every one but "lidar" the UWB, and the levelled fit (not the UWB
+    # alone) the attitude. Each source is heard fresh (0.05 s before the query) or stale
+    # (1 s before, beyond every stale time).
+    for fresh in itertools.product([True, False], repeat=3):
+        times = [0.95 if f else 0.0 for f in fresh]
+        estimator = fed(EstimatorSettings(fusion=fusion, fit=fit), *times)
+        lidar_ok, uwb_ok, attitude_ok = fresh
+        expected = (
+            (lidar_ok or fusion == "uwb")
+            and (uwb_ok or fusion == "lidar")
+            and (attitude_ok or fusion == "uwb" or fit == "free")
+        )
+        assert estimator.healthy(1.0) == expected, fresh
