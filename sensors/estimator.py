@@ -251,21 +251,21 @@ class Estimator:
                 return
         self._fit_pending()
 
-    def _on_cycle(self, t: float, ranges: list[float], cycle) -> None:
-        """A sample of every sensor at t, in sensor order (NaN/inf/<= 0: invalid), as
-        _on_range would take them one by one; cycle, computed in advance: the ranges with NaN
-        for the invalid, how many are invalid, and their beams and fit (see _fit_cycle)."""
+    def _on_cycle(self, t: float, cycle) -> None:
+        """A sample of every sensor at t, as _on_range would take them one by one in sensor
+        order; cycle, computed in advance: the ranges (NaN for the invalid), how many are
+        invalid, and their beams and fit (see _fit_cycle)."""
         m = self._m
+        d, invalid, prepared = cycle
         # One cycle when every prefix of the samples would wait for the last sensor.
         since = t - self.settings.lidar_stale_s
         if max(self._heard) < since:
             self._first_t = t
         if self._pending or not (m == 1 or self._first_t >= since or self._heard[-1] >= since):
-            for i, r in enumerate(ranges):  # not one cycle: the general path
+            for i, r in enumerate(d):  # not one cycle: the general path
                 self._on_range(t, i, r)
             return
         self._heard = [t] * m
-        d, invalid, prepared = cycle
         if invalid:
             self.counts["lidar_invalid"] += invalid
         self._fit_cycle(t, d, prepared)
@@ -589,35 +589,33 @@ def run_rows(
 def _run_chunk(estimator: Estimator, t, lidar_m, present, uwb_ned, attitude, out, first, progress):
     """run_rows on rows first, first + 1, ... (appended to out)."""
     complete = present.all(axis=1)
+    partial = present.any(axis=1) & ~complete
     with_uwb = ~np.isnan(uwb_ned).any(axis=1)
     with_attitude = ~np.isnan(attitude).any(axis=1)
     roll, pitch = _row_attitudes(estimator, attitude, with_attitude)
+    # Each input as a queue of the rows that have one, taken in row order.
+    attitudes = iter(attitude[with_attitude].tolist())
+    tags = _tag_offsets(estimator, with_uwb, roll, pitch)
+    fixes = iter(zip(uwb_ned[with_uwb].tolist(), tags, strict=True))
     cycles = iter(_complete_cycles(estimator, complete, lidar_m, roll, pitch))
-    tags = iter(_tag_offsets(estimator, with_uwb, roll, pitch))
+    samples = iter(
+        [(i, r) for i, (r, here) in enumerate(zip(ranges, row, strict=True)) if here]
+        for ranges, row in zip(lidar_m[partial].tolist(), present[partial].tolist(), strict=True)
+    )
     on_attitude, on_uwb = estimator.on_attitude, estimator._on_uwb
     on_range, on_cycle, replay_row = estimator._on_range, estimator._on_cycle, estimator.replay_row
-    rows = zip(
-        t.tolist(),
-        lidar_m.tolist(),
-        present.tolist(),
-        complete.tolist(),
-        uwb_ned.tolist(),
-        with_uwb.tolist(),
-        attitude.tolist(),
-        with_attitude.tolist(),
-        strict=True,
-    )
-    for k, (tk, ranges, here, whole, uwb, has_uwb, angles, has_attitude) in enumerate(rows, first):
+    kinds = (with_attitude, with_uwb, complete, partial)
+    rows = zip(t.tolist(), *(kind.tolist() for kind in kinds), strict=True)
+    for k, (tk, has_attitude, has_uwb, whole, some) in enumerate(rows, first):
         if has_attitude:
-            on_attitude(AttitudeSample(tk, *angles))
+            on_attitude(AttitudeSample(tk, *next(attitudes)))
         if has_uwb:
-            on_uwb(tk, uwb, next(tags))
+            on_uwb(tk, *next(fixes))
         if whole:
-            on_cycle(tk, ranges, next(cycles))
-        else:
-            for i, (r, present_i) in enumerate(zip(ranges, here, strict=True)):
-                if present_i:
-                    on_range(tk, i, r)
+            on_cycle(tk, next(cycles))
+        elif some:
+            for i, r in next(samples):
+                on_range(tk, i, r)
         out.append(replay_row(tk))
         if progress is not None and k % 10000 == 0:
             progress(k)
