@@ -392,17 +392,21 @@ class Estimator:
         """The wall offset D with the filtered normal n (levelled): the mean of n . p_i over
         the fit's beams (or, without a fit, the agreeing ones); sigma as the paper's."""
         c, s = normal = self._levelled_normal()
-        used = fit.used if fit is not None else [r == r for r in d]  # the fit's are valid
-        offsets = [
-            c * x + s * y if u else math.nan for (x, y, _, _), u in zip(beams, used, strict=True)
-        ]
-        if fit is None:
-            agreeing = self._agreeing(offsets)
-            offsets = [o if a else math.nan for o, a in zip(offsets, agreeing, strict=True)]
-        known = wallfit.offset_fit(offsets)
+        if fit is not None:  # its beams are valid ones
+            used = fit.used
+            known = wallfit.mean_offset(
+                [c * x + s * y for (x, y, _, _), u in zip(beams, used, strict=True) if u]
+            )
+        else:
+            offsets = [
+                c * x + s * y if r == r else math.nan
+                for (x, y, _, _), r in zip(beams, d, strict=True)
+            ]
+            used = tuple(self._agreeing(offsets))
+            known = wallfit.mean_offset([o for o, u in zip(offsets, used, strict=True) if u])
         if known is None:
             return None
-        distance, sigma, used = known
+        distance, sigma = known
         return wallfit.LineFit(normal, distance, sigma, used, math.nan, 1)
 
     def _update_yaw(self, t: float, fit_yaw: float) -> None:

@@ -399,15 +399,21 @@ def wall_offsets(mounts: Mounts, distances: Sequence[float], normal: Sequence[fl
 
 def offset_fit(offsets: Sequence[float]) -> tuple[float, float, tuple[bool, ...]] | None:
     """The wall offset D for a known normal from each beam's own offset n . p_i (m, NaN where
-    unused): their mean, sigma the root-sum-square of the residuals (NaN for one beam), and
-    the beams used. None without an offset."""
-    valid = [o for o in offsets if o == o]
-    m = len(valid)
+    unused): mean_offset of the known ones, and the beams used. None without an offset."""
+    known = mean_offset([o for o in offsets if o == o])
+    return None if known is None else (*known, tuple([o == o for o in offsets]))
+
+
+def mean_offset(offsets: list[float]) -> tuple[float, float] | None:
+    """The mean of the beams' own offsets (m) and sigma, the root-sum-square of their
+    residuals (NaN for one beam); None without an offset."""
+    m = len(offsets)
     if not m:
         return None
-    distance = sum(valid) / m
-    sigma = math.sqrt(sum([(o - distance) * (o - distance) for o in valid])) if m > 1 else math.nan
-    return distance, sigma, tuple([o == o for o in offsets])
+    distance = sum(offsets) / m
+    if m == 1:
+        return distance, math.nan
+    return distance, math.sqrt(sum([(o - distance) * (o - distance) for o in offsets]))
 
 
 def fit_with_normal(mounts: Mounts, distances: Sequence[float], normal: Vec3) -> PlaneFit | None:
