@@ -60,6 +60,8 @@ class EstimatorSettings:
     # its noise, bias and the attitude's error (1 deg: 0.17 m/s^2) over ~1 s, see docs.
     imu_accel_noise: float = 0.003
     imu_stale_s: float = 0.1  # an accelerometer sample older than this is not used
+    imu_bias_sigma_mps2: float = 0.2  # the accelerometer's bias in the world frame, at a start
+    imu_bias_drift: float = 1e-4  # m^2/s^5: its random walk (attitude error changing, heat)
     uwb_sigma_m: float = 0.10
     uwb_gate_chi2: float = CHI2_3DOF_999
     uwb_reset_after: int = 25
@@ -88,6 +90,8 @@ def parse_estimator_settings(raw: dict, problems: list[str]) -> EstimatorSetting
         accel_noise=s.number("accel_noise", d.accel_noise, positive=True),
         imu_accel_noise=s.number("imu_accel_noise", d.imu_accel_noise, positive=True),
         imu_stale_s=s.number("imu_stale_s", d.imu_stale_s, positive=True),
+        imu_bias_sigma_mps2=s.number("imu_bias_sigma_mps2", d.imu_bias_sigma_mps2, positive=True),
+        imu_bias_drift=s.number("imu_bias_drift", d.imu_bias_drift, positive=True),
         uwb_sigma_m=s.number("uwb_sigma_m", d.uwb_sigma_m, positive=True),
         uwb_gate_chi2=s.number("uwb_gate_chi2", d.uwb_gate_chi2, positive=True),
         uwb_reset_after=s.integer("uwb_reset_after", d.uwb_reset_after, min=1),
@@ -150,6 +154,8 @@ class Estimator:
             stale_s=max(s.lidar_stale_s, s.uwb_stale_s),
             imu_accel_noise=s.imu_accel_noise,
             imu_stale_s=s.imu_stale_s,
+            imu_bias_sigma_mps2=s.imu_bias_sigma_mps2,
+            imu_bias_drift=s.imu_bias_drift,
         )
         self._levelled_fit = s.fit == "levelled"
         self._wall_heading = self.wall.heading_rad

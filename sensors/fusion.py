@@ -13,7 +13,9 @@ normal on the first axis: q = (n . p, along the wall, down). The LIDAR measures 
   row the filter restarts from the UWB (it, not the UWB, was wrong) and counts a reset.
   Given the autopilot's accelerometer (``on_accel``), the prediction integrates the measured
   acceleration and needs only the accelerometer's small noise (``imu_accel_noise``) instead
-  of the unknown acceleration's (``accel_noise``): the velocity then follows the IMU, and a
+  of the unknown acceleration's (``accel_noise``), and each axis learns the accelerometer's
+  bias (a random walk, ``imu_bias_drift``) from the position measurements. The velocity then
+  follows the IMU, and a
   burst of consistent UWB errors (multipath) moves the position a little and the velocity
   hardly, where the unaided filter turned it into a phantom velocity and then gated the good
   fixes that followed. Without a fresh sample (``imu_stale_s``) it predicts as before.
@@ -83,34 +85,62 @@ class FusedState:
 
 
 class _Axis:
-    """One axis of a constant-velocity Kalman filter: x = (p, v), P = [[a, b], [b, c]]."""
+    """One axis of the Kalman filter: x = (p, v, bias), P = [[a, b, d], [b, c, e], [d, e, f]].
 
-    __slots__ = ("p", "v", "a", "b", "c")
+    A constant-velocity model whose acceleration, when the IMU gives one, is the measured
+    one less the accelerometer's bias (world frame, m/s^2), a random walk learnt from the
+    position measurements. Without the IMU the bias is not in the model: it stays as it is.
+    """
 
-    def __init__(self, p: float, variance: float, velocity_variance: float):
-        self.p, self.v = p, 0.0
+    __slots__ = ("p", "v", "bias", "a", "b", "c", "d", "e", "f")
+
+    def __init__(self, p: float, variance: float, velocity_variance: float, bias_variance: float):
+        self.p, self.v, self.bias = p, 0.0, 0.0
         self.a, self.b, self.c = variance, 0.0, velocity_variance
+        self.d, self.e, self.f = 0.0, 0.0, bias_variance
 
-    def predicted(
-        self, dt: float, q: float, accel: float = 0.0, accel_s: float = 0.0
-    ) -> tuple[float, float, float, float, float]:
-        """(p, v, a, b, c) after dt s of white acceleration noise of density q (m^2/s^3) and
-        a known acceleration accel (m/s^2) during the first accel_s (<= dt) of them."""
-        a = self.a + dt * (2 * self.b + dt * self.c) + q * dt**3 / 3
-        b = self.b + dt * self.c + q * dt**2 / 2
-        p = self.p + dt * self.v + accel * accel_s * (dt - 0.5 * accel_s)
-        return p, self.v + accel * accel_s, a, b, self.c + q * dt
+    def predicted(self, dt: float, q: float, accel: float = 0.0, accel_s: float = 0.0) -> tuple:
+        """(p, v, a, b, c, d, e) after dt s of white acceleration noise of density q
+        (m^2/s^3) and the measured acceleration accel (m/s^2) during the first accel_s
+        (<= dt) of them; the bias and f do not change."""
+        a, b, c, d, e = self.a, self.b, self.c, self.d, self.e
+        pp = self.p + dt * self.v
+        if accel_s:  # x' = F x + G u with F = [[1, dt, -g], [0, 1, -accel_s], [0, 0, 1]]
+            g = accel_s * (dt - 0.5 * accel_s)
+            known = accel - self.bias
+            f = self.f
+            r0 = (a + dt * b - g * d, b + dt * c - g * e, d + dt * e - g * f)
+            r1 = (b - accel_s * d, c - accel_s * e, e - accel_s * f)
+            a = r0[0] + dt * r0[1] - g * r0[2]
+            b = r0[1] - accel_s * r0[2]
+            c = r1[1] - accel_s * r1[2]
+            d, e = r0[2], r1[2]
+            pp += known * g
+            v = self.v + known * accel_s
+        else:
+            a, b, d = a + dt * (2 * b + dt * c), b + dt * c, d + dt * e
+            v = self.v
+        return pp, v, a + q * dt**3 / 3, b + q * dt**2 / 2, c + q * dt, d, e
 
-    def predict(self, dt: float, q: float, accel: float = 0.0, accel_s: float = 0.0) -> None:
-        self.p, self.v, self.a, self.b, self.c = self.predicted(dt, q, accel, accel_s)
+    def predict(
+        self, dt: float, q: float, drift: float, accel: float = 0.0, accel_s: float = 0.0
+    ) -> None:
+        """predicted(), kept; the bias random walk of density drift (m^2/s^5) added."""
+        self.p, self.v, self.a, self.b, self.c, self.d, self.e = self.predicted(
+            dt, q, accel, accel_s
+        )
+        self.f += drift * dt
 
     def update(self, z: float, r: float) -> None:
-        s = self.a + r
-        ka, kb = self.a / s, self.b / s
+        a, b, d = self.a, self.b, self.d
+        s = a + r
+        ka, kb, kd = a / s, b / s, d / s
         y = z - self.p
         self.p += ka * y
         self.v += kb * y
-        self.a, self.b, self.c = self.a - ka * self.a, self.b - ka * self.b, self.c - kb * self.b
+        self.bias += kd * y
+        self.a, self.b, self.d = a - ka * a, b - ka * b, d - ka * d
+        self.c, self.e, self.f = self.c - kb * b, self.e - kb * d, self.f - kd * d
 
 
 _NO_ACCEL: Vec3 = (0.0, 0.0, 0.0)
@@ -135,11 +165,15 @@ class KalmanFusion:
         velocity_sigma_mps: float = 1.0,
         imu_accel_noise: float = 0.003,
         imu_stale_s: float = 0.1,
+        imu_bias_sigma_mps2: float = 0.2,
+        imu_bias_drift: float = 1e-4,
     ):
         self.wall = wall
         self.q = accel_noise  # white-acceleration density, m^2/s^3
         self.q_imu = imu_accel_noise  # the same, left over when the IMU gives the acceleration
         self.imu_stale_s = imu_stale_s
+        self.bias_variance = imu_bias_sigma_mps2**2  # the accelerometer's, at a (re)start
+        self.bias_drift = imu_bias_drift  # its random walk, m^2/s^5
         self.uwb_variance = uwb_sigma_m**2
         self.gate = uwb_gate_chi2
         self.reset_after = reset_after
@@ -167,7 +201,7 @@ class KalmanFusion:
             accel, accel_s, q = self._motion(dt)
             for axis, a in zip(self.axes, accel, strict=True):
                 if axis is not None:
-                    axis.predict(dt, q, a, accel_s)
+                    axis.predict(dt, q, self.bias_drift, a, accel_s)
             self.t = t
 
     def on_accel(self, t: float, accel_ned) -> None:
@@ -180,7 +214,7 @@ class KalmanFusion:
     def _measure(self, k: int, z: float, r: float) -> None:
         axis = self.axes[k]
         if axis is None:
-            self.axes[k] = _Axis(z, r, self.velocity_variance)
+            self.axes[k] = _Axis(z, r, self.velocity_variance, self.bias_variance)
         else:
             axis.update(z, r)
 
@@ -221,7 +255,7 @@ class KalmanFusion:
             return None
         dt = max(t - self.t, 0.0)
         accel, accel_s, q = self._motion(dt)
-        p, _, var, _, _ = axis.predicted(dt, q, accel[0], accel_s)
+        p, _, var, *_ = axis.predicted(dt, q, accel[0], accel_s)
         return self.wall.offset_m - p, var
 
     def position(self, t: float) -> tuple[Vec3, float] | None:
@@ -231,8 +265,9 @@ class KalmanFusion:
             return None
         dt = max(t - self.t, 0.0)
         accel, accel_s, _ = self._motion(dt)
+        g = accel_s * (dt - 0.5 * accel_s)
         q = [
-            math.nan if axis is None else axis.p + dt * axis.v + a * accel_s * (dt - 0.5 * accel_s)
+            math.nan if axis is None else axis.p + dt * axis.v + (a - axis.bias) * g
             for axis, a in zip(axes, accel, strict=True)
         ]
         return _vector_to_ned(self.wall, q), self.wall.offset_m - q[0]
@@ -246,7 +281,7 @@ class KalmanFusion:
         p, v, var = [math.nan] * 3, [math.nan] * 3, [math.inf] * 3
         for k, axis in enumerate(self.axes):
             if axis is not None:
-                p[k], v[k], var[k], _, _ = axis.predicted(dt, q, accel[k], accel_s)
+                p[k], v[k], var[k], *_ = axis.predicted(dt, q, accel[k], accel_s)
         return _to_ned(self.wall, p, v, var)
 
     def state(self, t: float) -> FusedState | None:
@@ -428,28 +463,12 @@ FUSIONS = ("kalman", "fuzzy", "lidar", "uwb")
 
 
 def make_fusion(
-    name: str,
-    wall: WallPose,
-    *,
-    accel_noise: float,
-    uwb_sigma_m: float,
-    uwb_gate_chi2: float,
-    reset_after: int,
-    stale_s: float,
-    imu_accel_noise: float,
-    imu_stale_s: float,
+    name: str, wall: WallPose, *, uwb_sigma_m: float, stale_s: float, **kalman_options
 ) -> KalmanFusion | BlendFusion:
-    """A fusion by name (one of FUSIONS); the Kalman options are ignored by the blends."""
+    """A fusion by name (one of FUSIONS); kalman_options are KalmanFusion's other keywords,
+    which the blends do not have."""
     if name == "kalman":
-        return KalmanFusion(
-            wall,
-            accel_noise=accel_noise,
-            uwb_sigma_m=uwb_sigma_m,
-            uwb_gate_chi2=uwb_gate_chi2,
-            reset_after=reset_after,
-            imu_accel_noise=imu_accel_noise,
-            imu_stale_s=imu_stale_s,
-        )
+        return KalmanFusion(wall, uwb_sigma_m=uwb_sigma_m, **kalman_options)
     weights = {"fuzzy": fuzzy_weight, "lidar": lambda s, d: 1.0, "uwb": lambda s, d: 0.0}
     if name not in weights:
         raise ValueError(f"unknown fusion {name!r}, expected one of {', '.join(FUSIONS)}")

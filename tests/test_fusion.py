@@ -73,28 +73,8 @@ def test_wall_pose_is_a_parameter():
 
 
 def test_blends_single_sources():
-    lidar = make_fusion(
-        "lidar",
-        WALL,
-        accel_noise=1,
-        uwb_sigma_m=0.1,
-        uwb_gate_chi2=16,
-        reset_after=5,
-        stale_s=0.2,
-        imu_accel_noise=0.01,
-        imu_stale_s=0.1,
-    )
-    uwb = make_fusion(
-        "uwb",
-        WALL,
-        accel_noise=1,
-        uwb_sigma_m=0.1,
-        uwb_gate_chi2=16,
-        reset_after=5,
-        stale_s=0.2,
-        imu_accel_noise=0.01,
-        imu_stale_s=0.1,
-    )
+    lidar = make_fusion("lidar", WALL, uwb_sigma_m=0.1, stale_s=0.2, accel_noise=1)
+    uwb = make_fusion("uwb", WALL, uwb_sigma_m=0.1, stale_s=0.2, accel_noise=1)
     for fusion in (lidar, uwb):
         fusion.on_uwb(0.0, np.array([-1.9, 0.2, -1.5]))
         fusion.on_wall(0.0, 2.0, 1e-4, 0.01)
@@ -184,3 +164,71 @@ def test_a_stale_accelerometer_is_not_integrated():
     assert predicted.position_ned[1] == pytest.approx(0.005 + 0.09)
     fusion.on_wall(1.0, 1.5, 1e-4, 0.01)  # the filter moving on to 1 s: the same motion
     assert (fusion.axes[1].p, fusion.axes[1].v) == pytest.approx((0.095, 0.1))
+
+
+def _random_axis(rng):
+    from sensors.fusion import _Axis
+
+    axis = _Axis(*rng.normal(0, 1, 1), 0.5, 0.8, 0.05)
+    axis.v, axis.bias = rng.normal(0, 1, 2)
+    m = rng.normal(0, 0.3, (3, 3))
+    (axis.a, axis.b, axis.d), (_, axis.c, axis.e), (*_, axis.f) = m @ m.T + 0.1 * np.eye(3)
+    return axis
+
+
+def _state(axis):
+    x = np.array([axis.p, axis.v, axis.bias])
+    P = np.array([[axis.a, axis.b, axis.d], [axis.b, axis.c, axis.e], [axis.d, axis.e, axis.f]])
+    return x, P
+
+
+@given(
+    st.floats(0.001, 0.5),
+    st.floats(0.0, 1.0),
+    st.floats(-3.0, 3.0),
+    st.floats(1e-4, 1.0),
+    st.integers(0, 2**31),
+)
+def test_an_axis_is_the_textbook_kalman_filter(dt, held, accel, r, seed):
+    """predict and update in scalars equal x' = F x + G u, P' = F P F^T + Q and the standard
+    update, with F = [[1, dt, -g], [0, 1, -tau], [0, 0, 1]] for the tau of dt the IMU holds."""
+    rng = np.random.default_rng(seed)
+    axis, (q, drift) = _random_axis(rng), (0.05, 1e-3)
+    x, P = _state(axis)
+    tau = held * dt
+    g = tau * (dt - tau / 2)
+    F = np.array([[1, dt, -g], [0, 1, -tau], [0, 0, 1]])
+    Q = q * np.array([[dt**3 / 3, dt**2 / 2, 0], [dt**2 / 2, dt, 0], [0, 0, 0]])
+    Q[2, 2] = drift * dt
+    x, P = F @ x + np.array([g, tau, 0]) * accel, F @ P @ F.T + Q
+    axis.predict(dt, q, drift, accel, tau)
+    got_x, got_P = _state(axis)
+    assert got_x == pytest.approx(x, abs=1e-9)
+    assert got_P == pytest.approx(P, abs=1e-9)
+    z = float(rng.normal(0, 1))
+    k = P[:, 0] / (P[0, 0] + r)
+    axis.update(z, r)
+    got_x, got_P = _state(axis)
+    assert got_x == pytest.approx(x + k * (z - x[0]), abs=1e-9)
+    assert got_P == pytest.approx(P - np.outer(k, P[0]), abs=1e-9)
+
+
+def test_the_filter_learns_the_accelerometer_bias():
+    rng = np.random.default_rng(7)
+    fusion = KalmanFusion(WALL)
+    bias = np.array([-0.1, 0.15, 0.05])  # 0.15 m/s^2: about 0.9 deg of attitude error
+    for k in range(3000):  # 30 s hovering still at (-1.5, 0, -1)
+        t = k / 100
+        if k % 2 == 0:
+            fusion.on_accel(t, bias + rng.normal(0, 0.03, 3))
+        fusion.on_wall(t, 1.5 + rng.normal(0, 0.01), 0.01**2, 0.02)
+        if k % 4 == 0:
+            fusion.on_uwb(t, np.array([-1.5, 0.0, -1.0]) + rng.normal(0, 0.1, 3))
+    learnt = [axis.bias for axis in fusion.axes]
+    # The LIDAR axis (1 cm at 100 Hz) pins it within mm/s^2; the UWB axes (10 cm at 25 Hz)
+    # within a few cm/s^2 after 30 s (the filter's own sigma, 0.025, is the bound: it also
+    # allows for the bias drifting).
+    assert learnt[0] == pytest.approx(bias[0], abs=0.01)
+    for k in (1, 2):
+        assert learnt[k] == pytest.approx(bias[k], abs=math.sqrt(fusion.axes[k].f))
+    assert abs(fusion.state(30.0).velocity_ned[1]) < 0.05  # unlearnt: 0.1 m/s and more
