@@ -58,7 +58,7 @@ class EstimatorSettings:
     accel_noise: float = 0.1  # m^2/s^3: white-acceleration density of the Kalman filter
     # ... and what is left of it when the autopilot's accelerometer gives the acceleration:
     # its noise, bias and the attitude's error (1 deg: 0.17 m/s^2) over ~1 s, see docs.
-    imu_accel_noise: float = 0.003
+    imu_accel_noise: float = 0.001
     imu_stale_s: float = 0.1  # an accelerometer sample older than this is not used
     imu_bias_sigma_mps2: float = 0.2  # the accelerometer's bias in the world frame, at a start
     imu_bias_drift: float = 1e-4  # m^2/s^5: its random walk (attitude error changing, heat)

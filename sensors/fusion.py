@@ -163,7 +163,7 @@ class KalmanFusion:
         uwb_gate_chi2: float = CHI2_3DOF_999,
         reset_after: int = 25,
         velocity_sigma_mps: float = 1.0,
-        imu_accel_noise: float = 0.003,
+        imu_accel_noise: float = 0.001,
         imu_stale_s: float = 0.1,
         imu_bias_sigma_mps2: float = 0.2,
         imu_bias_drift: float = 1e-4,

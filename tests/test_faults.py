@@ -4,8 +4,9 @@ The pure tests check what each fault makes of a value against the driver or the 
 that must cope with it. The SITL tests (marked ``sitl``) run the campaign's --quick mode
 once (three real-time runs of the companion, ~80 s) and check its files and, from the runs'
 own logs, what the three faults did: a LIDAR port that vanishes and comes back, garbage on a
-LIDAR line, a dead thruster; and fly the campaign's UWB multipath burst once (~25 s), expected
-to fail until the estimator is IMU-aided (marked xfail).
+LIDAR line, a dead thruster; and fly the campaign's UWB multipath burst once (~25 s), which
+the estimator rides out with the autopilot's accelerometer (unaided, the vehicle went along the
+wall at 0.36-0.41 m/s).
 """
 
 from __future__ import annotations
@@ -331,7 +332,6 @@ def multipath(tmp_path_factory):
 
 
 @pytest.mark.sitl
-@pytest.mark.xfail(reason="needs IMU-aided fusion", strict=False)
 def test_a_uwb_multipath_burst_does_not_fly_the_vehicle_along_the_wall(multipath):
     """The hour soak's failure: a burst of consistent UWB fixes 0.4 m off along the wall for
     0.3 s (~7 fixes at 25 Hz), each inside the Kalman gate, in the Auto-horizontal hold."""
