@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import gc
 import math
 import signal
 import threading
@@ -86,6 +87,10 @@ class Companion:
         worker.start()
         end = math.inf if duration_s is None else self.clock() + duration_s
         code = 0
+        # Start-up's objects (modules, solvers, MAVSDK) out of the garbage collector's sight:
+        # a full collection then scans what the loop made since, not ~40k objects (10-15 ms
+        # idle, more on a busy machine, landing inside a tick).
+        gc.freeze()
         try:
             await self._loop(end)
         except Exception as e:  # the vehicle must be made safe whatever went wrong
@@ -181,6 +186,7 @@ class Companion:
     def _apply(self, result: TickResult, now: float) -> None:
         link = self.link
         link.keep_ekf_origin(now)
+        link.keep_imu_stream(now)
         self.output.send(result.thruster_commands)
         if result.attitude_setpoint is not None:
             link.send_attitude_setpoint(*result.attitude_setpoint)

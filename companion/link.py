@@ -67,6 +67,7 @@ ARDUPILOT_STREAMS = {30: 50.0, 32: 30.0, 65: 20.0}
 # The accelerometer for the estimator's prediction, asked of both flavours (PX4 streams it at
 # this rate in onboard mode only; ArduPilot only when asked).
 IMU_RATE_HZ = 50.0
+IMU_RETRY_S = 2.0  # the accelerometer silent this long: ask for its stream again
 MAV_SENSOR_ROTATION_NONE = 0  # forward-facing
 MAV_DISTANCE_SENSOR_LASER = 0
 ACK_WAIT_S = 3.0  # MAVSDK retries a command for about 1.5 s before it reports TIMEOUT
@@ -125,6 +126,7 @@ class AutopilotLink:
         self.ardupilot = self.flavour.name == "ardupilot"
         self.state = LinkState()
         self._next_origin_t = -math.inf
+        self._next_imu_request_t = -math.inf
         self._mavsdk: Mavsdk | None = None
         self._system = None
         self._direct_sync: MavlinkDirect | None = None  # set once connected
@@ -158,6 +160,7 @@ class AutopilotLink:
             streams |= ARDUPILOT_STREAMS
         for message_id, rate_hz in streams.items():
             self.request_stream(message_id, rate_hz)
+        self._next_imu_request_t = self.clock() + IMU_RETRY_S
 
     def _subscribe(self) -> None:
         s = self.state
@@ -293,6 +296,15 @@ class AutopilotLink:
             "time_usec": 0,
         }
         self._send("SET_GPS_GLOBAL_ORIGIN", fields, targeted=False)
+
+    def keep_imu_stream(self, now: float) -> None:
+        """Ask for the accelerometer stream again every IMU_RETRY_S while it is silent (the
+        request at connect lost on a serial link, the autopilot rebooted): without it the
+        estimator runs unaided. Call it every tick."""
+        if now - self.state.accel_t < IMU_RETRY_S or now < self._next_imu_request_t:
+            return
+        self._next_imu_request_t = now + IMU_RETRY_S
+        self.request_stream(self.flavour.imu_message_id, IMU_RATE_HZ)
 
     def send_distance_sensor(self, sensor_id: int, range_m: float, time_boot_ms: int) -> None:
         """DISTANCE_SENSOR for one forward LIDAR (cm), so PX4 collision prevention sees the wall."""

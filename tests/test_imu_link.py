@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 from companion.app import Companion
 from companion.config import DEFAULT_CONFIG, load_config, parse_config
-from companion.link import IMU_RATE_HZ, AutopilotLink, accel_frd
+from companion.link import IMU_RATE_HZ, IMU_RETRY_S, AutopilotLink, accel_frd
 from companion.settings import FLAVOURS, LinkSettings, parse_link_settings
 from sensors.readings import AccelSample
 from sim.mock_ardupilot import SCALED_IMU_NOISE_MPS2, MockArduPilot
@@ -165,3 +165,19 @@ def test_the_app_hands_each_new_sample_to_the_estimator_after_the_attitude(tmp_p
         ("accel", AccelSample(1.0, (0.1, 0.0, -9.8))),
         ("accel", AccelSample(1.02, (0.2, 0.0, -9.7))),
     ]
+
+
+def test_a_silent_accelerometer_is_asked_for_again():
+    link = AutopilotLink("udpout://127.0.0.1:9")  # never connected: requests are spied on
+    asked = []
+    link.request_stream = lambda message_id, rate_hz: asked.append((message_id, rate_hz))
+    imu = (link.flavour.imu_message_id, IMU_RATE_HZ)
+    for now in (0.0, 1.0, 2.0):  # silent since ever: every IMU_RETRY_S
+        link.keep_imu_stream(now)
+    assert asked == [imu, imu]
+    link.state.accel_t = 2.5  # streaming again ...
+    for now in (3.0, 4.4):
+        link.keep_imu_stream(now)
+    assert len(asked) == 2
+    link.keep_imu_stream(2.5 + IMU_RETRY_S + 0.1)  # ... then silent for IMU_RETRY_S
+    assert asked == [imu, imu, imu]
