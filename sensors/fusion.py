@@ -5,20 +5,21 @@ normal on the first axis: q = (n . p, along the wall, down). The LIDAR measures 
 (q[0] = wall offset - wall distance); the UWB measures all three.
 
 - ``KalmanFusion``: a constant-velocity Kalman filter fed at the LIDAR's 100 Hz. Its state is
-  the body origin's position and velocity in the wall frame. Because the LIDAR sees one axis
-  and the UWB noise is isotropic, the 6-state filter splits exactly into three independent
-  2-state filters: the same estimate as the full one for a fraction of the arithmetic. The
+  the body origin's position and velocity in the wall frame (and the accelerometer's bias).
+  Because the LIDAR sees one axis and the UWB noise is isotropic, the filter splits exactly
+  into three independent filters, one per axis: the same estimate as the full one for a
+  fraction of the arithmetic. The
   LIDAR noise comes from the fit's sigma; UWB fixes are gated by their Mahalanobis distance
   (chi-square, 3 dof), so spikes do not come through; after ``reset_after`` rejections in a
   row the filter restarts from the UWB (it, not the UWB, was wrong) and counts a reset.
   Given the autopilot's accelerometer (``on_accel``), the prediction integrates the measured
   acceleration and needs only the accelerometer's small noise (``imu_accel_noise``) instead
   of the unknown acceleration's (``accel_noise``), and each axis learns the accelerometer's
-  bias (a random walk, ``imu_bias_drift``) from the position measurements. The velocity then
-  follows the IMU, and a
-  burst of consistent UWB errors (multipath) moves the position a little and the velocity
-  hardly, where the unaided filter turned it into a phantom velocity and then gated the good
-  fixes that followed. Without a fresh sample (``imu_stale_s``) it predicts as before.
+  bias (a random walk, ``imu_bias_drift``) from the position measurements; a restart keeps
+  the biases. The velocity then follows the IMU, and a burst of consistent UWB errors
+  (multipath) moves the position a little and the velocity hardly, where the unaided filter
+  turned it into a phantom velocity and then gated the good fixes that followed. Without a
+  fresh sample (``imu_stale_s``) it predicts as without the IMU.
 - ``BlendFusion``: the paper's idea, a weighted mean of the LIDAR and UWB wall coordinates
   with no memory. ``fuzzy_weight`` is the paper's fuzzy-logic weight (the rule base below);
   ``lidar`` and ``uwb`` are the single-source baselines (weight 1 and 0).
@@ -94,10 +95,14 @@ class _Axis:
 
     __slots__ = ("p", "v", "bias", "a", "b", "c", "d", "e", "f")
 
-    def __init__(self, p: float, variance: float, velocity_variance: float, bias_variance: float):
-        self.p, self.v, self.bias = p, 0.0, 0.0
+    def __init__(
+        self, p: float, variance: float, velocity_variance: float, bias: tuple[float, float]
+    ):
+        """At rest at p (variance m^2; velocity_variance m^2/s^2), with the bias (m/s^2) and
+        its variance."""
+        self.p, self.v, self.bias = p, 0.0, bias[0]
         self.a, self.b, self.c = variance, 0.0, velocity_variance
-        self.d, self.e, self.f = 0.0, 0.0, bias_variance
+        self.d, self.e, self.f = 0.0, 0.0, bias[1]
 
     def predicted(self, dt: float, q: float, accel: float = 0.0, accel_s: float = 0.0) -> tuple:
         """(p, v, a, b, c, d, e) after dt s of white acceleration noise of density q
@@ -172,8 +177,9 @@ class KalmanFusion:
         self.q = accel_noise  # white-acceleration density, m^2/s^3
         self.q_imu = imu_accel_noise  # the same, left over when the IMU gives the acceleration
         self.imu_stale_s = imu_stale_s
-        self.bias_variance = imu_bias_sigma_mps2**2  # the accelerometer's, at a (re)start
-        self.bias_drift = imu_bias_drift  # its random walk, m^2/s^5
+        self.bias_drift = imu_bias_drift  # the accelerometer bias' random walk, m^2/s^5
+        # Each axis' bias and its variance (m/s^2, m^2/s^4) to start from: kept by restart().
+        self._biases = [(0.0, imu_bias_sigma_mps2**2)] * 3
         self.uwb_variance = uwb_sigma_m**2
         self.gate = uwb_gate_chi2
         self.reset_after = reset_after
@@ -214,7 +220,7 @@ class KalmanFusion:
     def _measure(self, k: int, z: float, r: float) -> None:
         axis = self.axes[k]
         if axis is None:
-            self.axes[k] = _Axis(z, r, self.velocity_variance, self.bias_variance)
+            self.axes[k] = _Axis(z, r, self.velocity_variance, self._biases[k])
         else:
             axis.update(z, r)
 
@@ -243,7 +249,12 @@ class KalmanFusion:
         return True
 
     def restart(self) -> None:
-        """Forget the state (the next measurements start it again) and count a reset."""
+        """Forget the motion (the next measurements start it again), keep the accelerometer's
+        biases (the IMU's, not the position's), and count a reset."""
+        self._biases = [
+            start if axis is None else (axis.bias, axis.f)
+            for axis, start in zip(self.axes, self._biases, strict=True)
+        ]
         self.axes = [None, None, None]
         self._rejected_in_row = 0
         self.resets += 1

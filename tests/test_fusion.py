@@ -169,7 +169,7 @@ def test_a_stale_accelerometer_is_not_integrated():
 def _random_axis(rng):
     from sensors.fusion import _Axis
 
-    axis = _Axis(*rng.normal(0, 1, 1), 0.5, 0.8, 0.05)
+    axis = _Axis(*rng.normal(0, 1, 1), 0.5, 0.8, (0.0, 0.05))
     axis.v, axis.bias = rng.normal(0, 1, 2)
     m = rng.normal(0, 0.3, (3, 3))
     (axis.a, axis.b, axis.d), (_, axis.c, axis.e), (*_, axis.f) = m @ m.T + 0.1 * np.eye(3)
@@ -232,3 +232,7 @@ def test_the_filter_learns_the_accelerometer_bias():
     for k in (1, 2):
         assert learnt[k] == pytest.approx(bias[k], abs=math.sqrt(fusion.axes[k].f))
     assert abs(fusion.state(30.0).velocity_ned[1]) < 0.05  # unlearnt: 0.1 m/s and more
+    kept = [(axis.bias, axis.f) for axis in fusion.axes]
+    fusion.restart()  # the motion is forgotten, the accelerometer's bias is not
+    fusion.on_uwb(30.0, (-1.5, 0.0, -1.0))
+    assert [(axis.bias, axis.f) for axis in fusion.axes] == kept
