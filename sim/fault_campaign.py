@@ -43,6 +43,7 @@ FAULT_T = 12.0  # s of scenario time: the hold at 1.2 m has settled
 GAP_PERIODS = 3  # a tick log gap longer than this many control periods is a lost row
 MAX_CONTACT_SPEED_MPS = 0.1
 SIM_MAX_GAP_S = 0.1  # the simulator's own log (50 Hz) late by more: the run is invalid
+BYSTANDER_PERIOD_S = 0.02  # the simulator's truth log, as a witness of the machine stalling
 RETRIES = 1
 MAX_TILT_DEG = 5.0
 RUN_QUEUE_CSV = "companion_run_queue.csv"  # RunQueueMonitor's file in a run's directory
@@ -191,7 +192,10 @@ def assess(run_dir: Path, case: Case, config: Config, along_ned: np.ndarray) -> 
     if caused:
         reaction = {"failsafe": caused[0]["reason"], "after_s": caused[0]["t"] - onset_mono}
     ticks, log = tick_log(
-        run_dir / "companion" / "ticks.csv", control_period_s(config), run_dir / RUN_QUEUE_CSV
+        run_dir / "companion" / "ticks.csv",
+        control_period_s(config),
+        run_dir / RUN_QUEUE_CSV,
+        truth["t_mono"],
     )
     killed = any(f.kind == "companion_sigkill" for f in case.faults)
     exit_code = json.loads((run_dir / "summary.json").read_text())["companion_exit_code"]
@@ -311,15 +315,20 @@ def _fault_onset_mono(truth: dict, case: Case) -> float:
     return float(np.interp(t, truth["t"], truth["t_mono"]))
 
 
-def tick_log(path: Path, period_s: float, waits: Path | None = None) -> tuple[dict, dict]:
+def tick_log(
+    path: Path, period_s: float, waits: Path | None = None, bystander: np.ndarray | None = None
+) -> tuple[dict, dict]:
     """The tick log's columns and its completeness: rows that do not parse, and gaps longer
     than GAP_PERIODS periods plus the resolution of its time column (the most decimals any
     row has: the log writes 10 significant digits, 0.1 ms on a monotonic clock of 10^4 s).
 
-    With the companion's run-queue waits (``waits``, RunQueueMonitor's file), a gap that is
-    within the limit once the time its main thread spent runnable but not run is taken out
-    is the machine's (``machine_gaps``: the CPUs were busy elsewhere), not the companion's
-    (``gaps``)."""
+    A gap that is within the limit once the machine's share is taken out is the machine's
+    (``machine_gaps``), not the companion's (``gaps``). The machine's share is the longer of:
+    the time the companion's main thread spent runnable but not run (``waits``,
+    RunQueueMonitor's file: the CPUs busy elsewhere), and the time an independent process on
+    the same clock stood still too (``bystander``: the simulator's log times, rows every
+    BYSTANDER_PERIOD_S; both frozen at once is the machine stalling every process, which no
+    run queue shows)."""
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     header, body = rows[0], rows[1:]
@@ -334,8 +343,15 @@ def tick_log(path: Path, period_s: float, waits: Path | None = None) -> tuple[di
     gaps, machine = [], []
     for i in np.flatnonzero(steps > limit):
         waited = wait_at(t[i], t[i + 1])
-        gap = {"at": float(t[i]), "gap_s": float(steps[i]), "run_queue_wait_s": waited}
-        (machine if steps[i] - (waited or 0.0) <= limit else gaps).append(gap)
+        stalled = _stood_still(bystander, t[i], t[i + 1])
+        gap = {
+            "at": float(t[i]),
+            "gap_s": float(steps[i]),
+            "run_queue_wait_s": waited,
+            "bystander_stall_s": stalled,
+        }
+        share = max(waited or 0.0, stalled)
+        (machine if steps[i] - share <= limit else gaps).append(gap)
     return ticks, {
         "rows": len(body),
         "unparsed_rows": len(body) - len(good),
@@ -344,6 +360,17 @@ def tick_log(path: Path, period_s: float, waits: Path | None = None) -> tuple[di
         "gaps": gaps,
         "machine_gaps": machine,
     }
+
+
+def _stood_still(times: np.ndarray | None, a: float, b: float) -> float:
+    """How long (s) of a..b a process logging every BYSTANDER_PERIOD_S at ``times`` went
+    without a row beyond its period (0 without its times)."""
+    if times is None or len(times) < 2:
+        return 0.0
+    i, j = max(np.searchsorted(times, a) - 1, 0), np.searchsorted(times, b) + 1
+    starts, ends = times[i : j - 1] + BYSTANDER_PERIOD_S, times[i + 1 : j]
+    overlap = np.minimum(ends, b) - np.maximum(starts, a)
+    return float(np.sum(overlap[overlap > 0]))
 
 
 def _run_queue_waits(path: Path | None):

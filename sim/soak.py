@@ -381,7 +381,10 @@ def assess_soak(run_dir: Path, scenario: Scenario, config: Config) -> dict:
     truth = read_csv(run_dir / "truth.csv")
     events = read_events(run_dir / "companion" / "events.jsonl")
     ticks, log = tick_log(
-        run_dir / "companion" / "ticks.csv", control_period_s(config), run_dir / RUN_QUEUE_CSV
+        run_dir / "companion" / "ticks.csv",
+        control_period_s(config),
+        run_dir / RUN_QUEUE_CSV,
+        truth["t_mono"],
     )
     exit_code = json.loads((run_dir / "summary.json").read_text())["companion_exit_code"]
     safe, safety_checks = safety(truth, config)
@@ -507,7 +510,8 @@ def report(result: dict, config: Config) -> str:
         f"- tick log: {log['rows']} rows, {log['unparsed_rows']} unparsed, max gap "
         f"{log['max_gap_s'] * 1000:.0f} ms; over {log['gap_limit_s'] * 1000:.0f} ms "
         f"({GAP_PERIODS} periods): {len(log['gaps'])} gaps the companion's, "
-        f"{len(log['machine_gaps'])} the machine's (its main thread waiting for a CPU)",
+        f"{len(log['machine_gaps'])} the machine's (its main thread waiting for a CPU, or the "
+        "simulator frozen with it)",
         f"- simulator: max gap {result['simulator_max_gap_s'] * 1000:.0f} ms, "
         f"{result['simulator_gaps']} over {SIM_MAX_GAP_S * 1000:.0f} ms",
         f"- events: {result['events']}, exceptions: {len(result['exceptions'])}, exit code "

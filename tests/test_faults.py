@@ -236,6 +236,24 @@ def test_a_late_tick_is_the_machines_only_if_the_companion_waited_for_a_cpu(
     assert log[other] == []
 
 
+@pytest.mark.parametrize(("stall_s", "whose"), [(0.2, "machine_gaps"), (0.05, "gaps")])
+def test_a_late_tick_is_the_machines_if_the_simulator_stood_still_too(tmp_path, stall_s, whose):
+    times = [4000.0 + 0.02 * k for k in range(50)] + [4001.2 + 0.02 * k for k in range(50)]
+    ticks = tmp_path / "ticks.csv"
+    ticks.write_text("t\n" + "".join(f"{t:.6g}\n" for t in times))
+    # The simulator's rows every 20 ms, none for stall_s inside the companion's 0.22 s gap
+    # (4000.98 .. 4001.2): that much of it both processes were frozen.
+    before = np.arange(4000.0, 4001.0, 0.02)
+    sim = np.concatenate([before, np.arange(before[-1] + stall_s, 4002.0, 0.02)])
+    _, log = fault_campaign.tick_log(ticks, 0.02, bystander=sim)
+    # 0.22 s less the stall beyond the simulator's own 20 ms period (0.18 s or 0.03 s)
+    # against 3 periods + 10 ms: 0.04 s passes, 0.19 s does not.
+    assert len(log[whose]) == 1
+    assert log[whose][0]["bystander_stall_s"] == pytest.approx(stall_s - 0.02, abs=1e-6)
+    other = "gaps" if whose == "machine_gaps" else "machine_gaps"
+    assert log[other] == []
+
+
 # --- SITL: the campaign's quick mode ------------------------------------------------------
 
 
