@@ -57,7 +57,7 @@ class EstimatorSettings:
     yaw_time_constant_s: float = 0.5
     accel_noise: float = 0.1  # m^2/s^3: white-acceleration density of the Kalman filter
     # ... and what is left of it when the autopilot's accelerometer gives the acceleration:
-    # its noise, bias and the attitude's error (1 deg: 0.17 m/s^2) over ~1 s, see docs.
+    # its white noise, vibration and timing (its bias is a state of the filter; see docs).
     imu_accel_noise: float = 0.001
     imu_stale_s: float = 0.1  # an accelerometer sample older than this is not used
     imu_bias_sigma_mps2: float = 0.2  # the accelerometer's bias in the world frame, at a start
