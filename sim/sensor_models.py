@@ -105,6 +105,9 @@ class UwbModel:
     def _advance(self, t: float) -> np.ndarray | None:
         """The spike offset active at time t (a horizontal NED vector, m), or None."""
         elapsed = 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
+        # Only a spike that started within its longest duration can still be on: after a gap
+        # in the fixes (an outage), the chance of one is that window's, not the whole gap's.
+        elapsed = min(elapsed, self.spike_duration_s[1])
         self._last_t = t
         if t >= self._spike_end:
             self._spike = None

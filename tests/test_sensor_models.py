@@ -85,3 +85,16 @@ def test_uwb_ranges_are_longer_near_the_wall():
         for i, r in model.measure_ranges(tag, anchors, WALL, k / 25).items()
     ]
     assert np.mean(excess) > 0.05  # multipath: longer paths, never a shortcut on average
+
+
+def test_an_outage_does_not_store_up_spikes():
+    # After 4 s without a fix the chance that a spike is on is that of its longest duration
+    # (0.25 s at 0.4 /s: 10 %), not of the whole gap (80 %, as the model first had it).
+    tag = np.array([-2.0, 0.0, -1.5])
+    spiked = 0
+    for seed in range(400):
+        model = UwbModel(np.random.default_rng(seed), dropout_probability=0.0)
+        model.measure(tag, WALL, 0.0)
+        first = model.measure(tag, WALL, 4.0)
+        spiked += bool(np.linalg.norm(first - tag) > 0.3)
+    assert spiked / 400 < 0.2
