@@ -6,9 +6,32 @@ example into a failure: speed is measured in bench/, never asserted), and in CI
 locally the search stays random and keeps finding new cases.
 """
 
+import asyncio
 import os
+import threading
 
+import pytest
 from hypothesis import settings
 
 settings.register_profile("nwps", deadline=None, derandomize=bool(os.environ.get("CI")))
 settings.load_profile("nwps")
+
+
+@pytest.fixture
+def against_mock():
+    """run(mock, session): session() (a coroutine function, e.g. a real AutopilotLink's
+    session) against the mock autopilot running in real time on a thread; its result, the
+    mock stopped and closed whatever happened."""
+
+    def run(mock, session):
+        stop = threading.Event()
+        thread = threading.Thread(target=mock.run_realtime, args=(stop,), daemon=True)
+        thread.start()
+        try:
+            return asyncio.run(session())
+        finally:
+            stop.set()
+            thread.join(timeout=2.0)
+            mock.close()
+
+    return run

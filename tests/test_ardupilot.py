@@ -13,7 +13,6 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import math
-import threading
 import time
 import tomllib
 from pathlib import Path
@@ -396,7 +395,7 @@ def test_scaled_imu_comes_only_when_asked_in_milli_g():
 # ---------------------------------------------------------------------- the real link
 
 
-def test_the_link_talks_to_ardupilot_as_its_ground_station():
+def test_the_link_talks_to_ardupilot_as_its_ground_station(against_mock):
     """The companion's AutopilotLink (real MAVSDK 4.1) against the mock in real time: mode from
     the heartbeat, the EKF origin confirmed, RC overrides accepted as SYSID_MYGCS, and
     GUIDED_NOGPS refused (no vision yet) as an error, not a hang."""
@@ -405,9 +404,6 @@ def test_the_link_talks_to_ardupilot_as_its_ground_station():
     slow = ("ATTITUDE", "LOCAL_POSITION_NED", "RC_CHANNELS")
     for name in slow:  # as an ArduPilot whose SRn_ rates are low: the link must ask
         mock._stream_period[name] = 1.0
-    stop = threading.Event()
-    thread = threading.Thread(target=mock.run_realtime, args=(stop,), daemon=True)
-    thread.start()
 
     async def session():
         link = AutopilotLink(f"udpout://127.0.0.1:{mock.port}", settings=settings)
@@ -425,12 +421,7 @@ def test_the_link_talks_to_ardupilot_as_its_ground_station():
         finally:
             await link.close()
 
-    try:
-        state = asyncio.run(session())
-    finally:
-        stop.set()
-        thread.join(timeout=2.0)
-        mock.close()
+    state = against_mock(mock, session)
     assert state.origin_set and mock.origin == pytest.approx(settings.ekf_origin)
     rates = [1 / mock._stream_period[name] for name in slow]
     assert rates == pytest.approx([50.0, 30.0, 20.0])

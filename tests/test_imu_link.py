@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import threading
 import time
 import tomllib
 from pathlib import Path
@@ -66,12 +65,10 @@ def test_a_missing_or_not_finite_axis_is_dropped(axis, bad):
 # ---------------------------------------------------------------------- the link
 
 
-def _link_session(mock: MockPx4, settings: LinkSettings, accel_wanted: int):
-    """Connect the real AutopilotLink to the mock running in real time; wait (at most 5 s)
-    for accel_wanted accelerometer samples, or for 2 s of attitude if 0; its LinkState."""
-    stop = threading.Event()
-    thread = threading.Thread(target=mock.run_realtime, args=(stop,), daemon=True)
-    thread.start()
+def _link_session(run, mock: MockPx4, settings: LinkSettings, accel_wanted: int):
+    """Connect the real AutopilotLink to the mock running in real time (run: the
+    against_mock fixture); wait (at most 5 s) for accel_wanted accelerometer samples, or for
+    2 s of attitude if 0; its LinkState."""
 
     async def session():
         link = AutopilotLink(f"udpout://127.0.0.1:{mock.port}", settings=settings)
@@ -86,12 +83,7 @@ def _link_session(mock: MockPx4, settings: LinkSettings, accel_wanted: int):
         finally:
             await link.close()
 
-    try:
-        return asyncio.run(session())
-    finally:
-        stop.set()
-        thread.join(timeout=2.0)
-        mock.close()
+    return run(mock, session)
 
 
 @pytest.mark.parametrize(
@@ -108,11 +100,11 @@ def _link_session(mock: MockPx4, settings: LinkSettings, accel_wanted: int):
     ids=["px4", "ardupilot"],
 )
 def test_the_link_asks_for_the_accelerometer_and_stores_it_in_si(
-    mock_class, settings, noise, rounding
+    against_mock, mock_class, settings, noise, rounding
 ):
     """ArduPilot's mock sends SCALED_IMU only when asked, so its samples show the request."""
     mock = mock_class(vehicle_step=None, listen_port=0)
-    state = _link_session(mock, settings, accel_wanted=10)
+    state = _link_session(against_mock, mock, settings, accel_wanted=10)
     imu = settings.flavour.imu_message
     assert mock._stream_period[imu] == pytest.approx(1 / IMU_RATE_HZ)  # asked for, at 50 Hz
     assert state.counters["accel"] >= 10 and state.counters["accel_dropped"] == 0
@@ -127,9 +119,9 @@ class OldPx4(MockPx4):
     DEFAULT_RATES_HZ = {n: hz for n, hz in DEFAULT_RATES_HZ.items() if n != "HIGHRES_IMU"}
 
 
-def test_without_an_imu_stream_the_link_works_and_has_no_accelerometer():
+def test_without_an_imu_stream_the_link_works_and_has_no_accelerometer(against_mock):
     mock = OldPx4(vehicle_step=None, listen_port=0)
-    state = _link_session(mock, LinkSettings(), accel_wanted=0)
+    state = _link_session(against_mock, mock, LinkSettings(), accel_wanted=0)
     assert state.attitude is not None and state.counters["heartbeat"] > 0
     assert state.accel_frd is None and state.counters["accel"] == 0
     assert (511, 3) in [(a[1], a[2]) for a in mock.acks]  # asked, and UNSUPPORTED
