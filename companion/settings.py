@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 from companion import ardupilot, px4
 from companion.config import Config, ConfigError, Section
+from sensors.readings import GRAVITY_MPS2
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,7 @@ FLAVOURS: dict[str, Flavour] = {
         "ALT_HOLD",
         imu_message="SCALED_IMU",  # int16 mG (HIGHRES_IMU only on boards with > 1 MB flash)
         imu_message_id=26,
-        accel_to_mps2=9.80665 / 1000,  # ArduPilot's GRAVITY_MSS
+        accel_to_mps2=GRAVITY_MPS2 / 1000,  # mG; ArduPilot's GRAVITY_MSS is the same
     ),
 }
 

@@ -38,7 +38,7 @@ from companion.config import Config, Section
 from sensors import wallfit
 from sensors.estimate import NwpsEstimate, WallEstimate
 from sensors.fusion import CHI2_3DOF_999, FUSIONS, WallPose, make_fusion
-from sensors.readings import AccelSample, AttitudeSample, LidarSample, UwbFix
+from sensors.readings import GRAVITY_MPS2, AccelSample, AttitudeSample, LidarSample, UwbFix
 
 FITS = ("levelled", "free")
 _UNFITTED = object()  # no fit known in advance: Estimator._fit computes it
@@ -103,9 +103,6 @@ def parse_estimator_settings(raw: dict, problems: list[str]) -> EstimatorSetting
     )
     s.finish()
     return settings
-
-
-GRAVITY_MPS2 = 9.80665
 
 
 def body_to_ned(specific_force_frd, roll: float, pitch: float, yaw: float) -> tuple:

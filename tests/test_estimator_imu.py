@@ -7,8 +7,8 @@ import math
 import pytest
 
 from companion.config import load_config
-from sensors.estimator import GRAVITY_MPS2, Estimator, body_to_ned
-from sensors.readings import AccelSample, AttitudeSample
+from sensors.estimator import Estimator, body_to_ned
+from sensors.readings import GRAVITY_MPS2, AccelSample, AttitudeSample
 
 G = GRAVITY_MPS2
 
