@@ -25,6 +25,7 @@ from sim.devices import PozyxDevice, TfminiDevice
 from sim.pilot import DEFAULT_CHANNELS, ChannelMap
 from sim.scenario import Fault
 from sim.vehicle import rng_for
+from sim.world import along_wall
 
 FLICKER_PERIOD_S = 0.1  # mode_switch_glitch: one flicker every 0.1 s ...
 FLICKER_DWELL_S = 0.04  # ... two 50 Hz RC frames long, the switch at another position
@@ -102,13 +103,6 @@ def gust_force_ned(faults: Sequence[Fault], towards_wall: np.ndarray) -> np.ndar
     """The external force (N, world NED) of the active gusts: ``magnitude`` towards the wall."""
     newtons = sum(f.magnitude for f in faults if f.kind == "gust")
     return newtons * np.asarray(towards_wall, float)
-
-
-def along_wall(towards_wall: np.ndarray) -> np.ndarray:
-    """The horizontal unit vector along the wall (world NED), + to the right of a vehicle
-    facing it, for the wall's normal ``towards_wall`` (world NED)."""
-    n = np.asarray(towards_wall, float)
-    return np.array([-n[1], n[0], 0.0]) / math.hypot(n[0], n[1])
 
 
 def multipath_shift_ned(faults: Sequence[Fault], towards_wall: np.ndarray) -> np.ndarray:

@@ -35,7 +35,7 @@ from sim.interfaces import RotorCommand, TruthState
 from sim.pilot import DEFAULT_CHANNELS, REST, ChannelMap, from_channels, to_channels
 from sim.scenario import Scenario
 from sim.vehicle import GRAVITY, X930, VehicleSim, force_to_command, wrap_angle
-from sim.world import World
+from sim.world import World, along_wall
 
 Controller = Callable[[TruthState, tuple[int, ...], float], tuple]
 IDLE = RotorCommand(0.0, 0.0, 0.0, 0.0)
@@ -320,7 +320,7 @@ class ReferenceController:
         """Velocity (NE) towards a (distance to the wall, position along it) setpoint that the
         sticks move at up to approach_rate, with rates slewed by approach_accel."""
         n = np.array(self.wall.normal[:2])
-        along = np.array([-n[1], n[0]])
+        along = along_wall(self.wall.normal)[:2]
         here = np.array([self.wall.signed_distance(p), p[:2] @ along])
         if self.wall_sp is None:
             self.wall_sp, self.wall_rate = here, np.zeros(2)

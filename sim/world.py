@@ -82,6 +82,13 @@ class World:
         return best
 
 
+def along_wall(towards_wall) -> np.ndarray:
+    """The horizontal unit vector along the wall (world NED), + to the right of a vehicle
+    facing it, for the wall's normal ``towards_wall`` (world NED)."""
+    n = np.asarray(towards_wall, float)
+    return np.array([-n[1], n[0], 0.0]) / np.hypot(n[0], n[1])
+
+
 def paper_lab(*, wall_holes: tuple[Box, ...] = (), anchors_ned=None) -> World:
     """The paper's lab (section 5): wall north = 0, 4 m long, 6 m tall, 4 m of room before it."""
     wall_extent = Box((-0.05, -2.0, -6.0), (0.05, 2.0, 0.0))

@@ -31,7 +31,6 @@ from sim import fault_campaign
 from sim.faults import (
     FLICKER_DWELL_S,
     FaultyTfmini,
-    along_wall,
     displaced_ranges,
     garbage_before,
     glitched_channels,
@@ -45,7 +44,7 @@ from sim.pilot import DEFAULT_CHANNELS, RcScript
 from sim.scenario import Fault, load_scenario
 from sim.summary import read_csv
 from sim.vehicle import VehicleSim, rng_for
-from sim.world import paper_lab
+from sim.world import along_wall, paper_lab
 
 CONFIG = load_config()
 CLEARANCE_M = CONFIG.extra["mpc"]["clearance_m"]
