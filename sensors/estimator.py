@@ -13,7 +13,7 @@ What it adds to the per-snapshot fits of sensors/wallfit.py is history:
 - relative yaw: the fit's yaw is filtered as an offset between the autopilot's heading and the
   true one (time constant ``yaw_time_constant_s``), so the vehicle's own yawing passes at once
   while fit noise is averaged; the levelled fit then takes its distance with that normal
-  (wallfit.offset_fit), which removes the D cos(yaw error) under-read of a noisy normal;
+  (wallfit.mean_offset), which removes the D cos(yaw error) under-read of a noisy normal;
 - health: a source silent for longer than its stale time makes the estimate unhealthy.
 
 The cycle works in the levelled frame: beam i's hit point p_i = (x, y) and direction (ax, ay)
@@ -647,12 +647,11 @@ def _complete_cycles(estimator: Estimator, complete, lidar_m, roll, pitch) -> li
         return []
     frames = estimator.mounts.levelled(roll[rows], pitch[rows], np)
     ranges = lidar_m[rows]
-    with np.errstate(invalid="ignore"):
-        valid = np.where((ranges > 0.0) & (ranges < math.inf), ranges, math.nan)
-    invalid = np.isnan(valid).sum(axis=1)
     d = list(ranges.T)
-    with np.errstate(invalid="ignore"):  # inf * 0 in the beams of invalid ranges: unused
+    with np.errstate(invalid="ignore"):  # NaN compared; inf * 0 in invalid ranges' beams: unused
+        valid = np.where((ranges > 0.0) & (ranges < math.inf), ranges, math.nan)
         columns = [c for beam in wallfit.levelled_beams(frames.horizontal, d) for c in beam]
+    invalid = np.isnan(valid).sum(axis=1)
     beams = np.stack(np.broadcast_arrays(*columns), axis=1).reshape(len(rows), -1, 4).tolist()
     fits = [_UNFITTED] * len(rows)
     if estimator._levelled_fit:

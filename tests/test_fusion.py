@@ -9,7 +9,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from sensors.fusion import BlendFusion, KalmanFusion, WallPose, fuzzy_weight, make_fusion
+from sensors.fusion import (
+    BlendFusion,
+    KalmanFusion,
+    WallPose,
+    _Axis,
+    fuzzy_weight,
+    make_fusion,
+)
 
 WALL = WallPose()  # north = 0
 
@@ -167,8 +174,6 @@ def test_a_stale_accelerometer_is_not_integrated():
 
 
 def _random_axis(rng):
-    from sensors.fusion import _Axis
-
     axis = _Axis(*rng.normal(0, 1, 1), 0.5, 0.8, (0.0, 0.05))
     axis.v, axis.bias = rng.normal(0, 1, 2)
     m = rng.normal(0, 0.3, (3, 3))
