@@ -29,6 +29,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "sim.mock_ardupilot",
         "the mock ArduCopter with the simulated vehicle on UDP",
     ),
+    "sitl": (
+        "sim.firmware.command",
+        "fly a scenario on a real PX4 / ArduCopter SITL: nwps sitl px4|ardupilot --out DIR",
+    ),
     "pilot": ("sim.ground_station", "fly a scenario's RC and GCS actions against a SITL"),
     "faults": ("sim.fault_campaign", "the fault campaign in SITL: nwps faults --out DIR [--quick]"),
     "soak": ("sim.soak", "an hour of SITL flight with random faults, its logs checked"),

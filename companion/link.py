@@ -96,7 +96,7 @@ class LinkState:
     # fuses our vision with its IMU and baro/rangefinder), world NED, m and m/s.
     local_ned: tuple[float, float, float, float, float, float] | None = None
     local_t: float = -math.inf
-    origin_set: bool = False  # ArduPilot has confirmed its EKF origin (GPS_GLOBAL_ORIGIN)
+    origin_set: bool = False  # the autopilot has confirmed its EKF origin (GPS_GLOBAL_ORIGIN)
     # The accelerometer: specific force (m/s^2, body FRD), about (0, 0, -9.81) level at rest;
     # None while the autopilot sends none (older firmware: the estimator does without).
     accel_frd: tuple[float, float, float] | None = None
@@ -209,7 +209,7 @@ class AutopilotLink:
         self._telemetry.subscribe_attitude_euler(on_attitude)
         self._telemetry.subscribe_position_velocity_ned(on_local)
         self._direct_sync.subscribe_message("HEARTBEAT", on_heartbeat)
-        if self.ardupilot:
+        if self.settings.ekf_origin is not None:
             self._direct_sync.subscribe_message("GPS_GLOBAL_ORIGIN", on_origin)
         self._direct_sync.subscribe_message("RC_CHANNELS", on_rc)
         self._subscribe_raw_now(self.flavour.imu_message, on_imu)
@@ -282,9 +282,11 @@ class AutopilotLink:
         self._send("RC_CHANNELS_OVERRIDE", fields)
 
     def keep_ekf_origin(self, now: float) -> None:
-        """ArduPilot: SET_GPS_GLOBAL_ORIGIN from [link].ekf_origin, once a second until the
+        """SET_GPS_GLOBAL_ORIGIN from [link].ekf_origin (when given), once a second until the
         autopilot reports its origin (GPS_GLOBAL_ORIGIN). Call it every tick."""
-        if not self.ardupilot or self.state.origin_set or now < self._next_origin_t:
+        if self.settings.ekf_origin is None or self.state.origin_set:
+            return
+        if now < self._next_origin_t:
             return
         self._next_origin_t = now + ORIGIN_RETRY_S
         lat, lon, alt = self.settings.ekf_origin

@@ -67,9 +67,10 @@ class LinkSettings:
     control_rate_hz: float = 50.0
     poll_period_s: float = 0.002  # LIDAR UART polling; sets the frame-to-command latency floor
     telemetry_rate_hz: float = 10.0  # DISTANCE_SENSOR and NAMED_VALUE_FLOAT to the GCS
-    # ArduPilot only. The EKF origin (lat deg, lon deg, alt m AMSL) sent with
-    # SET_GPS_GLOBAL_ORIGIN: without GNSS ArduPilot has no local position until it is set, and
-    # it takes the compass declination from it, so it is the site's real location.
+    # The EKF origin (lat deg, lon deg, alt m AMSL) sent with SET_GPS_GLOBAL_ORIGIN: without
+    # GNSS neither autopilot has a global position until it is set (ArduPilot: no local
+    # position either; PX4: no Hold, no arming), and they take the compass declination from
+    # it, so it is the site's real location. ArduPilot: required; PX4: when it has no GNSS.
     ekf_origin: tuple[float, float, float] | None = None
     # ArduPilot only: the companion's MAVLink system id, ArduPilot's SYSID_MYGCS, because
     # ArduPilot takes RC_CHANNELS_OVERRIDE (the thrusters) from that id alone.
@@ -85,12 +86,15 @@ def parse_link_settings(config: Config) -> LinkSettings:
     s = Section(config.extra.get("link", {}), "link", problems)
     d = LinkSettings()
     autopilot = s.string("autopilot", d.autopilot, choices=tuple(FLAVOURS))
-    origin, gcs_system_id = d.ekf_origin, d.gcs_system_id
-    if autopilot == "ardupilot":  # with PX4 these keys are unknown keys
-        origin = s.vector("ekf_origin")  # missing: one error naming the key
+    gcs_system_id = d.gcs_system_id
+    # ArduPilot must have it; PX4 needs it without GNSS (its Hold and arming want a global
+    # position), and with GNSS it must not be given (GNSS sets it).
+    origin = s.vector("ekf_origin") if autopilot == "ardupilot" or s.has("ekf_origin") else None
+    if origin is not None:
         finite = all(math.isfinite(v) for v in origin)  # else vector() has said so
         if finite and not (-90 <= origin[0] <= 90 and -180 <= origin[1] <= 180):
             s.fail("ekf_origin", f"expected [lat_deg, lon_deg, alt_m], got {list(origin)}")
+    if autopilot == "ardupilot":  # with PX4 this key is an unknown key
         gcs_system_id = s.integer("gcs_system_id", d.gcs_system_id, min=1)
         if gcs_system_id > 255:
             s.fail("gcs_system_id", f"expected 1..255 (SYSID_MYGCS), got {gcs_system_id}")

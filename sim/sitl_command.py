@@ -94,6 +94,7 @@ def run_sitl(
             "companion_cpu_percent": 100.0 * cpu_s / elapsed,
             "companion_exit_code": companion.returncode,
         },
+        towards_wall=scenario.world.wall().normal,
     )
     plot_sitl(out)
     return summary

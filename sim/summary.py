@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.world import along_wall
+
 HANDOVER_S = 0.5  # entering OFFBOARD, the tilt the autopilot's own mode left takes this to level
 
 
@@ -51,7 +53,15 @@ def _modes_entered(modes: list[str]) -> list[str]:
     return entered
 
 
-def summarise(run_dir: Path, scenario: str, events: list[dict], extra: dict) -> dict:
+def summarise(
+    run_dir: Path,
+    scenario: str,
+    events: list[dict],
+    extra: dict,
+    towards_wall=(1.0, 0.0, 0.0),
+) -> dict:
+    """``towards_wall``: the wall's normal (world NED, from the vehicle into the wall), for
+    the along-wall and yaw figures of the holds."""
     truth = read_csv(run_dir / "truth.csv")
     ticks = read_csv(run_dir / "companion" / "ticks.csv")
     t = ticks["t"]
@@ -82,6 +92,7 @@ def summarise(run_dir: Path, scenario: str, events: list[dict], extra: dict) -> 
             "max": float(np.max(np.abs(hold_error))) if hold_error.size else math.nan,
             "samples": int(hold_error.size),
         },
+        **hold_figures(t[holding], truth, towards_wall),
         "max_tilt_deg": float(tilt[truth_horizontal].max()) if truth_horizontal.any() else math.nan,
         "min_tool_clearance_m": float(np.nanmin(truth["tool_clearance_m"])),
         "max_contact_speed_mps": float(np.nanmax(truth["contact_speed_mps"])),
@@ -94,6 +105,34 @@ def summarise(run_dir: Path, scenario: str, events: list[dict], extra: dict) -> 
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
     write_log(run_dir / "log.csv", truth, ticks)
     return summary
+
+
+def hold_figures(t_hold: np.ndarray, truth: dict, towards_wall) -> dict:
+    """During the holds (companion tick times ``t_hold``), from the truth: how far the vehicle
+    moved along the wall from where each hold began, its yaw off square to the wall, its tilt."""
+    n = np.asarray(towards_wall, float)
+    along = along_wall(n)
+    at = {k: np.interp(t_hold, truth["t_mono"], truth[k]) for k in ("n", "e", "roll", "pitch")}
+    yaw = np.interp(t_hold, truth["t_mono"], np.unwrap(truth["yaw"])) if t_hold.size else t_hold
+    position = at["n"] * along[0] + at["e"] * along[1]
+    starts = np.flatnonzero(np.diff(t_hold, prepend=-math.inf) > 0.5)  # a gap: a new hold
+    offset = position - np.repeat(position[starts], np.diff(np.append(starts, t_hold.size)))
+    yaw_error = np.degrees(np.remainder(yaw - math.atan2(n[1], n[0]) + math.pi, 2 * math.pi))
+    tilt = np.degrees(np.hypot(at["roll"], at["pitch"]))
+    return {
+        "along_wall_error_m": _rms_max(offset),
+        "hold_yaw_error_deg": _rms_max(yaw_error - 180.0),
+        "hold_tilt_deg": {
+            "p95": float(np.percentile(tilt, 95)) if tilt.size else math.nan,
+            "max": float(tilt.max()) if tilt.size else math.nan,
+        },
+    }
+
+
+def _rms_max(errors: np.ndarray) -> dict[str, float]:
+    if errors.size == 0:
+        return {"rms": math.nan, "max": math.nan}
+    return {"rms": float(np.sqrt(np.mean(errors**2))), "max": float(np.max(np.abs(errors)))}
 
 
 def write_log(path: Path, truth: dict, ticks: dict) -> None:

@@ -93,15 +93,18 @@ def test_overridden_channels_may_not_be_the_companions_own_rc_inputs():
     assert moved.rc_first_channel == 12  # 12..15 leave the contact switch on 11 alone
 
 
-def test_ardupilot_needs_its_ekf_origin_and_px4_does_not_take_one():
+def test_ardupilot_needs_its_ekf_origin_and_px4_may_have_one():
     config = load_config(ARDUPILOT_CONFIG)
     link = {k: v for k, v in config.extra["link"].items() if k != "ekf_origin"}
     with pytest.raises(ConfigError, match=r"\[link\]\.ekf_origin: missing"):
         parse_link_settings(dataclasses.replace(config, extra={**config.extra, "link": link}))
     with pytest.raises(ConfigError, match=r"\[link\]\.ekf_origin"):
         parse_link_settings(_with(config, link={"ekf_origin": [95.0, 0.0, 0.0]}))
-    with pytest.raises(ConfigError, match=r"\[link\]\.ekf_origin: unknown key"):
-        parse_link_settings(_with(load_config(), link={"ekf_origin": [43.0, -8.0, 0.0]}))
+    px4 = parse_link_settings(_with(load_config(), link={"ekf_origin": [43.0, -8.0, 0.0]}))
+    assert px4.ekf_origin == (43.0, -8.0, 0.0)  # PX4 without GNSS needs one too
+    assert parse_link_settings(load_config()).ekf_origin is None  # with GNSS it must not
+    with pytest.raises(ConfigError, match=r"\[link\]\.gcs_system_id: unknown key"):
+        parse_link_settings(_with(load_config(), link={"gcs_system_id": 255}))
 
 
 @given(

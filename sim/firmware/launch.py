@@ -134,7 +134,9 @@ def _not_zombie(pid: int) -> bool:
 
 
 def px4(sitl_dir: Path, rundir: Path, instance: int = 0, **env: str) -> Firmware:
-    return Firmware("px4", sitl_dir, rundir, instance, dict(env))
+    """PX4 SITL sets MAV_SYS_ID = INSTANCE + 1; every instance here is system 1, as a vehicle
+    is (the companion talks to system 1), each on its own ports."""
+    return Firmware("px4", sitl_dir, rundir, instance, {"PX4_PARAM_MAV_SYS_ID": "1", **env})
 
 
 def ardupilot(sitl_dir: Path, rundir: Path, instance: int = 0, **env: str) -> Firmware:

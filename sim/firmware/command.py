@@ -1,0 +1,286 @@
+"""`nwps sitl px4|ardupilot --out DIR [--scenario NAME|FILE] [--sitl-dir DIR]`: a scenario
+flown by the real companion on a real autopilot's SITL, as a user would fly it.
+
+1. The firmware starts from ``--sitl-dir`` (default ../shared/sitl) in DIR/firmware.
+2. A ground station loads the project's parameter files over MAVLink (every name checked
+   against the firmware's own list first: DIR/params.json), and the firmware restarts where
+   they take effect only at boot.
+3. The companion (`nwps run --virtual-world SCENARIO`) starts with the vehicle's configuration
+   made to match the firmware's physics (its mass, hover thrust, EKF origin), and feeds the
+   autopilot its vision.
+4. Once the autopilot fuses the vision, the scripted pilot flies the scenario (sim/firmware/
+   pilot.py), lands, and waits for the disarm; the companion is stopped with SIGINT, then
+   the firmware.
+
+DIR gets what `nwps sim` writes (truth.csv from the firmware's physics, companion/,
+summary.json, PNGs) and autopilot.csv (the autopilot's own view: mode, armed, landed state,
+its estimator's flags), statustext.log, and the firmware's own flight log in DIR/firmware.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from companion.cli import UsageError
+from companion.config import DEFAULT_CONFIG, dump_toml, load_config
+from companion.logger import TickLog
+from sim.firmware.autopilots import AUTOPILOTS
+from sim.firmware.gcs import Gcs, GcsError
+from sim.firmware.launch import Firmware, FirmwareError, default_sitl_dir
+from sim.firmware.params import load_param_files
+from sim.firmware.pilot import FirmwarePilot, PilotError
+from sim.firmware.truth import TruthRecorder
+from sim.plots import plot_sitl
+from sim.scenario import Scenario, load_scenario, scenario_names
+from sim.sitl_command import _events, _stop_companion
+from sim.summary import read_csv, summarise
+
+DEFAULT_SCENARIO = "wall_hold"
+HEARTBEAT_TIMEOUT_S = 30.0
+VISION_TIMEOUT_S = 45.0
+AUTOPILOT_COLUMNS = [
+    "t_mono", "t", "mode", "armed", "landed_state", "system_status", "ekf_flags",
+    "pos_horiz_ratio", "vision_fused",
+]  # fmt: skip
+
+
+class RunError(Exception):
+    """The run could not go on; the message says where, and what the autopilot said."""
+
+
+class AutopilotLog:
+    """autopilot.csv: one row per ESTIMATOR_STATUS (10 Hz asked), with the newest mode,
+    armed, landed state; and statustext.log, every STATUSTEXT as it comes."""
+
+    def __init__(self, gcs: Gcs, autopilot, out: Path, scenario_time):
+        self.gcs, self.autopilot, self.scenario_time = gcs, autopilot, scenario_time
+        self._log = TickLog(out / "autopilot.csv", AUTOPILOT_COLUMNS)
+        self._texts = open(out / "statustext.log", "a", buffering=1)  # noqa: SIM115
+        gcs.listen("ESTIMATOR_STATUS", self._on_status)
+        gcs.listen("STATUSTEXT", self._on_text)
+
+    def _on_status(self, message, t: float) -> None:
+        ap, gcs = self.autopilot, self.gcs
+        hb = gcs.newest("HEARTBEAT")
+        if self._log is None:
+            return
+        self._log.write({
+            "t_mono": t, "t": self.scenario_time(), "mode": ap.mode(gcs),
+            "armed": ap.armed(gcs), "landed_state": ap.landed_state(gcs),
+            "system_status": -1 if hb is None else hb.system_status,
+            "ekf_flags": message.flags, "pos_horiz_ratio": message.pos_horiz_ratio,
+            "vision_fused": ap.vision_fused(message),
+        })  # fmt: skip
+
+    def _on_text(self, message, t: float) -> None:
+        if not self._texts.closed:
+            self._texts.write(f"{t:.3f} {message.severity} {message.text}\n")
+
+    def close(self) -> None:
+        log, self._log = self._log, None
+        if log is not None:
+            log.close()
+        self._texts.close()
+
+
+def run_firmware(
+    autopilot_name: str,
+    scenario: str | Scenario,
+    out: Path,
+    *,
+    sitl_dir: Path | None = None,
+    config_path: Path | None = None,
+    instance: int = 0,
+) -> dict:
+    """One flight on the real firmware; returns the summary (also DIR/summary.json)."""
+    autopilot = AUTOPILOTS[autopilot_name]()
+    config_path = Path(config_path or DEFAULT_CONFIG)
+    config = load_config(config_path)
+    reference = scenario.name if isinstance(scenario, Scenario) else str(scenario)
+    scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, config)
+    if scenario.pilot is None:
+        raise UsageError(f"{scenario.name} is a conveyor run: it has no flight to fly")
+    out.mkdir(parents=True, exist_ok=True)
+    firmware = Firmware(autopilot.name, Path(sitl_dir or default_sitl_dir()), out / "firmware",
+                        instance)  # fmt: skip
+    started = time.monotonic()
+    gcs = None
+    try:
+        gcs, params, version = _configured(firmware, autopilot, out)
+        summary_extra = {"autopilot_firmware": version}
+        flown = _fly(firmware, autopilot, gcs, params, (scenario, reference), config_path, out)
+        summary_extra.update(flown)
+    finally:
+        if gcs is not None:
+            gcs.close()
+        firmware.stop()
+    summary_extra["run_s"] = time.monotonic() - started
+    summary = summarise(
+        out, scenario.name, _events(out / "companion" / "events.jsonl"),
+        {**summary_extra, **_autopilot_figures(out / "autopilot.csv")},
+        towards_wall=scenario.world.wall().normal,
+    )  # fmt: skip
+    plot_sitl(out)
+    return summary
+
+
+def _connect(firmware: Firmware, autopilot) -> Gcs:
+    gcs = Gcs(firmware.gcs_url, bytewise_params=autopilot.bytewise_params)
+    try:
+        gcs.wait_for(lambda: gcs.newest("HEARTBEAT") is not None, HEARTBEAT_TIMEOUT_S,
+                     f"{firmware.name} heartbeat on {firmware.gcs_url}")  # fmt: skip
+    except GcsError as e:
+        gcs.close()
+        raise RunError(f"{e}; console: {firmware.console}") from None
+    return gcs
+
+
+def _configured(firmware: Firmware, autopilot, out: Path):
+    """Start, load the parameter files, restart if they take effect at boot; returns the
+    ground station, the parameters as the firmware now has them, its version."""
+    firmware.start()
+    gcs = _connect(firmware, autopilot)
+    reports = load_param_files(gcs, autopilot.param_files, autopilot=autopilot.name)
+    (out / "params.json").write_text(json.dumps([vars(r) for r in reports], indent=2))
+    bad = [r.problems() for r in reports if not r.ok]
+    if bad:
+        gcs.close()
+        raise RunError("parameters: " + "; ".join(bad))
+    if autopilot.restart_after_params:
+        gcs.close()
+        firmware.restart()
+        gcs = _connect(firmware, autopilot)
+    return gcs, gcs.fetch_params(), _version(gcs, autopilot.name)
+
+
+def _version(gcs: Gcs, name: str) -> str:
+    """From AUTOPILOT_VERSION.flight_sw_version (major, minor, patch, type in its 4 bytes)."""
+    try:
+        gcs.command(512, 148)  # MAV_CMD_REQUEST_MESSAGE AUTOPILOT_VERSION
+        gcs.wait_for(lambda: gcs.newest("AUTOPILOT_VERSION") is not None, 3.0, "version")
+    except GcsError:
+        return f"{name} (version not reported)"
+    v = gcs.newest("AUTOPILOT_VERSION").flight_sw_version
+    return f"{name} {v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF}"
+
+
+def _fly(firmware, autopilot, gcs: Gcs, params, scenario_and_ref, config_path, out) -> dict:
+    scenario, reference = scenario_and_ref
+    for message_id, rate in autopilot.streams.values():
+        gcs.request_interval(message_id, rate)
+    pilot = FirmwarePilot(scenario, gcs, autopilot, {k: v[1] for k, v in params.items()})
+    truth = TruthRecorder(gcs, autopilot.truth_message, scenario, load_config(config_path),
+                          out / "truth.csv", scenario_time=pilot.scenario_time,
+                          mode=lambda: autopilot.mode(gcs))  # fmt: skip
+    log = AutopilotLog(gcs, autopilot, out, pilot.scenario_time)
+    truth.keep_streaming()
+    runtime = out / "companion.toml"
+    runtime.write_text(_companion_config(config_path, firmware, autopilot, params))
+    command = [sys.executable, "-m", "companion.cli", "run", "--config", str(runtime),
+               "--log-dir", str(out / "companion"), "--virtual-world", reference]  # fmt: skip
+    with open(out / "companion.out", "w") as companion_log:
+        companion = subprocess.Popen(command, stdout=companion_log, stderr=subprocess.STDOUT)
+        disarmed = False
+        try:
+            _wait_for_vision(gcs, autopilot, companion, out)
+            pilot.play(threading.Event())
+            disarmed = pilot.land_and_disarm()
+        except (GcsError, PilotError) as e:
+            raise RunError(f"{e}; see {out}") from None
+        finally:
+            cpu_s = _stop_companion(companion)
+            truth.close()
+            log.close()
+    return {
+        "companion_exit_code": companion.returncode,
+        "companion_cpu_s": cpu_s,
+        "disarmed_at_end": disarmed,
+        "pilot_actions": pilot.log,
+        "truth_samples": truth.samples,
+    }
+
+
+def _wait_for_vision(gcs: Gcs, autopilot, companion: subprocess.Popen, out: Path) -> None:
+    deadline = time.monotonic() + VISION_TIMEOUT_S
+    while not autopilot.ready(gcs):
+        if companion.poll() is not None:
+            raise GcsError(f"the companion exited ({companion.returncode}): {out}/companion.out")
+        if time.monotonic() > deadline:
+            raise GcsError(f"the autopilot fused no vision within {VISION_TIMEOUT_S:.0f} s")
+        time.sleep(0.2)
+
+
+def _companion_config(config_path: Path, firmware: Firmware, autopilot, params) -> str:
+    """The vehicle's configuration with what the firmware's physics dictates swapped in."""
+    data = tomllib.loads(config_path.read_text())
+    for section, values in autopilot.companion_vehicle(params).items():
+        _merge(data.setdefault(section, {}), values)
+    link = {"url": firmware.companion_url, "connect_timeout_s": 30.0,
+            **autopilot.companion_link(params)}  # fmt: skip
+    data["link"] = {**data.get("link", {}), **link}
+    return dump_toml(data)
+
+
+def _merge(into: dict, values: dict) -> None:
+    for key, value in values.items():
+        if isinstance(value, dict):
+            _merge(into.setdefault(key, {}), value)
+        else:
+            into[key] = value
+
+
+def _autopilot_figures(path: Path) -> dict:
+    """From autopilot.csv: time in the air, the fraction of airborne estimator reports that
+    fused the vision, the modes the autopilot went through."""
+    if not path.exists():
+        return {}
+    log = read_csv(path)
+    t, in_air = log["t_mono"], log["landed_state"] == 2
+    dt = np.diff(t, append=t[-1] if len(t) else 0.0)
+    fused = log["vision_fused"][in_air] if len(t) else np.array([])
+    return {
+        "airborne_s": float(dt[in_air].sum()),
+        "ekf_vision_fused_fraction": float(fused.mean()) if fused.size else float("nan"),
+        "autopilot_modes": _entered(log["mode"]),
+    }
+
+
+def _entered(modes) -> list[str]:
+    return [m for i, m in enumerate(modes) if i == 0 or modes[i - 1] != m]
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="nwps sitl",
+        description="fly a scenario with the real companion on a real autopilot SITL "
+        "(PX4 v1.16 SIH or ArduCopter), writing summary.json and plots to --out",
+    )
+    parser.add_argument("autopilot", choices=sorted(AUTOPILOTS))
+    parser.add_argument("--out", type=Path, required=True, help="run directory")
+    parser.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                        help=f"one of: {', '.join(scenario_names())}, or a file")  # fmt: skip
+    parser.add_argument(
+        "--sitl-dir",
+        type=Path,
+        default=None,
+        help=f"the SITL builds and start scripts (default {default_sitl_dir()})",
+    )
+    parser.add_argument("--config", type=Path, default=None, help="vehicle configuration")
+    parser.add_argument("--instance", type=int, default=0, help="SITL instance (ports)")
+    args = parser.parse_args(argv)
+    try:
+        summary = run_firmware(args.autopilot, args.scenario, args.out, sitl_dir=args.sitl_dir,
+                               config_path=args.config, instance=args.instance)  # fmt: skip
+    except (RunError, FirmwareError) as e:
+        raise UsageError(str(e)) from None
+    print(json.dumps(summary, indent=2))
+    return 0

@@ -1,0 +1,125 @@
+"""The scenario's pilot and ground-station actions, played to a real autopilot: what a user
+does with a transmitter and QGroundControl, timed by what the autopilot reports.
+
+The scenario's clock stops while an action waits for its effect: arming until the autopilot
+reports armed, take-off until it is in the air and has finished its take-off, so that the
+pilot's switch to Auto-horizontal comes after the take-off however long the firmware takes
+(PX4 needs 4-5 s after its local position is valid before it takes off). The transmitter
+(RC_CHANNELS_OVERRIDE at 20 Hz) keeps sending through the waits, with the sticks where the
+scenario has them at that moment. Any refused or timed-out action ends the flight with a
+PilotError naming it and the autopilot's last words (its STATUSTEXTs).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from sim.firmware.gcs import Gcs, GcsError
+from sim.scenario import GcsAction, Scenario
+
+RC_PERIOD_S = 0.05
+ARM_TIMEOUT_S = 10.0
+TAKEOFF_TIMEOUT_S = 30.0
+ARMING_SETTLE_S = {"px4": 0.0, "ardupilot": 2.0}  # ArduPilot ignores a take-off sooner
+
+
+class PilotError(Exception):
+    """An action failed; the message names it and what the autopilot said."""
+
+
+class FirmwarePilot:
+    def __init__(self, scenario: Scenario, gcs: Gcs, autopilot, param_types: dict[str, int]):
+        self.scenario, self.gcs, self.autopilot = scenario, gcs, autopilot
+        self.param_types = param_types
+        self.log: list[dict] = []  # one entry per action: t, command, result, waited_s
+        self._scenario_t = -1.0
+        self._lock = threading.Lock()
+
+    def scenario_time(self) -> float:
+        """The scenario's clock: -1 before the flight starts, frozen while an action waits."""
+        with self._lock:
+            return self._scenario_t
+
+    def play(self, stop: threading.Event | None = None) -> None:
+        stop = stop or threading.Event()
+        actions = list(self.scenario.actions)
+        clock = self.gcs.clock
+        paused_s, start = 0.0, clock()
+        while not stop.is_set():
+            t = clock() - start - paused_s
+            if t >= self.scenario.duration_s:
+                break
+            with self._lock:
+                self._scenario_t = t
+            self._send_rc(t)
+            while actions and t >= actions[0].t:
+                waited = clock()
+                self._do(actions.pop(0), t)
+                paused_s += clock() - waited
+            time.sleep(RC_PERIOD_S)
+
+    def _send_rc(self, t: float) -> None:
+        if self.scenario.pilot is not None:
+            self.gcs.rc_override(self.scenario.pilot.channels_at(max(t, 0.0)))
+
+    def _do(self, action: GcsAction, t: float) -> None:
+        waited = self.gcs.clock()
+        try:
+            result = self._send(action)
+        except GcsError as e:
+            raise PilotError(f"{action.command} at t={t:.1f} s: {e}{self._said()}") from None
+        self.log.append({
+            "t": round(t, 2), "command": action.command, "result": result,
+            "waited_s": round(self.gcs.clock() - waited, 2),
+        })  # fmt: skip
+
+    def _send(self, action: GcsAction) -> int:
+        ap, gcs = self.autopilot, self.gcs
+        if action.command == "arm":
+            result = self._accepted("arm", ap.arm(gcs))
+            self._wait(lambda: ap.armed(gcs), ARM_TIMEOUT_S, "armed")
+            self._hold_sticks(ARMING_SETTLE_S[ap.name])
+            return result
+        if action.command == "takeoff":
+            climb = action.altitude_m + self.scenario.initial_position_ned[2]  # above home
+            result = self._accepted("takeoff", ap.takeoff(gcs, climb, self.param_types))
+            self._wait(lambda: ap.takeoff_done(gcs), TAKEOFF_TIMEOUT_S, "take-off finished")
+            return result
+        if action.command == "land":
+            return self._accepted("land", ap.land(gcs))
+        return self._accepted("disarm", ap.disarm(gcs))
+
+    def _accepted(self, what: str, result: int) -> int:
+        if result != 0:  # MAV_RESULT_ACCEPTED
+            raise GcsError(f"{what} refused (MAV_RESULT {result})")
+        return result
+
+    def _wait(self, done, timeout_s: float, what: str) -> None:
+        deadline = self.gcs.clock() + timeout_s
+        while not done():
+            if self.gcs.clock() > deadline:
+                raise GcsError(f"not {what} within {timeout_s:.0f} s")
+            self._hold_sticks(RC_PERIOD_S)
+
+    def _hold_sticks(self, duration_s: float) -> None:
+        """The transmitter goes on sending while an action waits (the sticks as they are)."""
+        end = self.gcs.clock() + duration_s
+        while self.gcs.clock() < end:
+            self._send_rc(self.scenario_time())
+            time.sleep(RC_PERIOD_S)
+
+    def _said(self) -> str:
+        texts = [text for _, _, text in self.gcs.statustexts[-4:]]
+        return f" (autopilot: {' | '.join(texts)})" if texts else ""
+
+    def land_and_disarm(self, timeout_s: float = 30.0) -> bool:
+        """After the scenario: land if still flying, wait for the autopilot to disarm (both
+        disarm on their own once landed). True once disarmed."""
+        ap, gcs = self.autopilot, self.gcs
+        if ap.armed(gcs) and ap.airborne(gcs) and ap.mode(gcs) != "LAND":
+            ap.land(gcs)
+        deadline = gcs.clock() + timeout_s
+        while ap.armed(gcs) and gcs.clock() < deadline:
+            self._hold_sticks(0.2)
+        return not ap.armed(gcs)
