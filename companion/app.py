@@ -260,7 +260,7 @@ class Companion:
         for _ in range(3):  # datagrams can be lost: repeat the zero command
             self.output.send(zeros)
             await asyncio.sleep(0.02)
-        restore = self.core.restore_mode_if_offboard(self.link.state.flight_mode)
+        restore = self._exit_mode()
         if restore:
             with contextlib.suppress(LinkError, asyncio.TimeoutError):
                 restore = await asyncio.wait_for(
@@ -271,6 +271,17 @@ class Companion:
         self.events.write(self.clock(), "counters", **self._counters())
         self.events.write(self.clock(), "stopped", ticks=self.ticks.rows)
         await self.link.close()
+
+    def _exit_mode(self) -> str:
+        """The mode to leave the autopilot in as we exit ("" = leave it alone): the pilot's
+        if we hold it in OFFBOARD; but without GNSS ([link].ekf_origin) our vision is its only
+        position and ends with us, so a flying vehicle in a position mode goes to the
+        fallback (PX4 ALTCTL, ArduCopter ALT_HOLD) now, not to a failsafe descent later."""
+        mode, state = self.link.state.flight_mode, self.link.state
+        vision_only = self.settings.ekf_origin is not None
+        if vision_only and state.armed and mode in self.settings.flavour.position_modes:
+            return self.fallback_mode
+        return self.core.restore_mode_if_offboard(mode)
 
     def _counters(self) -> dict:
         """What the drivers dropped and the link refused over the run."""

@@ -115,8 +115,8 @@ class LinkState:
 
 
 class AutopilotLink:
-    """One MAVLink connection to the autopilot (sysid 1, compid 1). ``settings`` gives the
-    autopilot flavour (and for ArduPilot the EKF origin and the ground station's id)."""
+    """One MAVLink connection to the autopilot (system [link].autopilot_system_id, component
+    1). ``settings`` gives the autopilot flavour, the EKF origin, the ground station's id."""
 
     def __init__(self, url: str, *, clock=time.monotonic, settings: LinkSettings = PX4_DEFAULT):
         self.url = url
@@ -124,6 +124,7 @@ class AutopilotLink:
         self.settings = settings
         self.flavour = settings.flavour
         self.ardupilot = self.flavour.name == "ardupilot"
+        self.target = settings.autopilot_system_id  # its MAV_SYS_ID; component 1
         self.state = LinkState()
         self._next_origin_t = -math.inf
         self._next_imu_request_t = -math.inf
@@ -178,7 +179,7 @@ class AutopilotLink:
             s.local_t = self.clock()
 
         def on_heartbeat(message, _):
-            if message.system_id == 1 and message.component_id == 1:
+            if message.system_id == self.target and message.component_id == 1:
                 fields = json.loads(message.fields_json)
                 s.flight_mode = self.flavour.mode_name(int(fields.get("custom_mode", -1)))
                 s.armed = bool(int(fields.get("base_mode", 0)) & MAV_MODE_FLAG_SAFETY_ARMED)
@@ -186,7 +187,7 @@ class AutopilotLink:
                 s.counters["heartbeat"] += 1
 
         def on_origin(message, _):
-            if message.system_id == 1 and message.component_id == 1:
+            if message.system_id == self.target and message.component_id == 1:
                 s.origin_set = True
 
         def on_rc(message, _):
@@ -228,7 +229,7 @@ class AutopilotLink:
 
     def _subscribe_raw_now(self, name: str, callback) -> None:
         def on_message(message, _):
-            if message.system_id == 1 and message.component_id == 1:
+            if message.system_id == self.target and message.component_id == 1:
                 callback(json.loads(message.fields_json), self.clock())
 
         self._direct_sync.subscribe_message(name, on_message)
@@ -291,7 +292,7 @@ class AutopilotLink:
         self._next_origin_t = now + ORIGIN_RETRY_S
         lat, lon, alt = self.settings.ekf_origin
         fields = {
-            "target_system": 1,
+            "target_system": self.target,
             "latitude": round(lat * 1e7),
             "longitude": round(lon * 1e7),
             "altitude": round(alt * 1000),  # mm AMSL
@@ -351,12 +352,12 @@ class AutopilotLink:
 
     def _send(self, name: str, fields: dict, *, targeted: bool = True) -> None:
         if targeted:
-            fields = {"target_system": 1, "target_component": 1} | fields
+            fields = {"target_component": 1} | fields | {"target_system": self.target}
         message = MavlinkMessage(
             message_name=name,
             system_id=0,
             component_id=0,
-            target_system_id=1 if targeted else 0,
+            target_system_id=self.target if targeted else 0,
             target_component_id=1 if targeted else 0,
             fields_json=json.dumps(fields, allow_nan=True),
         )
@@ -390,7 +391,7 @@ class AutopilotLink:
         """DO_SET_MODE to a mode of the flavour by name (e.g. the pilot's previous "POSCTL")."""
         main, sub = self.flavour.modes[mode]
         fields = {
-            "target_system": 1,
+            "target_system": self.target,
             "target_component": 1,
             "command": MAV_CMD_DO_SET_MODE,
             "confirmation": 0,

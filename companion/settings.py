@@ -27,6 +27,7 @@ class Flavour:
     offboard_mode: str  # where the horizontal modes fly (attitude setpoints from us)
     pilot_mode: str  # assumed to be the pilot's until the autopilot reports one
     fallback_mode: str  # handed back to when the pilot's mode is refused (it needs a position)
+    position_modes: frozenset[str]  # modes that fly on a position estimate (ours, without GNSS)
     imu_message: str  # the accelerometer's message: xacc, yacc, zacc in body FRD
     imu_message_id: int
     accel_to_mps2: float  # its unit in m/s^2
@@ -40,6 +41,7 @@ FLAVOURS: dict[str, Flavour] = {
         "OFFBOARD",
         "POSCTL",
         "ALTCTL",
+        position_modes=frozenset({"POSCTL", "HOLD", "OFFBOARD", "TAKEOFF"}),
         imu_message="HIGHRES_IMU",  # float m/s^2, minus the EKF's bias estimate
         imu_message_id=105,
         accel_to_mps2=1.0,
@@ -51,6 +53,7 @@ FLAVOURS: dict[str, Flavour] = {
         "GUIDED_NOGPS",  # SET_ATTITUDE_TARGET without a position controller
         "LOITER",
         "ALT_HOLD",
+        position_modes=frozenset({"LOITER", "POSHOLD", "GUIDED", "GUIDED_NOGPS", "BRAKE"}),
         imu_message="SCALED_IMU",  # int16 mG (HIGHRES_IMU only on boards with > 1 MB flash)
         imu_message_id=26,
         accel_to_mps2=GRAVITY_MPS2 / 1000,  # mG; ArduPilot's GRAVITY_MSS is the same
@@ -62,6 +65,7 @@ FLAVOURS: dict[str, Flavour] = {
 class LinkSettings:
     url: str = "serial:///dev/ttyAMA0:921600"  # a real vehicle: the autopilot's TELEM port
     autopilot: str = "px4"
+    autopilot_system_id: int = 1  # the autopilot's MAV_SYS_ID (PX4 SITL instance i: i + 1)
     connect_timeout_s: float = 10.0
     heartbeat_timeout_s: float = 3.0  # as MAVSDK's is_connected
     control_rate_hz: float = 50.0
@@ -95,12 +99,11 @@ def parse_link_settings(config: Config) -> LinkSettings:
         if finite and not (-90 <= origin[0] <= 90 and -180 <= origin[1] <= 180):
             s.fail("ekf_origin", f"expected [lat_deg, lon_deg, alt_m], got {list(origin)}")
     if autopilot == "ardupilot":  # with PX4 this key is an unknown key
-        gcs_system_id = s.integer("gcs_system_id", d.gcs_system_id, min=1)
-        if gcs_system_id > 255:
-            s.fail("gcs_system_id", f"expected 1..255 (SYSID_MYGCS), got {gcs_system_id}")
+        gcs_system_id = _system_id(s, "gcs_system_id", d.gcs_system_id)
     settings = LinkSettings(
         url=s.string("url", d.url),
         autopilot=autopilot,
+        autopilot_system_id=_system_id(s, "autopilot_system_id", d.autopilot_system_id),
         connect_timeout_s=s.number("connect_timeout_s", d.connect_timeout_s, positive=True),
         heartbeat_timeout_s=s.number("heartbeat_timeout_s", d.heartbeat_timeout_s, positive=True),
         control_rate_hz=s.number("control_rate_hz", d.control_rate_hz, min=5.0, max=200.0),
@@ -113,3 +116,10 @@ def parse_link_settings(config: Config) -> LinkSettings:
     if problems:
         raise ConfigError(config.source, problems)
     return settings
+
+
+def _system_id(s: Section, key: str, default: int) -> int:
+    value = s.integer(key, default, min=1)
+    if value > 255:
+        s.fail(key, f"expected a MAVLink system id 1..255, got {value}")
+    return value

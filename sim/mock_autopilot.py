@@ -64,8 +64,8 @@ PARAM_INT32, PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE
 
 # PX4 parameter names; ints travel as raw bytes in PARAM_VALUE's float like PX4 does.
 DEFAULT_PARAMS: dict[str, int | float] = {
-    "COM_OF_LOSS_T": 1.0,  # s without setpoints before OFFBOARD falls back
-    "COM_OBL_RC_ACT": 0,  # 0: fall back to Position (Altitude without a position)
+    "COM_OF_LOSS_T": 0.5,  # s without setpoints before OFFBOARD falls back (px4_nwps.params)
+    "COM_OBL_RC_ACT": 1,  # 0: Position (Altitude without a position), 1: Altitude
     "COM_DISARM_LAND": 2.0,  # s landed after a flight before auto-disarm
     "EKF2_EV_CTRL": 3,  # vision: bit 0 horizontal, bit 1 vertical
     "EKF2_HGT_REF": 3,  # 0 baro, 2 rangefinder, 3 vision (falls back to baro)
@@ -984,7 +984,8 @@ class MockPx4:
         lost = t - self._sp_t > float(self._param("COM_OF_LOSS_T"))
         needs = isinstance(self._offboard_sp, Setpoint)
         if lost or (needs and not has_position):
-            fallback = Px4Mode.POSCTL if has_position else Px4Mode.ALTCTL
+            position = has_position and int(self._param("COM_OBL_RC_ACT")) == 0
+            fallback = Px4Mode.POSCTL if position else Px4Mode.ALTCTL
             reason = "Offboard signal lost" if lost else "No position for offboard"
             self._set_mode(t, fallback, reason)
 

@@ -9,10 +9,13 @@ scenario's world (walls, anchors) and the vehicle pose that the autopilot itself
 - HIL_STATE_QUATERNION (the simulator's ground truth: PX4 SIH publishes it, so does the mock)
   when it arrives; its lat/lon/alt are placed in the world by the first sample, which is where
   the scenario starts the vehicle (``[initial]``): start the companion before take-off;
-- otherwise LOCAL_POSITION_NED + ATTITUDE, taken as world NED (the autopilot's local origin
-  is the world's). This is a loop: the autopilot's local position is itself fed by the vision
-  estimate that the companion makes from these very sensors, so an error in it is seen back
-  as truth and never corrected; the ground truth has no such loop.
+- from an autopilot that has not sent it within HIL_WAIT_S of the first request (Gazebo),
+  LOCAL_POSITION_NED + ATTITUDE, taken as world NED (the autopilot's local origin is the
+  world's). Never while the truth is only late (its first request may be lost: it is asked
+  for every HIL_REQUEST_S until it streams), nor once it has come. This is a loop: the
+  autopilot's local position is itself fed by the vision estimate that the companion makes
+  from these very sensors, so an error in it is seen back as truth and never corrected; the
+  ground truth has no such loop.
 
 Frames: world local NED (that of the scenario, ``sim/world.py``), body FRD; SI units.
 """
@@ -35,7 +38,8 @@ EARTH_RADIUS_M = 6_371_000.0  # PX4's CONSTANTS_RADIUS_OF_EARTH
 POSE_MAX_AGE_S = 0.2  # an older pose is not used: the sensors fall silent instead
 HIL_STATE_QUATERNION_ID = 115
 HIL_RATE_HZ = 50.0  # as SIH publishes it; asked for again every HIL_REQUEST_S while it is silent
-HIL_REQUEST_S = 2.0
+HIL_REQUEST_S = 0.5  # a request sent before the link is up is lost: ask until it streams
+HIL_WAIT_S = 5.0  # no ground truth this long from the first ask: an autopilot without it
 LOG_EVERY = 2  # one row of virtual_world.csv per 2 LIDAR frames (50 Hz)
 LOG_COLUMNS = ["t_mono", "source", "n", "e", "d", "roll", "pitch", "yaw", "wall_distance_m"]
 
@@ -96,6 +100,7 @@ class PoseSource:
         self.dropped = 0  # HIL_STATE_QUATERNION messages with missing or corrupt fields
         self._hil: tuple[tuple, float] | None = None
         self._next_request = -math.inf
+        self._first_request = math.inf
         link.subscribe_raw("HIL_STATE_QUATERNION", self._on_hil)
 
     def _on_hil(self, fields: dict, t: float) -> None:
@@ -118,6 +123,9 @@ class PoseSource:
         if now >= self._next_request:
             self.link.request_stream(HIL_STATE_QUATERNION_ID, HIL_RATE_HZ)
             self._next_request = now + HIL_REQUEST_S
+            self._first_request = min(self._first_request, now)
+        if hil is not None or now - self._first_request < HIL_WAIT_S:
+            return None  # the truth is late or has gone silent: the sensors fall silent too
         s = self.link.state
         fresh = now - s.local_t <= POSE_MAX_AGE_S and now - s.attitude_t <= POSE_MAX_AGE_S
         if fresh and s.local_ned is not None and s.attitude is not None:

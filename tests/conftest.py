@@ -13,6 +13,8 @@ import threading
 import pytest
 from hypothesis import settings
 
+from sim.firmware.launch import default_sitl_dir, sitl_available
+
 settings.register_profile("nwps", deadline=None, derandomize=bool(os.environ.get("CI")))
 settings.load_profile("nwps")
 
@@ -35,3 +37,14 @@ def against_mock():
             mock.close()
 
     return run
+
+
+def pytest_collection_modifyitems(config, items):
+    """`real_sitl` tests start the real firmware from ../shared/sitl beside the checkout (or
+    $NWPS_SITL_DIR): skipped, saying so, only when that folder is absent."""
+    if sitl_available():
+        return
+    skip = pytest.mark.skip(reason=f"no real autopilot SITL at {default_sitl_dir()}")
+    for item in items:
+        if "real_sitl" in item.keywords:
+            item.add_marker(skip)

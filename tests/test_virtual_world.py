@@ -43,6 +43,7 @@ from sim.summary import read_csv
 from sim.virtual_world import (
     HIL_REQUEST_S,
     HIL_STATE_QUATERNION_ID,
+    HIL_WAIT_S,
     POSE_MAX_AGE_S,
     GeoAnchor,
     PoseSource,
@@ -109,30 +110,43 @@ class FakeLink:
         self.requests.append((message_id, rate_hz))
 
 
-def test_the_pose_is_the_ground_truth_when_fresh_else_local_position_and_attitude():
+def test_the_pose_is_the_ground_truth_asked_until_it_streams():
     link = FakeLink()
     source = PoseSource(link, start_ned=(-2.5, 0.0, -0.3))
-    assert source.pose(10.0) is None  # nothing heard: the sensors stay silent
-    assert link.requests == [(115, 50.0)]  # HIL_STATE_QUATERNION asked for (PX4: on request)
     link.state.local_ned, link.state.local_t = (-2.0, 0.5, -1.0, 0.0, 0.0, 0.0), 10.0
     link.state.attitude, link.state.attitude_t = (0.0, 0.1, 0.2), 10.0
-    local = source.pose(10.05)
-    assert local.source == "local"
-    assert local.position_ned == (-2.0, 0.5, -1.0) and local.attitude_rpy == (0.0, 0.1, 0.2)
+    assert source.pose(10.0) is None  # no truth yet: silent, not the EKF's own position
+    assert link.requests == [(115, 50.0)]  # HIL_STATE_QUATERNION asked for (PX4: on request)
+    assert source.pose(10.0 + HIL_REQUEST_S) is None
+    assert len(link.requests) == 2  # asked again: the first request may have been lost
     hil = {"lat": 433336000, "lon": -84115000, "alt": 300, "attitude_quaternion": [1, 0, 0, 0]}
-    link.subscriptions["HIL_STATE_QUATERNION"](hil, 10.06)
-    truth = source.pose(10.07)
+    link.subscriptions["HIL_STATE_QUATERNION"](hil, 10.6)
+    truth = source.pose(10.61)
     assert truth.source == "hil" and truth.position_ned == (-2.5, 0.0, -0.3)  # the anchor
     higher = {**hil, "alt": 1300}
-    link.subscriptions["HIL_STATE_QUATERNION"](higher, 10.08)
-    assert source.pose(10.09).position_ned == pytest.approx((-2.5, 0.0, -1.3))
-    stale = 10.08 + POSE_MAX_AGE_S + 0.01
+    link.subscriptions["HIL_STATE_QUATERNION"](higher, 10.62)
+    assert source.pose(10.63).position_ned == pytest.approx((-2.5, 0.0, -1.3))
+    stale = 10.62 + POSE_MAX_AGE_S + 0.01
     link.state.local_t = link.state.attitude_t = stale
-    assert source.pose(stale).source == "local"  # the truth went silent: fall back
-    assert source.pose(stale + POSE_MAX_AGE_S + 0.01) is None
-    assert len(link.requests) == 1
-    assert source.pose(10.0 + HIL_REQUEST_S) is None
-    assert len(link.requests) == 2  # asked again after HIL_REQUEST_S of silence
+    assert source.pose(stale) is None  # the truth went silent: so do the sensors
+    assert source.pose(10.0 + 2 * HIL_REQUEST_S) is None
+    assert len(link.requests) == 3  # and asked for again while silent
+
+
+def test_an_autopilot_without_ground_truth_gives_its_local_position_after_a_wait():
+    link = FakeLink()
+    source = PoseSource(link, start_ned=(-2.5, 0.0, -0.3))
+    link.state.local_ned = (-2.0, 0.5, -1.0, 0.0, 0.0, 0.0)
+    link.state.attitude = (0.0, 0.1, 0.2)
+    for t in (10.0, 10.0 + HIL_WAIT_S - 0.01):
+        link.state.local_t = link.state.attitude_t = t
+        assert source.pose(t) is None
+    t = 10.0 + HIL_WAIT_S
+    link.state.local_t = link.state.attitude_t = t
+    local = source.pose(t)
+    assert local.source == "local"
+    assert local.position_ned == (-2.0, 0.5, -1.0) and local.attitude_rpy == (0.0, 0.1, 0.2)
+    assert source.pose(t + POSE_MAX_AGE_S + 0.01) is None  # and only while it is fresh
 
 
 SCALARS = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(), st.text(max_size=3))

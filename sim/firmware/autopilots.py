@@ -97,9 +97,11 @@ class Px4:
 
     @staticmethod
     def companion_link(params: dict[str, tuple[float, int]]) -> dict:
-        """The [link] the companion needs here: the EKF origin where SIH puts the vehicle."""
+        """The [link] the companion needs here: the EKF origin where SIH puts the vehicle,
+        the system id of this instance."""
         lat, lon, alt = (params[f"SIH_LOC_{k}"][0] for k in ("LAT0", "LON0", "H0"))
-        return {"autopilot": "px4", "ekf_origin": [lat, lon, alt]}
+        system_id = int(params["MAV_SYS_ID"][0])
+        return {"autopilot": "px4", "ekf_origin": [lat, lon, alt], "autopilot_system_id": system_id}
 
     @staticmethod
     def companion_vehicle(params: dict[str, tuple[float, int]]) -> dict:

@@ -20,7 +20,10 @@ its estimator's flags), statustext.log, and the firmware's own flight log in DIR
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
+import signal
 import subprocess
 import sys
 import threading
@@ -29,6 +32,7 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
+from pymavlink import mavutil
 
 from companion.cli import UsageError
 from companion.config import DEFAULT_CONFIG, dump_toml, load_config
@@ -40,11 +44,12 @@ from sim.firmware.params import load_param_files
 from sim.firmware.pilot import FirmwarePilot, PilotError
 from sim.firmware.truth import TruthRecorder
 from sim.plots import plot_sitl
-from sim.scenario import Scenario, load_scenario, scenario_names
-from sim.sitl_command import _events, _stop_companion
+from sim.scenario import Fault, Scenario, load_scenario, scenario_names
+from sim.sitl_command import _events, _signal, _stop_companion
 from sim.summary import read_csv, summarise
 
 DEFAULT_SCENARIO = "wall_hold"
+FIRMWARE_FAULTS = ("companion_sigterm", "companion_sigkill", "rc_lost")
 HEARTBEAT_TIMEOUT_S = 30.0
 VISION_TIMEOUT_S = 45.0
 AUTOPILOT_COLUMNS = [
@@ -124,9 +129,10 @@ def run_firmware(
             gcs.close()
         firmware.stop()
     summary_extra["run_s"] = time.monotonic() - started
+    figures = {**_autopilot_figures(out / "autopilot.csv"), **_fault_figures(out, scenario)}
     summary = summarise(
         out, scenario.name, _events(out / "companion" / "events.jsonl"),
-        {**summary_extra, **_autopilot_figures(out / "autopilot.csv")},
+        {**summary_extra, **figures},
         towards_wall=scenario.world.wall().normal,
     )  # fmt: skip
     plot_sitl(out)
@@ -134,7 +140,8 @@ def run_firmware(
 
 
 def _connect(firmware: Firmware, autopilot) -> Gcs:
-    gcs = Gcs(firmware.gcs_url, bytewise_params=autopilot.bytewise_params)
+    gcs = Gcs(firmware.gcs_url, bytewise_params=autopilot.bytewise_params,
+              target_system=firmware.system_id)  # fmt: skip
     try:
         gcs.wait_for(lambda: gcs.newest("HEARTBEAT") is not None, HEARTBEAT_TIMEOUT_S,
                      f"{firmware.name} heartbeat on {firmware.gcs_url}")  # fmt: skip
@@ -156,10 +163,34 @@ def _configured(firmware: Firmware, autopilot, out: Path):
         gcs.close()
         raise RunError("parameters: " + "; ".join(bad))
     if autopilot.restart_after_params:
+        _save_params(gcs)
         gcs.close()
         firmware.restart()
         gcs = _connect(firmware, autopilot)
-    return gcs, gcs.fetch_params(), _version(gcs, autopilot.name)
+    params = gcs.fetch_params()
+    lost = _not_holding(params, reports)
+    if lost:
+        gcs.close()
+        raise RunError(f"parameters not kept across the restart: {lost}")
+    return gcs, params, _version(gcs, autopilot.name)
+
+
+def _save_params(gcs: Gcs) -> None:
+    """MAV_CMD_PREFLIGHT_STORAGE (write): PX4 saves changed parameters a moment after each
+    change, and a stop in that moment would lose them."""
+    result = gcs.command(mavutil.mavlink.MAV_CMD_PREFLIGHT_STORAGE, 1, timeout_s=6.0)
+    if result != 0:
+        raise RunError(f"saving the parameters refused (MAV_RESULT {result})")
+
+
+def _not_holding(params: dict, reports) -> dict:
+    """Names whose value the firmware does not hold as loaded: name -> (wanted, holds)."""
+    wanted = {name: now for r in reports for name, (_, now) in r.changed.items()}
+    return {
+        name: (value, params[name][0])
+        for name, value in wanted.items()
+        if name in params and not math.isclose(value, params[name][0], abs_tol=1e-6)
+    }
 
 
 def _version(gcs: Gcs, name: str) -> str:
@@ -177,10 +208,17 @@ def _fly(firmware, autopilot, gcs: Gcs, params, scenario_and_ref, config_path, o
     scenario, reference = scenario_and_ref
     for message_id, rate in autopilot.streams.values():
         gcs.request_interval(message_id, rate)
-    pilot = FirmwarePilot(scenario, gcs, autopilot, {k: v[1] for k, v in params.items()})
+    companion = None
+
+    def on_fault(kind: str) -> None:
+        if companion is not None:
+            _signal(companion, signal.SIGKILL if kind == "companion_sigkill" else signal.SIGTERM)
+
+    types = {k: v[1] for k, v in params.items()}
+    pilot = FirmwarePilot(scenario, gcs, autopilot, types, on_fault=on_fault)
     truth = TruthRecorder(gcs, autopilot.truth_message, scenario, load_config(config_path),
                           out / "truth.csv", scenario_time=pilot.scenario_time,
-                          mode=lambda: autopilot.mode(gcs))  # fmt: skip
+                          mode=lambda: autopilot.mode(gcs), faults=pilot.active_faults)  # fmt: skip
     log = AutopilotLog(gcs, autopilot, out, pilot.scenario_time)
     truth.keep_streaming()
     runtime = out / "companion.toml"
@@ -254,8 +292,44 @@ def _autopilot_figures(path: Path) -> dict:
     }
 
 
+def _fault_figures(out: Path, scenario: Scenario) -> dict:
+    """After the first fault, from the truth: the modes the autopilot went through (with the
+    seconds after the fault each began), how far the vehicle moved horizontally from where it
+    was, and the tool's least clearance to the wall."""
+    if not scenario.faults:
+        return {}
+    fault = scenario.faults[0]
+    truth = read_csv(out / "truth.csv")
+    after = truth["t"] >= fault.t
+    if not after.any():
+        return {"fault": fault.kind, "fault_t": fault.t}
+    t, modes = truth["t"][after], [m for m, a in zip(truth["mode"], after, strict=True) if a]
+    north, east = truth["n"][after], truth["e"][after]
+    entered = [(m, round(float(t[i] - fault.t), 2)) for i, m in enumerate(modes)
+               if i == 0 or modes[i - 1] != m]  # fmt: skip
+    return {
+        "fault": fault.kind,
+        "fault_t": fault.t,
+        "modes_after_fault": entered,
+        "drift_after_fault_m": float(np.max(np.hypot(north - north[0], east - east[0]))),
+        "min_tool_clearance_after_fault_m": float(np.nanmin(truth["tool_clearance_m"][after])),
+    }
+
+
 def _entered(modes) -> list[str]:
     return [m for i, m in enumerate(modes) if i == 0 or modes[i - 1] != m]
+
+
+def parse_fault(text: str) -> Fault:
+    """KIND@T (s, scenario time), one of FIRMWARE_FAULTS, lasting to the end."""
+    kind, _, at = text.partition("@")
+    try:
+        t = float(at)
+    except ValueError:
+        t = math.nan
+    if kind not in FIRMWARE_FAULTS or not math.isfinite(t) or t < 0:
+        raise UsageError(f"--fault {text!r}: expected KIND@T, KIND one of {FIRMWARE_FAULTS}")
+    return Fault(t, kind)
 
 
 def main(argv: list[str]) -> int:
@@ -276,9 +350,14 @@ def main(argv: list[str]) -> int:
     )
     parser.add_argument("--config", type=Path, default=None, help="vehicle configuration")
     parser.add_argument("--instance", type=int, default=0, help="SITL instance (ports)")
+    parser.add_argument("--fault", action="append", default=[], metavar="KIND@T",
+                        help="a fault at scenario time T s, e.g. companion_sigkill@14; one of: "
+                        + ", ".join(FIRMWARE_FAULTS))  # fmt: skip
     args = parser.parse_args(argv)
+    scenario = load_scenario(args.scenario, load_config(args.config or DEFAULT_CONFIG))
+    scenario = dataclasses.replace(scenario, faults=tuple(map(parse_fault, args.fault)))
     try:
-        summary = run_firmware(args.autopilot, args.scenario, args.out, sitl_dir=args.sitl_dir,
+        summary = run_firmware(args.autopilot, scenario, args.out, sitl_dir=args.sitl_dir,
                                config_path=args.config, instance=args.instance)  # fmt: skip
     except (RunError, FirmwareError) as e:
         raise UsageError(str(e)) from None

@@ -9,6 +9,8 @@ PARAM_VALUE echo.
 
 Integer parameters: PX4 sends and takes them as the raw bytes of the int in PARAM_VALUE's
 float (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), ArduPilot as the value cast to float.
+(An int whose bytes are a signalling NaN cannot pass through a Python float, pymavlink's
+included: no parameter nwps sets has one.)
 """
 
 from __future__ import annotations

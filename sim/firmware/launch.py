@@ -63,6 +63,11 @@ class Firmware:
         return f"tcp:127.0.0.1:{5760 + 10 * self.instance}"
 
     @property
+    def system_id(self) -> int:
+        """PX4 SITL's rcS sets MAV_SYS_ID = INSTANCE + 1 at every boot; ArduPilot's is 1."""
+        return self.instance + 1 if self.name == "px4" else 1
+
+    @property
     def console(self) -> Path:
         return self.rundir / ("px4.log" if self.name == "px4" else "arducopter.out")
 
@@ -134,9 +139,7 @@ def _not_zombie(pid: int) -> bool:
 
 
 def px4(sitl_dir: Path, rundir: Path, instance: int = 0, **env: str) -> Firmware:
-    """PX4 SITL sets MAV_SYS_ID = INSTANCE + 1; every instance here is system 1, as a vehicle
-    is (the companion talks to system 1), each on its own ports."""
-    return Firmware("px4", sitl_dir, rundir, instance, {"PX4_PARAM_MAV_SYS_ID": "1", **env})
+    return Firmware("px4", sitl_dir, rundir, instance, dict(env))
 
 
 def ardupilot(sitl_dir: Path, rundir: Path, instance: int = 0, **env: str) -> Firmware:

@@ -29,9 +29,16 @@ class PilotError(Exception):
 
 
 class FirmwarePilot:
-    def __init__(self, scenario: Scenario, gcs: Gcs, autopilot, param_types: dict[str, int]):
+    """``on_fault(kind)`` is told of each companion fault (companion_sigterm, _sigkill) as it
+    starts; rc_lost the pilot does itself (the transmitter falls silent)."""
+
+    def __init__(
+        self, scenario: Scenario, gcs: Gcs, autopilot, param_types: dict[str, int], on_fault=None
+    ):
         self.scenario, self.gcs, self.autopilot = scenario, gcs, autopilot
         self.param_types = param_types
+        self.on_fault = on_fault or (lambda kind: None)
+        self._started: set = set()
         self.log: list[dict] = []  # one entry per action: t, command, result, waited_s
         self._scenario_t = -1.0
         self._lock = threading.Lock()
@@ -52,6 +59,7 @@ class FirmwarePilot:
                 break
             with self._lock:
                 self._scenario_t = t
+            self._start_faults(t)
             self._send_rc(t)
             while actions and t >= actions[0].t:
                 waited = clock()
@@ -59,8 +67,19 @@ class FirmwarePilot:
                 paused_s += clock() - waited
             time.sleep(RC_PERIOD_S)
 
+    def active_faults(self) -> str:
+        t = self.scenario_time()
+        return " ".join(f.kind for f in self.scenario.faults if f.active(t))
+
+    def _start_faults(self, t: float) -> None:
+        for fault in self.scenario.faults:
+            if fault.active(t) and fault not in self._started:
+                self._started.add(fault)
+                self.on_fault(fault.kind)
+
     def _send_rc(self, t: float) -> None:
-        if self.scenario.pilot is not None:
+        rc_lost = any(f.kind == "rc_lost" and f.active(t) for f in self.scenario.faults)
+        if self.scenario.pilot is not None and not rc_lost:
             self.gcs.rc_override(self.scenario.pilot.channels_at(max(t, 0.0)))
 
     def _do(self, action: GcsAction, t: float) -> None:

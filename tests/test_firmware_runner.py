@@ -1,0 +1,172 @@
+"""The pure parts of the real-firmware runner (sim/firmware/), without a firmware: parameter
+encoding, the loader's report, the pilot's clock that waits for the autopilot, the fault
+option, the hold figures of the summary."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from companion.cli import UsageError
+from companion.param_files import Param
+from sim.firmware.command import parse_fault
+from sim.firmware.gcs import decode_param, encode_param
+from sim.firmware.params import load_params
+from sim.firmware.pilot import FirmwarePilot, PilotError
+from sim.scenario import load_scenario
+from sim.summary import hold_figures
+
+
+def _quiet_or_number(value: int) -> bool:
+    """Bytes that are a signalling NaN as a float32 come back quieted from any Python float
+    (so from pymavlink too): no PX4 parameter has such a value (|v| >= 2**22 and negative)."""
+    bits = value & 0xFFFFFFFF
+    return (bits & 0x7F800000) != 0x7F800000 or bool(bits & 0x400000) or not bits & 0x7FFFFF
+
+
+@given(st.integers(-(2**31), 2**31 - 1).filter(_quiet_or_number), st.sampled_from([1, 2, 4, 6]))
+def test_px4_integer_parameters_travel_as_their_bytes(value, mav_type):
+    raw = encode_param(value, mav_type, bytewise=True)
+    assert decode_param(raw, mav_type, bytewise=True) == value
+    assert encode_param(value, mav_type, bytewise=False) == float(value)  # ArduPilot
+
+
+class FakeGcs:
+    """Holds parameters; refuses to change the ones in ``stuck``."""
+
+    def __init__(self, have, stuck=()):
+        self.have, self.stuck, self.sets = dict(have), set(stuck), []
+
+    def set_param(self, name, value, mav_type):
+        self.sets.append(name)
+        if name not in self.stuck:
+            self.have[name] = (value, mav_type)
+        return self.have[name][0]
+
+
+def test_the_loader_sets_what_differs_and_reports_the_rest():
+    have = {"EKF2_EV_CTRL": (0.0, 6), "EKF2_EVP_NOISE": (0.1, 9), "COM_RC_IN_MODE": (1.0, 6),
+            "NAV_RCL_ACT": (3.0, 6)}  # fmt: skip
+    gcs = FakeGcs(have, stuck={"COM_RC_IN_MODE"})
+    params = [Param("EKF2_EV_CTRL", 1, 1, ""), Param("EKF2_EVP_NOISE", 0.1, 2, ""),
+              Param("COM_RC_IN_MODE", 0, 3, ""), Param("NAV_RCL_ACT", 3, 4, ""),
+              Param("SER_TEL2_BAUD", 921600, 5, ""), Param("NO_SUCH_PARAM", 1, 6, "")]  # fmt: skip
+    report = load_params(gcs, params, autopilot="px4", source="f.params", have=have)
+    assert report.changed == {"EKF2_EV_CTRL": (0.0, 1)}
+    assert sorted(report.unchanged) == ["EKF2_EVP_NOISE", "NAV_RCL_ACT"]  # float32 or equal
+    assert report.hardware_only == ["SER_TEL2_BAUD"]  # sitl_configs/known_params list
+    assert report.unknown == ["NO_SUCH_PARAM"] and not report.ok
+    assert report.refused == {"COM_RC_IN_MODE": (0, 1.0)}
+    assert "NO_SUCH_PARAM" in report.problems() and "COM_RC_IN_MODE = 1" in report.problems()
+    assert "SER_TEL2_BAUD" not in gcs.sets and "NO_SUCH_PARAM" not in gcs.sets
+
+
+class FakeAutopilot:
+    """Arms and finishes its take-off only after a delay, as a real one does."""
+
+    name = "px4"
+
+    def __init__(self, clock, arm_after_s=0.3, takeoff_s=0.6, refuse=()):
+        self.clock, self.arm_after_s, self.takeoff_s = clock, arm_after_s, takeoff_s
+        self.refuse, self.sent = set(refuse), []
+        self._armed_at = self._took_off_at = math.inf
+
+    def _do(self, what, then=None):
+        self.sent.append((what, self.clock()))
+        return 4 if what in self.refuse else 0
+
+    def arm(self, gcs):
+        self._armed_at = self.clock() + self.arm_after_s
+        return self._do("arm")
+
+    def armed(self, gcs):
+        return self.clock() >= self._armed_at
+
+    def takeoff(self, gcs, climb_m, param_types):
+        self.climb_m = climb_m
+        self._took_off_at = self.clock() + self.takeoff_s
+        return self._do("takeoff")
+
+    def takeoff_done(self, gcs):
+        return self.clock() >= self._took_off_at
+
+    def land(self, gcs):
+        return self._do("land")
+
+    def disarm(self, gcs):
+        return self._do("disarm")
+
+
+class RcGcs:
+    def __init__(self, clock):
+        self.clock, self.rc, self.statustexts = clock, [], [(0.0, 2, "Arming denied")]
+
+    def rc_override(self, channels):
+        self.rc.append((self.clock(), channels[4]))
+
+
+def short_flight():
+    scenario = load_scenario("firmware_fault")
+    return scenario.__class__(**{**vars(scenario), "duration_s": 4.0})
+
+
+def test_the_scenario_clock_waits_for_armed_and_for_the_take_off():
+    import time
+
+    gcs = RcGcs(time.monotonic)
+    autopilot = FakeAutopilot(time.monotonic)
+    pilot = FirmwarePilot(short_flight(), gcs, autopilot, {})
+    start = time.monotonic()
+    pilot.play()
+    took = time.monotonic() - start
+    assert [a["command"] for a in pilot.log] == ["arm", "takeoff"]
+    assert pilot.log[0]["waited_s"] >= 0.3 and pilot.log[1]["waited_s"] >= 0.6
+    assert took >= 4.0 + 0.3 + 0.6  # the scenario's 4 s plus the waits
+    assert autopilot.climb_m == pytest.approx(1.5 - 0.3)  # above home: 0.3 m is the rest height
+    during = [t for t, _ in gcs.rc if autopilot.sent[0][1] < t < autopilot.sent[1][1]]
+    assert len(during) >= 4  # the transmitter went on while arming waited
+
+
+def test_a_refused_action_ends_the_flight_naming_it_and_the_autopilots_words():
+    import time
+
+    pilot = FirmwarePilot(short_flight(), RcGcs(time.monotonic),
+                          FakeAutopilot(time.monotonic, refuse={"arm"}), {})  # fmt: skip
+    with pytest.raises(PilotError, match=r"arm at t=0\.5 s: arm refused .*Arming denied"):
+        pilot.play()
+
+
+def test_faults_parse_or_name_what_is_wrong():
+    assert (parse_fault("companion_sigkill@14").kind, parse_fault("rc_lost@3.5").t) == (
+        "companion_sigkill",
+        3.5,
+    )
+    for bad in ("gust@3", "rc_lost", "rc_lost@x", "rc_lost@-1"):
+        with pytest.raises(UsageError, match="KIND@T"):
+            parse_fault(bad)
+
+
+def test_hold_figures_measure_along_wall_motion_yaw_and_tilt_from_each_holds_start():
+    t = np.arange(0.0, 20.0, 0.1)
+    truth = {"t_mono": t, "n": -1.0 + 0 * t, "e": 0.01 * t, "yaw": np.radians(1.0) + 0 * t,
+             "roll": np.radians(3.0) + 0 * t, "pitch": 0 * t}  # fmt: skip
+    hold = np.concatenate([t[(t >= 2) & (t < 6)], t[(t >= 10) & (t < 12)]])
+    figures = hold_figures(hold, truth, (1.0, 0.0, 0.0))
+    assert figures["along_wall_error_m"]["max"] == pytest.approx(0.04, abs=0.002)  # 4 s
+    assert figures["hold_yaw_error_deg"]["max"] == pytest.approx(1.0)
+    assert figures["hold_tilt_deg"]["p95"] == pytest.approx(3.0)
+    facing_east = hold_figures(hold, {**truth, "yaw": np.radians(91.0) + 0 * t}, (0, 1, 0))
+    assert facing_east["hold_yaw_error_deg"]["max"] == pytest.approx(1.0)
+    assert facing_east["along_wall_error_m"]["max"] == pytest.approx(0.0, abs=1e-9)  # north
+
+
+def test_hold_figures_of_no_hold_are_nan():
+    empty = hold_figures(np.array([]), {"t_mono": np.arange(3.0), **{
+        k: np.zeros(3) for k in ("n", "e", "yaw", "roll", "pitch")}}, (1, 0, 0))  # fmt: skip
+    assert math.isnan(empty["along_wall_error_m"]["rms"]) and math.isnan(
+        empty["hold_tilt_deg"]["p95"]
+    )
