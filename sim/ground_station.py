@@ -1,19 +1,20 @@
 """A scripted ground station (pymavlink): the scenario's arm / take-off / land actions and, for
 an autopilot outside this process, the scenario's transmitter as RC_CHANNELS_OVERRIDE.
 
-``sim/sitl.py`` uses it beside the mock PX4 (whose RC it sets in process); `nwps pilot`
-plays a whole scenario to an autopilot SITL (PX4 SIH), which has no RC receiver.
+``sim/sitl.py`` uses it beside the mock PX4 (whose RC it sets in process). `nwps pilot`
+plays a whole scenario to an autopilot outside this process (a real SITL, or the mock over
+the network) with sim/firmware/pilot.py, which waits for what the autopilot reports.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import time
 
 from pymavlink import mavutil
 
-from sim.scenario import GcsAction, Scenario, load_scenario, scenario_names
+from companion.cli import UsageError
+from sim.scenario import GcsAction, load_scenario, scenario_names
 
 RC_PERIOD_S = 0.05  # 20 Hz of RC_CHANNELS_OVERRIDE
 PX4_GCS_URL = "udpout:127.0.0.1:18570"  # PX4 SITL's ground-station link (it sends to 14550)
@@ -41,8 +42,9 @@ class GroundStation:
         commands = {
             "arm": (mav.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0]),
             "disarm": (mav.MAV_CMD_COMPONENT_ARM_DISARM, [0, 0, 0, 0, 0, 0, 0]),
-            "takeoff": (mav.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, math.nan, 0, 0, altitude]),
-            "land": (mav.MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, 0, 0, 0]),
+            # lat/lon NaN: here (PX4 flies to a given place, and 0, 0 is one)
+            "takeoff": (mav.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, math.nan, math.nan, math.nan, altitude]),
+            "land": (mav.MAV_CMD_NAV_LAND, [0, 0, 0, math.nan, math.nan, math.nan, math.nan]),
         }
         command, params = commands[action.command]
         self.connection.mav.command_long_send(1, 1, command, 0, *params)
@@ -56,24 +58,15 @@ class GroundStation:
         self.connection.close()
 
 
-def play(scenario: Scenario, station: GroundStation, *, clock=time.monotonic, sleep=time.sleep):
-    """The scenario's pilot and actions, in real time from now, over ``station``."""
-    actions = list(scenario.actions)
-    start = next_heartbeat = clock()
-    while (t := clock() - start) < scenario.duration_s:
-        if scenario.pilot is not None:
-            station.send_rc(scenario.pilot.channels_at(t))
-        while actions and t >= actions[0].t:
-            station.send_action(actions.pop(0))
-        if clock() >= next_heartbeat:
-            station.heartbeat()
-            next_heartbeat += 1.0
-        sleep(RC_PERIOD_S)
-
-
 def main(argv: list[str]) -> int:
-    """`nwps pilot SCENARIO [--url URL]`: a scenario's transmitter and ground-station actions
-    to an autopilot SITL, with `nwps run --virtual-world SCENARIO` beside it."""
+    """`nwps pilot SCENARIO [--url URL] [--autopilot px4|ardupilot]`: a scenario's
+    transmitter and ground-station actions to an autopilot SITL, with `nwps run
+    --virtual-world SCENARIO` beside it; timed by what the autopilot reports
+    (sim/firmware/pilot.py), then it lands and waits for the disarm."""
+    from sim.firmware.autopilots import AUTOPILOTS
+    from sim.firmware.gcs import Gcs, GcsError
+    from sim.firmware.pilot import FirmwarePilot, PilotError
+
     parser = argparse.ArgumentParser(
         prog="nwps pilot",
         description="fly a scenario's transmitter (RC_CHANNELS_OVERRIDE) and ground-station "
@@ -81,12 +74,22 @@ def main(argv: list[str]) -> int:
     )
     parser.add_argument("scenario", help=f"one of: {', '.join(scenario_names())}, or a file")
     parser.add_argument("--url", default=PX4_GCS_URL, help=f"pymavlink URL (default {PX4_GCS_URL})")
+    parser.add_argument("--autopilot", choices=sorted(AUTOPILOTS), default="px4")
+    parser.add_argument("--system-id", type=int, default=1, help="the autopilot's MAV_SYS_ID")
     args = parser.parse_args(argv)
     scenario = load_scenario(args.scenario)
-    station = GroundStation(args.url, takeoff_amsl=False)
+    autopilot = AUTOPILOTS[args.autopilot]()
+    gcs = Gcs(args.url, bytewise_params=autopilot.bytewise_params, target_system=args.system_id)
     print(f"nwps pilot: {scenario.name}, {scenario.duration_s:.0f} s, to {args.url}")
     try:
-        play(scenario, station)
+        gcs.wait_for(lambda: gcs.newest("HEARTBEAT") is not None, 30.0, "autopilot heartbeat")
+        types = {name: kind for name, (_, kind) in gcs.fetch_params().items()}
+        pilot = FirmwarePilot(scenario, gcs, autopilot, types)
+        pilot.play()
+        disarmed = pilot.land_and_disarm()
+    except (GcsError, PilotError) as e:
+        raise UsageError(str(e)) from None
     finally:
-        station.close()
+        gcs.close()
+    print(f"nwps pilot: {len(pilot.log)} actions, " + ("disarmed" if disarmed else "still armed"))
     return 0

@@ -661,6 +661,10 @@ class MockPx4:
         if not self.armed or not self.estimator.xy_valid:
             return DENIED
         self._set_mode(now, Px4Mode.AUTO_TAKEOFF, "Takeoff")
+        if math.isfinite(p[4]) and math.isfinite(p[5]):  # lat, lon: PX4 flies there (NaN: here)
+            north = math.radians(p[4] - REF_LAT_DEG) * EARTH_RADIUS_M
+            east = math.radians(p[5] - REF_LON_DEG) * EARTH_RADIUS_M
+            self._takeoff_target[:2] = (north, east * math.cos(math.radians(REF_LAT_DEG)))
         if math.isfinite(p[6]):  # param7: altitude AMSL; local down 0 is REF_ALT_M
             self._takeoff_target[2] = REF_ALT_M - p[6]
         return ACCEPTED

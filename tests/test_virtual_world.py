@@ -6,16 +6,13 @@ against the mock PX4 and the simulated vehicle in real time, with NO simulated s
 simulator's side (SitlWorld(sensors=False)): the only way the companion can see the wall is
 through the bridge, from the mock's HIL_STATE_QUATERNION. Tolerances are said where asserted.
 
-`external_sitl`: the same against a real PX4 SIH, when NWPS_PX4_SITL names it (a MAVLink URL
-of a running SIH such as udpin://0.0.0.0:14540, or a PX4-Autopilot checkout to start it in).
+The real PX4 SIH flies it in tests/test_real_px4.py (`nwps sitl px4`).
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
-import os
 import re
 import signal
 import socket
@@ -35,9 +32,7 @@ from pymavlink.quaternion import Quaternion
 
 from companion.config import DEFAULT_CONFIG, dump_toml, load_config
 from companion.link import AutopilotLink, LinkState
-from sim.ground_station import PX4_GCS_URL, GroundStation, play
 from sim.mock_autopilot import EARTH_RADIUS_M, REF_ALT_M, REF_LAT_DEG, REF_LON_DEG, MockPx4
-from sim.scenario import load_scenario
 from sim.sitl_command import run_sitl
 from sim.summary import read_csv
 from sim.virtual_world import (
@@ -265,8 +260,6 @@ def test_flies_the_mock_px4_from_its_reported_pose(tmp_path):
 
 # --- as a user flies a SITL: autopilot, `nwps run --virtual-world`, `nwps pilot` -----------------
 
-PX4_SITL = os.environ.get("NWPS_PX4_SITL", "")
-
 
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -285,11 +278,12 @@ def fly_beside(tmp_path: Path, url: str, gcs_url: str, scenario: str = "hold_nea
         companion = subprocess.Popen(command + ["--log-dir", str(logs)], stdout=out, stderr=out)
         try:
             wait_for_healthy(logs / "ticks.csv", companion)
-            station = GroundStation(gcs_url, takeoff_amsl=False)
-            try:
-                play(load_scenario(scenario), station)
-            finally:
-                station.close()
+            pilot = subprocess.run(
+                [NWPS, "pilot", scenario, "--url", gcs_url],
+                capture_output=True, text=True, timeout=120, check=False,
+            )  # fmt: skip
+            assert pilot.returncode == 0, pilot.stderr
+            assert "disarmed" in pilot.stdout  # it landed and PX4 disarmed
         finally:
             companion.send_signal(signal.SIGINT)
             companion.wait(timeout=15)
@@ -335,41 +329,4 @@ def test_a_user_flies_the_mock_px4_over_the_network_with_nwps_pilot(tmp_path):
     finally:
         mock.send_signal(signal.SIGINT)
         mock.wait(timeout=10)
-    assert_flew_the_virtual_wall(bridge, ticks)
-
-
-@contextlib.contextmanager
-def px4_sih(location: str):
-    """The (companion URL, ground-station URL) of a PX4 SIH: the one given (a running SIH), or
-    one started in a PX4 checkout with the documented command, in its own process group."""
-    if not Path(location).is_dir():
-        yield location, PX4_GCS_URL
-        return
-    px4 = subprocess.Popen(
-        ["make", "px4_sitl", "sihsim_quadx"],
-        cwd=location,
-        env=os.environ | {"HEADLESS": "1"},
-        stdin=subprocess.PIPE,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    try:
-        yield "udpin://0.0.0.0:14540", PX4_GCS_URL
-    finally:
-        for sig in (signal.SIGINT, signal.SIGKILL):  # SIGKILL only if it ignored SIGINT
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(px4.pid, sig)
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                px4.wait(timeout=10)
-                break
-
-
-@pytest.mark.external_sitl
-@pytest.mark.skipif(
-    not PX4_SITL, reason="NWPS_PX4_SITL names no PX4 SIH (a MAVLink URL or a PX4 checkout)"
-)
-def test_flies_a_virtual_wall_with_px4_sih(tmp_path):
-    with px4_sih(PX4_SITL) as (url, gcs_url):
-        bridge, ticks = fly_beside(tmp_path, url, gcs_url)
     assert_flew_the_virtual_wall(bridge, ticks)

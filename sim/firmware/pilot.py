@@ -2,12 +2,13 @@
 does with a transmitter and QGroundControl, timed by what the autopilot reports.
 
 The scenario's clock stops while an action waits for its effect: arming until the autopilot
-reports armed, take-off until it is in the air and has finished its take-off, so that the
-pilot's switch to Auto-horizontal comes after the take-off however long the firmware takes
-(PX4 needs 4-5 s after its local position is valid before it takes off). The transmitter
-(RC_CHANNELS_OVERRIDE at 20 Hz) keeps sending through the waits, with the sticks where the
-scenario has them at that moment. Any refused or timed-out action ends the flight with a
-PilotError naming it and the autopilot's last words (its STATUSTEXTs).
+accepts it (asked again while its pre-arm checks refuse) and reports armed, take-off until it
+is in the air and has finished its take-off, so that the pilot's switch to Auto-horizontal
+comes after the take-off however long the firmware takes (PX4 needs 4-5 s after its local
+position is valid before it takes off). The transmitter (RC_CHANNELS_OVERRIDE at 20 Hz) keeps
+sending through the waits, with the sticks where the scenario has them at that moment. A
+refused or timed-out action ends the flight with a PilotError naming it and the autopilot's
+last words (its STATUSTEXTs).
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ from sim.firmware.gcs import Gcs, GcsError
 from sim.scenario import GcsAction, Scenario
 
 RC_PERIOD_S = 0.05
-ARM_TIMEOUT_S = 10.0
+ARM_TIMEOUT_S = 20.0
+ARM_RETRY_S = 1.0
 TAKEOFF_TIMEOUT_S = 30.0
 ARMING_SETTLE_S = {"px4": 0.0, "ardupilot": 2.0}  # ArduPilot ignores a take-off sooner
 
@@ -96,7 +98,7 @@ class FirmwarePilot:
     def _send(self, action: GcsAction) -> int:
         ap, gcs = self.autopilot, self.gcs
         if action.command == "arm":
-            result = self._accepted("arm", ap.arm(gcs))
+            result = self._until_accepted("arm", lambda: ap.arm(gcs), ARM_TIMEOUT_S)
             self._wait(lambda: ap.armed(gcs), ARM_TIMEOUT_S, "armed")
             self._hold_sticks(ARMING_SETTLE_S[ap.name])
             return result
@@ -108,6 +110,14 @@ class FirmwarePilot:
         if action.command == "land":
             return self._accepted("land", ap.land(gcs))
         return self._accepted("disarm", ap.disarm(gcs))
+
+    def _until_accepted(self, what: str, send, timeout_s: float) -> int:
+        """Arming is refused until the autopilot's checks pass (PX4: a second or so after its
+        position is valid): asked again every ARM_RETRY_S until accepted."""
+        deadline = self.gcs.clock() + timeout_s
+        while (result := send()) != 0 and self.gcs.clock() < deadline:
+            self._hold_sticks(ARM_RETRY_S)
+        return self._accepted(what, result)
 
     def _accepted(self, what: str, result: int) -> int:
         if result != 0:  # MAV_RESULT_ACCEPTED
