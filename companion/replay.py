@@ -6,7 +6,7 @@ Input: one row per event with the columns
 this row". A LIDAR cell that is NaN, inf or <= 0 is an invalid sample (counted); a UWB fix or
 attitude needs all three of its cells, and a non-finite one is dropped and counted.
 Output: one row per input row, the estimate after that row:
-``t,wall_distance_m,wall_yaw_rad,sigma_m,pos_n_m,pos_e_m,pos_d_m,valid``.
+``t,wall_distance_m,wall_yaw_rad,sigma_m,pos_n_m,pos_e_m,pos_d_m,valid,wall_valid``.
 """
 
 from __future__ import annotations
@@ -215,7 +215,7 @@ def read_log(path: str) -> Log:
     return Log(t, values[:, _LIDARS], filled[:, _LIDARS], *groups, dropped)
 
 
-_ROW_FORMAT = "%r,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%d\n"  # OUTPUT_COLUMNS
+_ROW_FORMAT = "%r,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%d,%d\n"  # OUTPUT_COLUMNS
 
 
 def write_output(path: str, out: np.ndarray) -> None:

@@ -7,6 +7,7 @@ normal points to the vehicle's right (the vehicle must yaw right to face it).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 Vec3 = tuple[float, float, float]
@@ -42,6 +43,15 @@ class NwpsEstimate:
     m^2); yaw_rad: the vehicle's heading in world NED; healthy: every source this estimate
     relies on is fresh; reset_counter: incremented when the filter restarts (a jump the
     autopilot must not smooth over); lidars_used: sensors in the last fit; source: the fusion.
+
+    The wall edges (docs/estimator.md, "Wall edges"): wall_valid is false when the LIDARs have
+    lost the wall (its end, an opening, a pillar, a recess: the beams left it or jumped to
+    another surface), with wall_reason saying why; wall_distance_m is then the fusion's
+    prediction from the UWB and the IMU, never the other surface's. along_wall_m: the body
+    origin's along-wall coordinate (wall frame, + to the right facing the wall; UWB + IMU);
+    along_limits_m: the along-wall range of the body origin that keeps every beam's footprint
+    on the surveyed wall ((-inf, inf) without a survey); edge_side: +1 / -1 when beams on the
+    right / left left the wall in the last cycle while others kept it, else 0.
     """
 
     t: float
@@ -56,3 +66,8 @@ class NwpsEstimate:
     reset_counter: int
     lidars_used: tuple[bool, ...]
     source: str
+    wall_valid: bool = True
+    wall_reason: str = ""
+    along_wall_m: float = math.nan
+    along_limits_m: tuple[float, float] = (-math.inf, math.inf)
+    edge_side: int = 0

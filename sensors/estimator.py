@@ -14,7 +14,12 @@ What it adds to the per-snapshot fits of sensors/wallfit.py is history:
   true one (time constant ``yaw_time_constant_s``), so the vehicle's own yawing passes at once
   while fit noise is averaged; the levelled fit then takes its distance with that normal
   (wallfit.mean_offset), which removes the D cos(yaw error) under-read of a noisy normal;
-- health: a source silent for longer than its stale time makes the estimate unhealthy.
+- health: a source silent for longer than its stale time makes the estimate unhealthy;
+- wall edges: a beam whose footprint is off the surveyed wall (``wall_extent_m``, from the
+  UWB + IMU along-wall position) or whose range is off the prediction (another surface: the
+  wall's end, an opening, a pillar, a recess) is dropped, every such beam in a cycle; a cycle
+  left with none is a wall lost, not a fit; ``wall_lost_cycles`` of them in a row (or no fit
+  for ``lidar_stale_s``) and the estimate says so (``NwpsEstimate.wall_valid``, its reason).
 
 The cycle works in the levelled frame: beam i's hit point p_i = (x, y) and direction (ax, ay)
 there, and the filtered wall normal n = (c, s), so that n . p_i is beam i's own wall offset.
@@ -41,6 +46,12 @@ from sensors.fusion import CHI2_3DOF_999, FUSIONS, WallPose, make_fusion
 from sensors.readings import GRAVITY_MPS2, AccelSample, AttitudeSample, LidarSample, UwbFix
 
 FITS = ("levelled", "free")
+# Why the wall is lost (NwpsEstimate.wall_reason).
+WALL_JUMPED = "ranges off the predicted wall"  # every beam: another surface, or none
+WALL_OFF_SURVEY = "beams off the surveyed wall"
+WALL_INCONSISTENT = "inconsistent ranges"
+WALL_NO_RANGES = "no valid ranges"
+WALL_STALE = "no wall fit"
 _UNFITTED = object()  # no fit known in advance: Estimator._fit computes it
 
 
@@ -51,7 +62,7 @@ class EstimatorSettings:
     fusion: str = "kalman"  # one of sensors.fusion.FUSIONS
     fit: str = "levelled"  # "levelled" (vertical-wall prior) | "free" (the paper's 3-D fit)
     sigma_range_m: float = 0.025  # TFMini: +/-6 cm ~ 3 sigma = 2 cm, plus whole-cm steps, bias
-    outlier_gate_m: float = 0.25
+    outlier_gate_m: float = 0.10  # 4 sigma_range: a beam farther from its prediction is dropped
     max_incidence_deg: float = 60.0  # beyond it a TFMini gets no return: such a fit is wrong
     stuck_cycles: int = 20
     yaw_time_constant_s: float = 0.5
@@ -70,6 +81,10 @@ class EstimatorSettings:
     attitude_stale_s: float = 0.2
     wall_normal_ned: tuple[float, float, float] = (1.0, 0.0, 0.0)
     wall_offset_m: float = 0.0
+    # The surveyed wall's ends along it (m, wall frame: + to the right facing the wall).
+    wall_extent_m: tuple[float, float] = (-math.inf, math.inf)
+    wall_edge_margin_m: float = 0.05  # along_limits_m keep the footprints this far inside
+    wall_lost_cycles: int = 5  # LIDAR cycles in a row without a fit: the wall is lost
 
 
 def parse_estimator_settings(raw: dict, problems: list[str]) -> EstimatorSettings:
@@ -100,9 +115,22 @@ def parse_estimator_settings(raw: dict, problems: list[str]) -> EstimatorSetting
         attitude_stale_s=s.number("attitude_stale_s", d.attitude_stale_s, positive=True),
         wall_normal_ned=normal,
         wall_offset_m=s.number("wall_offset_m", d.wall_offset_m),
+        wall_extent_m=_extent(s, d.wall_extent_m),
+        wall_edge_margin_m=s.number("wall_edge_margin_m", d.wall_edge_margin_m, min=0.0),
+        wall_lost_cycles=s.integer("wall_lost_cycles", d.wall_lost_cycles, min=1),
     )
     s.finish()
     return settings
+
+
+def _extent(s: Section, default: tuple[float, float]) -> tuple[float, float]:
+    """[estimator].wall_extent_m = [lo, hi], lo < hi; absent: the wall has no ends."""
+    if not s.has("wall_extent_m"):
+        return default
+    lo, hi = s.vector("wall_extent_m", n=2)
+    if not lo < hi:
+        s.fail("wall_extent_m", f"expected [lo, hi] with lo < hi, got {[lo, hi]!r}")
+    return lo, hi
 
 
 def body_to_ned(specific_force_frd, roll: float, pitch: float, yaw: float) -> tuple:
@@ -186,7 +214,18 @@ class Estimator:
         self._wall_sigma = math.nan
         self._lidars_used: tuple[bool, ...] = ()
         self._wall_t = -math.inf  # last valid wall estimate
-        self.counts = {"lidar_invalid": 0, "lidar_stuck": 0, "lidar_gated": 0, "uwb_gated": 0}
+        self._without_fit = 0  # LIDAR cycles in a row without a fit
+        self._lost_reason = WALL_STALE
+        self._edge_side = 0
+        lo, hi = s.wall_extent_m
+        self._surveyed = math.isfinite(lo) or math.isfinite(hi)
+        self.counts = {
+            "lidar_invalid": 0,
+            "lidar_stuck": 0,
+            "lidar_gated": 0,
+            "lidar_off_survey": 0,
+            "uwb_gated": 0,
+        }
 
     # --- inputs -----------------------------------------------------------------------
 
@@ -323,28 +362,92 @@ class Estimator:
         """Each beam's hit point and direction in the levelled frame (x, y, ax, ay)."""
         return wallfit.levelled_beams(self._frame().horizontal, d)
 
-    def _gate(self, d: list[float], beams, normal, predicted) -> bool:
-        """Drop the one beam farthest from its prediction if beyond the gate (widened by the
-        prediction's own 3-sigma uncertainty, large while only the UWB has spoken); whether
-        it did. predicted: the wall distance (m) and its variance (m^2), or None.
+    def _gate(self, d: list[float], beams, normal, predicted) -> list[int]:
+        """Drop every beam farther from its prediction than the gate (widened by the
+        prediction's own 3-sigma uncertainty, large while only the UWB has spoken): a beam
+        through an opening, past the wall's end, on a pillar or in a recess. Returns the
+        dropped ones. predicted: the wall distance (m) and its variance (m^2), or None.
 
         Beam i's error |d_i - predicted range_i| is |n . p_i - D| / |n . a_i| (levelled)."""
         if predicted is None:
-            return False
+            return []
         distance, variance = predicted
+        gate = self.settings.outlier_gate_m + 3 * math.sqrt(variance)
         c, s = normal
-        worst, error = -1, -1.0
+        gated = []
         for i, ((x, y, ax, ay), r) in enumerate(zip(beams, d, strict=True)):
             if r == r:
                 facing = c * ax + s * ay
-                e = abs((c * x + s * y - distance) / facing) if facing else math.inf
-                if e > error:
-                    worst, error = i, e
-        if worst >= 0 and error > self.settings.outlier_gate_m + 3 * math.sqrt(variance):
-            d[worst] = math.nan
-            self.counts["lidar_gated"] += 1
-            return True
-        return False
+                if not abs(c * x + s * y - distance) <= gate * abs(facing):
+                    gated.append(i)
+                    d[i] = math.nan
+        self.counts["lidar_gated"] += len(gated)
+        return gated
+
+    def _along(self, t: float) -> tuple[float, float] | None:
+        """The body origin along the wall (m, wall frame) and its 3-sigma (m), or None."""
+        along = self.fusion.along_wall(t)
+        return None if along is None else (along[0], 3.0 * math.sqrt(along[1]))
+
+    def _along_offset(self, x: float, y: float) -> float:
+        """A levelled-frame offset from the body origin (m), along the wall (wall frame)."""
+        heading = self._heading()
+        c, s = math.cos(heading), math.sin(heading)
+        n, e = self._wall_normal
+        return n * (s * x + c * y) - e * (c * x - s * y)
+
+    def _off_survey(self, t: float, d: list[float], beams) -> list[int]:
+        """Drop the beams whose hit point (UWB + IMU along-wall position, the beam's measured
+        footprint) is off the surveyed wall or within 3 sigma of its ends; the dropped ones."""
+        if not self._surveyed:
+            return []
+        along = self._along(t)
+        if along is None:
+            return []
+        position, three_sigma = along
+        lo, hi = self.settings.wall_extent_m
+        off = []
+        for i, ((x, y, _, _), r) in enumerate(zip(beams, d, strict=True)):
+            if r == r:
+                foot = position + self._along_offset(x, y)
+                if not lo + three_sigma <= foot <= hi - three_sigma:
+                    off.append(i)
+                    d[i] = math.nan
+        self.counts["lidar_off_survey"] += len(off)
+        return off
+
+    def _footprints(self, distance: float) -> list[float]:
+        """Each beam's footprint on a wall at distance (m, the filtered normal), along the wall
+        from the body origin (m); NaN for a beam that does not meet it."""
+        c, s = self._levelled_normal()
+        feet = []
+        for sx, sy, ax, ay in self._frame().horizontal:
+            facing = c * ax + s * ay
+            r = (distance - c * sx - s * sy) / facing if facing > 0.0 else math.nan
+            feet.append(self._along_offset(sx + r * ax, sy + r * ay) if r > 0.0 else math.nan)
+        return feet
+
+    def _side(self, dropped: list[int], predicted) -> int:
+        """+1 / -1 when the dropped beams' footprints lie right / left of the body origin."""
+        if predicted is None:
+            return 0
+        feet = self._footprints(predicted[0])
+        offset = sum(feet[i] for i in dropped if feet[i] == feet[i])
+        return (offset > 0.0) - (offset < 0.0)
+
+    def along_limits(self, t: float) -> tuple[float, float]:
+        """The body origin's along-wall range (m) that keeps every beam's footprint on the
+        wall at its current distance wall_edge_margin_m + 3 sigma (along) inside the surveyed
+        ends; (-inf, inf) without a survey, the wall or the along-wall position."""
+        located, along = self.fusion.wall_distance(t), self._along(t)
+        if not self._surveyed or located is None or along is None:
+            return -math.inf, math.inf
+        feet = [f for f in self._footprints(located[0]) if f == f]
+        if not feet:
+            return -math.inf, math.inf
+        margin = self.settings.wall_edge_margin_m + along[1]
+        lo, hi = self.settings.wall_extent_m
+        return lo - min(feet) + margin, hi - max(feet) - margin
 
     def _predicted_ranges(self, d: list[float], beams, predicted) -> list[float] | None:
         """Each valid beam's expected range (m), NaN for the others (see _gate)."""
@@ -445,7 +548,18 @@ class Estimator:
         beams, fitted = (self._beams(d), _UNFITTED) if cycle is None else cycle
         dropped = self._drop_stuck(d)
         predicted = self.fusion.wall_distance(t)
-        dropped = self._gate(d, beams, self._levelled_normal(), predicted) or dropped
+        off = self._off_survey(t, d, beams)
+        # After the LIDARs fell silent with the wall in view, the first cycle back fits as at
+        # the start; after cycles without a fit (another surface) the prediction still rules.
+        resumed = self._without_fit == 0 and t - self._wall_t > self.settings.lidar_stale_s
+        gated = [] if resumed else self._gate(d, beams, self._levelled_normal(), predicted)
+        self._edge_side = 0
+        if off or gated:
+            if not any(r == r for r in d):  # every beam left the wall: none to fit
+                self._publish(t, None, d, WALL_JUMPED if gated else WALL_OFF_SURVEY)
+                return
+            self._edge_side = self._side(off + gated, predicted)
+            dropped = True
         fit = self._fit(d, beams, predicted, _UNFITTED if dropped else fitted)
         if fit is not None:
             levelled = isinstance(fit, wallfit.LineFit)
@@ -454,13 +568,17 @@ class Estimator:
             fit = self._with_normal(d, beams, fit)
         self._publish(t, fit, d)
 
-    def _publish(self, t: float, fit, d: list[float]) -> None:
+    def _publish(self, t: float, fit, d: list[float], reason: str = "") -> None:
         attitude = self._attitude
         if fit is None:
-            reason = "inconsistent ranges" if any(r == r for r in d) else "no valid ranges"
+            if not reason:
+                reason = WALL_INCONSISTENT if any(r == r for r in d) else WALL_NO_RANGES
             self._wall = (t, None, attitude, reason)
             self._wall_sigma, self._lidars_used = math.nan, (False,) * self._m
+            self._without_fit += 1
+            self._lost_reason = reason
             return
+        self._without_fit = 0
         used = sum(fit.used)
         redundancy = used - fit.parameters
         spread = fit.sigma_m**2 / redundancy if redundancy > 0 else 0.0
@@ -509,6 +627,15 @@ class Estimator:
             return False
         return not self._needs_uwb or t - self._uwb_t <= s.uwb_stale_s
 
+    def wall_status(self, t: float) -> tuple[bool, str]:
+        """Whether the LIDARs hold the wall at t (s), and if not why (a WALL_* reason): lost
+        after wall_lost_cycles cycles in a row without a fit, or no fit for lidar_stale_s."""
+        if self._without_fit >= self.settings.wall_lost_cycles:
+            return False, self._lost_reason
+        if not t - self._wall_t <= self.settings.lidar_stale_s:
+            return False, WALL_STALE
+        return True, ""
+
     def _heading_now(self) -> tuple[float, float]:
         """The world heading and the relative yaw (rad), NaN before any attitude or fit."""
         if self._attitude is None and not math.isfinite(self._yaw_t):
@@ -525,6 +652,8 @@ class Estimator:
         else:
             position, velocity, covariance, distance, _ = fused
         heading, wall_yaw = self._heading_now()
+        wall_valid, wall_reason = self.wall_status(t)
+        along = self.fusion.along_wall(t)
         return NwpsEstimate(
             t=t,
             wall_distance_m=distance,
@@ -538,6 +667,11 @@ class Estimator:
             reset_counter=self.fusion.resets,
             lidars_used=self._lidars_used,
             source=self.fusion.name,
+            wall_valid=wall_valid,
+            wall_reason=wall_reason,
+            along_wall_m=math.nan if along is None else along[0],
+            along_limits_m=self.along_limits(t),
+            edge_side=self._edge_side if wall_valid else 0,
         )
 
     def replay_row(self, t: float) -> tuple:
@@ -547,7 +681,8 @@ class Estimator:
         position, distance = ((math.nan,) * 3, math.nan) if located is None else located
         wall_yaw = self._heading_now()[1]
         healthy = located is not None and self.healthy(t)
-        return (t, distance, wall_yaw, self._wall_sigma, *position, healthy)
+        wall_valid = self.wall_status(t)[0]
+        return (t, distance, wall_yaw, self._wall_sigma, *position, healthy, wall_valid)
 
 
 OUTPUT_COLUMNS = (
@@ -559,6 +694,7 @@ OUTPUT_COLUMNS = (
     "pos_e_m",
     "pos_d_m",
     "valid",
+    "wall_valid",
 )
 
 

@@ -269,6 +269,17 @@ class KalmanFusion:
         p, _, var, *_ = axis.predicted(dt, q, accel[0], accel_s)
         return self.wall.offset_m - p, var
 
+    def along_wall(self, t: float) -> tuple[float, float] | None:
+        """The body origin's along-wall coordinate (m, wall frame: + to the right facing the
+        wall) and its variance (m^2) predicted to t (s); None while unknown."""
+        axis = self.axes[1]
+        if axis is None:
+            return None
+        dt = max(t - self.t, 0.0)
+        accel, accel_s, q = self._motion(dt)
+        p, _, var, *_ = axis.predicted(dt, q, accel[1], accel_s)
+        return p, var
+
     def position(self, t: float) -> tuple[Vec3, float] | None:
         """fused(t)'s position (world NED, m) and wall distance (m) alone."""
         axes = self.axes
@@ -450,6 +461,13 @@ class BlendFusion:
         """The wall distance (m) and its variance (m^2) at t (s)."""
         blended = self._blend(t)
         return None if blended is None else (self.wall.offset_m - blended[0][0], blended[1][0])
+
+    def along_wall(self, t: float) -> tuple[float, float] | None:
+        """The along-wall coordinate (m, the UWB's) and its variance (m^2) at t (s)."""
+        blended = self._blend(t)
+        if blended is None or math.isnan(blended[0][1]):
+            return None
+        return blended[0][1], blended[1][1]
 
     def position(self, t: float) -> tuple[Vec3, float] | None:
         """fused(t)'s position (world NED, m) and wall distance (m) alone."""

@@ -8,6 +8,7 @@ the wall distance of the body origin.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -100,7 +101,9 @@ def test_filter_restarts_when_the_uwb_keeps_disagreeing():
 def test_default_config_has_the_default_settings():
     problems: list[str] = []
     settings = parse_estimator_settings(CONFIG.extra["estimator"], problems)
-    assert problems == [] and settings == EstimatorSettings()
+    # The survey of the paper's lab (its wall's ends) is the site's, not a default.
+    surveyed = dataclasses.replace(EstimatorSettings(), wall_extent_m=(-2.0, 2.0))
+    assert problems == [] and settings == surveyed
 
 
 def test_bad_settings_name_the_key():

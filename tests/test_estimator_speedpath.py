@@ -209,7 +209,10 @@ def test_replay_rows_are_the_estimates(fusion):
         arrays = (recording.lidar_m, present, recording.uwb_ned, recording.attitude)
         run_rows(stepped, recording.t[one], *(a[one] for a in arrays))
         e = stepped.estimate(row[0])
-        expected = (e.t, e.wall_distance_m, e.wall_yaw_rad, e.sigma_m, *e.position_ned, e.healthy)
+        expected = (
+            e.t, e.wall_distance_m, e.wall_yaw_rad, e.sigma_m, *e.position_ned, e.healthy,
+            e.wall_valid,
+        )  # fmt: skip
         np.testing.assert_allclose(row, np.array(expected, float), rtol=0, atol=1e-12)
 
 
@@ -277,7 +280,10 @@ def online_rows(estimator: Estimator, t, lidar_m, present, uwb_ned, attitude) ->
             )
             estimator.on_lidar(sample)
         e = estimator.estimate(tk)
-        out.append((tk, e.wall_distance_m, e.wall_yaw_rad, e.sigma_m, *e.position_ned, e.healthy))
+        out.append(
+            (tk, e.wall_distance_m, e.wall_yaw_rad, e.sigma_m, *e.position_ned, e.healthy)
+            + (e.wall_valid,)
+        )
     return np.array(out, float)
 
 
