@@ -217,6 +217,8 @@ class Estimator:
         self._without_fit = 0  # LIDAR cycles in a row without a fit
         self._lost_reason = WALL_STALE
         self._edge_side = 0
+        # Each beam's error (m) while it sees another surface than the wall, NaN on the wall.
+        self._other = [math.nan] * m
         lo, hi = s.wall_extent_m
         self._surveyed = math.isfinite(lo) or math.isfinite(hi)
         self.counts = {
@@ -372,13 +374,27 @@ class Estimator:
         if predicted is None:
             return []
         distance, variance = predicted
-        gate = self.settings.outlier_gate_m + 3 * math.sqrt(variance)
+        fixed = self.settings.outlier_gate_m
+        gate = fixed + 3 * math.sqrt(variance)
         c, s = normal
-        gated = []
+        other = self._other
+        errors, on_wall = [math.nan] * self._m, [False] * self._m
         for i, ((x, y, ax, ay), r) in enumerate(zip(beams, d, strict=True)):
             if r == r:
-                facing = c * ax + s * ay
-                if not abs(c * x + s * y - distance) <= gate * abs(facing):
+                error = errors[i] = c * x + s * y - distance
+                previous = other[i]
+                if previous == previous and abs(error - previous) <= 2 * fixed:
+                    continue  # no jump: still the other surface (unless the kept beams say)
+                on_wall[i] = abs(error) <= gate * abs(c * ax + s * ay)
+        kept = [e for e, on in zip(errors, on_wall, strict=True) if on]
+        wall = statistics.median(kept) if kept else math.nan
+        gated = []
+        for i, error in enumerate(errors):
+            if error == error:
+                if on_wall[i] or abs(error - wall) <= fixed:
+                    other[i] = math.nan
+                else:
+                    other[i] = error
                     gated.append(i)
                     d[i] = math.nan
         self.counts["lidar_gated"] += len(gated)
@@ -433,7 +449,7 @@ class Estimator:
             return 0
         feet = self._footprints(predicted[0])
         offset = sum(feet[i] for i in dropped if feet[i] == feet[i])
-        return (offset > 0.0) - (offset < 0.0)
+        return int(offset > 0.0) - int(offset < 0.0)
 
     def along_limits(self, t: float) -> tuple[float, float]:
         """The body origin's along-wall range (m) that keeps every beam's footprint on the

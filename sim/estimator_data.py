@@ -20,7 +20,7 @@ from companion.config import Config
 from sensors.estimator import Estimator, run_rows
 from sensors.tfmini import MODELS, classify
 from sim.sensor_models import TfminiModel, UwbModel
-from sim.world import Box, World, paper_lab
+from sim.world import Box, Feature, World, paper_lab
 
 CSV_COLUMNS = [
     "t",
@@ -52,6 +52,7 @@ class Recording:
     attitude: np.ndarray  # (n, 3) roll, pitch, yaw (autopilot's), NaN = no sample
     truth_distance_m: np.ndarray  # (n,) body origin to wall
     truth_position_ned: np.ndarray  # (n, 3) body origin
+    beams_on_wall: np.ndarray  # (n, m) whether each beam of a LIDAR row meets the wall itself
 
     def cells(self) -> Iterator[list[str]]:
         """The CSV rows (without the header): empty cells where a row has no sample."""
@@ -160,6 +161,7 @@ def record(
         "attitude": np.full((n, 3), math.nan),
         "truth_distance_m": np.empty(n),
         "truth_position_ned": np.empty((n, 3)),
+        "beams_on_wall": np.zeros((n, m), bool),
     }
     for k, (t, kind) in enumerate(events):
         p, rpy = position(t), rpy_of(t)
@@ -172,6 +174,7 @@ def record(
                 true_range, cos_inc = (
                     (math.inf, 0.0) if hit is None else (hit.range_m, hit.cos_incidence)
                 )
+                out["beams_on_wall"][k, i] = hit is not None and hit.plane is wall
                 cm, strength = lidars[i].measure(true_range, cos_inc)
                 if i not in dead_lidars and not classify(cm, strength, rules):
                     out["lidar_m"][k, i] = cm / 100.0
@@ -263,3 +266,39 @@ def faults(config: Config, speed_mps: float = 0.3, seed: int = 0) -> Recording:
         world=paper_lab(wall_holes=(opening,)),
         dead_lidars=(3,),
     )
+
+
+# The wall of along_wall(): 6 m long, a doorway, a pillar and a recess on the way to its end.
+EDGES_WALL_EAST_M = (-3.0, 3.0)
+EDGES_OPENING = Box((-0.05, -1.6, -2.2), (0.05, -1.0, 0.0))  # a doorway, 0.6 m wide
+EDGES_FEATURES = (Feature((-0.25, 0.35), 0.3), Feature((1.0, 1.6), -0.3))  # pillar, recess
+
+
+def edges_world() -> World:
+    """The lab with along_wall()'s wall: ends at east +/-3 m, the doorway, pillar and recess."""
+    return paper_lab(
+        wall_holes=(EDGES_OPENING,), wall_east_m=EDGES_WALL_EAST_M, features=EDGES_FEATURES
+    )
+
+
+def along_wall(
+    config: Config,
+    distance_m: float = 1.0,
+    speed_mps: float = 0.3,
+    yaw_deg: float = 0.0,
+    seed: int = 0,
+    stop_m: float = 3.6,
+) -> Recording:
+    """Sliding along edges_world()'s wall at distance_m, east at speed_mps from east -2.5 m:
+    past the doorway, the pillar and the recess, then (stop_m > 3) off the wall's end at
+    east 3 m."""
+    start, stop = -2.5, stop_m
+    duration = (stop - start) / speed_mps
+
+    def path(t: float) -> np.ndarray:
+        return np.array([-distance_m, start + speed_mps * t, -HEIGHT_M])
+
+    name = f"along the wall at {distance_m:.1f} m, {speed_mps:.1f} m/s, {yaw_deg:.0f} deg"
+    world = edges_world()
+    yaw = math.radians(yaw_deg)
+    return record(name, config, path, duration, yaw_rad=yaw, seed=seed, world=world)

@@ -24,7 +24,7 @@ from sim.aero import WindParams
 from sim.interfaces import TruthState
 from sim.pilot import MODES, STICKS, RcScript
 from sim.vehicle import X930
-from sim.world import Box, World, outdoor, paper_lab
+from sim.world import Box, Feature, World, outdoor, paper_lab
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 Vec3 = tuple[float, float, float]
@@ -308,11 +308,22 @@ def _world(s: Section, config: Config) -> World:
     for h in s.tables("holes"):
         holes.append(Box(h.vector("lo"), h.vector("hi")))
         h.finish()
+    east = s.vector("wall_east_m", [-2.0, 2.0], n=2)
+    if not east[0] < east[1]:
+        s.fail("wall_east_m", f"expected [lo, hi] with lo < hi, got {list(east)!r}")
+    features = []
+    for key, sign in (("pillars", 1.0), ("recesses", -1.0)):
+        for f in s.tables(key):
+            depth = f.number("depth_m", positive=True)
+            features.append(Feature(f.vector("east_m", n=2), sign * depth))
+            f.finish()
     s.finish()
     if kind == "outdoor":
         return outdoor()
     anchors = tuple(tuple(a.tolist()) for a in anchors_ned(config.uwb).values())
-    return paper_lab(wall_holes=tuple(holes), anchors_ned=anchors)
+    return paper_lab(
+        wall_holes=tuple(holes), anchors_ned=anchors, wall_east_m=east, features=tuple(features)
+    )
 
 
 def _wind(s: Section) -> WindParams:

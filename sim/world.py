@@ -89,16 +89,51 @@ def along_wall(towards_wall) -> np.ndarray:
     return np.array([-n[1], n[0], 0.0]) / np.hypot(n[0], n[1])
 
 
-def paper_lab(*, wall_holes: tuple[Box, ...] = (), anchors_ned=None) -> World:
-    """The paper's lab (section 5): wall north = 0, 4 m long, 6 m tall, 4 m of room before it."""
-    wall_extent = Box((-0.05, -2.0, -6.0), (0.05, 2.0, 0.0))
+@dataclass(frozen=True)
+class Feature:
+    """A part of the lab's wall that is not its plane, east_m = (lo, hi) along it (m): a pillar
+    standing ``depth_m`` proud of the wall (positive) or a recess ``-depth_m`` deep into it
+    (negative), floor to ceiling."""
+
+    east_m: tuple[float, float]
+    depth_m: float
+
+
+def _feature_planes(features: tuple[Feature, ...]) -> tuple[tuple[Plane, ...], tuple[Box, ...]]:
+    """Each feature's face (a plane parallel to the wall, bounded) and, for a recess, the hole
+    it leaves in the wall."""
+    faces, holes = [], []
+    for k, f in enumerate(features):
+        lo, hi = f.east_m
+        north = -f.depth_m
+        extent = Box((north - 0.05, lo, -6.0), (north + 0.05, hi, 0.0))
+        kind = "pillar" if f.depth_m > 0 else "recess"
+        faces.append(Plane(f"{kind}{k}", (1.0, 0.0, 0.0), north, extent=extent))
+        if f.depth_m < 0:
+            holes.append(Box((-0.05, lo, -6.0), (0.05, hi, 0.0)))
+    return tuple(faces), tuple(holes)
+
+
+def paper_lab(
+    *,
+    wall_holes: tuple[Box, ...] = (),
+    anchors_ned=None,
+    wall_east_m: tuple[float, float] = (-2.0, 2.0),
+    features: tuple[Feature, ...] = (),
+) -> World:
+    """The paper's lab (section 5): wall north = 0, 4 m long (wall_east_m), 6 m tall, 4 m of
+    room before it; openings (wall_holes) see the surface 3 m behind the wall, and the
+    features (pillars, recesses) put other surfaces before or behind it."""
+    wall_extent = Box((-0.05, wall_east_m[0], -6.0), (0.05, wall_east_m[1], 0.0))
+    faces, recesses = _feature_planes(features)
     planes = (
-        Plane("wall", (1.0, 0.0, 0.0), 0.0, extent=wall_extent, holes=wall_holes),
+        Plane("wall", (1.0, 0.0, 0.0), 0.0, extent=wall_extent, holes=wall_holes + recesses),
+        *faces,
         Plane("floor", (0.0, 0.0, 1.0), 0.0),
         Plane("ceiling", (0.0, 0.0, -1.0), 6.0),
         Plane("back", (-1.0, 0.0, 0.0), 4.0),  # the room ends 4 m south of the wall
-        Plane("east", (0.0, 1.0, 0.0), 2.5),
-        Plane("west", (0.0, -1.0, 0.0), 2.5),
+        Plane("east", (0.0, 1.0, 0.0), wall_east_m[1] + 0.5),  # the room's sides
+        Plane("west", (0.0, -1.0, 0.0), 0.5 - wall_east_m[0]),
         Plane("beyond_wall", (1.0, 0.0, 0.0), 3.0),  # what a beam through an opening sees
     )
     return World(planes=planes, anchors_ned=tuple(anchors_ned or ()))

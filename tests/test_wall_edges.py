@@ -1,0 +1,84 @@
+"""Wall edges (issue 12, item 6): the beams leave the wall (its end, a doorway, a pillar, a
+recess) and the estimator must never publish a valid wall estimate taken from another surface.
+
+Replays of sim.estimator_data.along_wall (the vehicle sliding along edges_world()'s wall at
+1 m, 0.3 m/s) against the truth. Tolerances: a valid wall distance is never off by more than
+one TFMini's own accuracy band, +/-6 cm at 0.3-6 m (docs/drivers.md); the wall is reported lost
+within wall_lost_cycles + 1 LIDAR cycles (10 ms each) of every beam having left it, and
+whenever every beam has been on the wall for 0.5 s the estimate holds it (no good data
+rejected).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from companion.config import load_config
+from sensors.estimator import OUTPUT_COLUMNS, Estimator, parse_estimator_settings, run_rows
+from sim import estimator_data
+
+CONFIG = load_config()
+SETTINGS = parse_estimator_settings(CONFIG.extra["estimator"], [])
+SURVEYED = dataclasses.replace(SETTINGS, wall_extent_m=estimator_data.EDGES_WALL_EAST_M)
+UNSURVEYED = dataclasses.replace(SETTINGS, wall_extent_m=(-math.inf, math.inf))
+TFMINI_ACCURACY_M = 0.06
+LIDAR_PERIOD_S = 0.01
+WALL_VALID = OUTPUT_COLUMNS.index("wall_valid")
+
+
+def held_for(flags: np.ndarray, t: np.ndarray, seconds: float) -> np.ndarray:
+    """Where flags (at the rows t) has been true for the last `seconds`."""
+    since, out = -math.inf, np.zeros(len(flags), bool)
+    for k, (flag, tk) in enumerate(zip(flags, t, strict=True)):
+        since = (tk if since == -math.inf else since) if flag else -math.inf
+        out[k] = flag and tk - since >= seconds - 1e-9
+    return out
+
+
+def replay(settings, **path):
+    recording = estimator_data.along_wall(CONFIG, **path)
+    out = recording.replay(Estimator(CONFIG, settings))
+    rows = recording.has_lidar & (recording.t >= 0.2)
+    t = recording.t[rows]
+    on = recording.beams_on_wall[rows]
+    return t, out[rows], recording.truth_distance_m[rows], on
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("yaw_deg", [0.0, 10.0])
+@pytest.mark.parametrize(
+    "settings, stop_m",
+    [(SURVEYED, 3.6), (UNSURVEYED, 2.7)],
+    ids=["surveyed, off the end", "unsurveyed, to the end"],
+)
+def test_no_valid_wall_estimate_from_another_surface(settings, stop_m, yaw_deg, seed):
+    t, out, truth, on = replay(settings, yaw_deg=yaw_deg, seed=seed, stop_m=stop_m)
+    valid = out[:, WALL_VALID].astype(bool)
+    error = np.abs(out[:, 1] - truth)
+    assert (~on.all(axis=1)).sum() > 300  # the path does leave the wall (>= 3 s)
+    assert np.max(error[valid]) <= TFMINI_ACCURACY_M
+    # Lost within the bound of every beam having left the wall...
+    bound_s = (settings.wall_lost_cycles + 1) * LIDAR_PERIOD_S
+    gone = held_for(~on.any(axis=1), t, bound_s)
+    assert gone.sum() > 100 and not valid[gone].any()
+    # ... and held again once every beam has been back on it for 0.5 s.
+    back = held_for(on.all(axis=1), t, 0.5)
+    assert back.sum() > 300 and valid[back].all()
+
+
+def test_the_wall_lost_is_said_and_why():
+    recording = estimator_data.along_wall(CONFIG, stop_m=3.6)
+    estimator = Estimator(CONFIG, SURVEYED)
+    present = np.repeat(recording.has_lidar[:, None], 4, axis=1)
+    end = recording.truth_position_ned[:, 1] >= 3.4  # every footprint past the surveyed end
+    rows = (recording.lidar_m, present, recording.uwb_ned, recording.attitude)
+    run_rows(estimator, recording.t, *rows)
+    e = estimator.estimate(float(recording.t[-1]))
+    assert end[-1] and not e.wall_valid
+    assert e.wall_reason == "beams off the surveyed wall"
+    assert math.isfinite(e.wall_distance_m)  # the UWB + IMU prediction, flagged: not a NaN
+    assert e.wall_distance_m == pytest.approx(recording.truth_distance_m[-1], abs=0.3)
