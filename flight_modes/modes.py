@@ -14,8 +14,10 @@ Rules, in priority order (docs/flight_modes.md has the table):
    thrusters zero; the companion does not fight it. OFFBOARD not reached within
    offboard_timeout_s -> MANUAL.
 3. BRAKE lasts brake_time_s (or until the switch reads MANUAL), then MANUAL.
-4. A horizontal mode whose estimate became unhealthy -> BRAKE (zero-velocity hold if the
-   estimate still gives a velocity, thrusters zero otherwise).
+4. A horizontal mode whose estimate became unhealthy, or Auto-horizontal whose wall was lost
+   (the LIDARs left it: an end, an opening, a pillar) -> BRAKE: hold the place along the wall
+   (and the distance, from the UWB + IMU) if the estimate still gives a position, a zero
+   velocity if only a velocity, thrusters zero otherwise.
 5. Otherwise the switch decides; entering a mode whose estimate is unhealthy is refused
    (once per switch movement) and the previous mode stays.
 After a failsafe (1-4) ends in MANUAL, the horizontal modes stay locked until the switch has
@@ -81,6 +83,8 @@ class ModesConfig:
     brake_time_s: float = 2.0
     offboard_timeout_s: float = 1.5
     max_dt_s: float = 0.1  # longer gaps between ticks integrate as this (no jumps)
+    edge_decel_mps2: float = 0.3  # auto-horizontal slows at this to stop at the wall's end
+    place_gain_per_s: float = 1.0  # along-wall place error -> speed (brake, the end's limit)
 
     @property
     def min_hold_m(self) -> float:
@@ -119,6 +123,12 @@ class ModeInputs:
     contact: bool = False
     deadline_ok: bool = True
     stopping: bool = False  # the companion is exiting (signal, exception): the last tick
+    # The wall's edges (NwpsEstimate): the body origin along the wall (m, wall frame y), the
+    # range of it that keeps every beam on the surveyed wall, and the side (+1 right, -1 left)
+    # where beams just left the wall while others kept it.
+    along_wall_m: float = math.nan
+    along_limits_m: tuple[float, float] = (-math.inf, math.inf)
+    edge_side: int = 0
 
 
 @dataclass(frozen=True)
@@ -170,6 +180,7 @@ class ModeState:
     offboard_since: float = 0.0
     restore_mode: str = ""
     hold_distance_m: float = math.nan
+    brake_along_m: float = math.nan  # the place along the wall Brake holds (m, wall frame y)
     yaw_target_rad: float = math.nan
     rc_lost: bool = False
     link_lost: bool = False
@@ -184,6 +195,7 @@ REASON_TEXT = {
     "pilot_takeover": "autopilot left offboard",
     "offboard_refused": "offboard not entered",
     "estimate_lost": "estimate lost",
+    "wall_lost": "wall lost",
     "brake_done": "brake done",
     "stopping": "companion stopping",
 }
@@ -194,18 +206,23 @@ def estimate_fields(est: NwpsEstimate | None, now: float, max_age_s: float) -> d
     """The ModeInputs fields that come from the latest estimate (None: none yet).
 
     Stale (older than max_age_s) counts as absent. velocity_ok needs only a fresh, finite
-    velocity; pose_ok also needs est.healthy; wall_ok also needs a finite wall.
+    velocity; pose_ok also needs est.healthy; wall_ok also needs the LIDARs to hold the wall
+    (est.wall_valid) and a finite wall.
     """
     fresh = est is not None and now - est.t <= max_age_s
     velocity_ok = fresh and all(math.isfinite(v) for v in est.velocity_ned)
     pose_ok = velocity_ok and est.healthy
     wall = (est.wall_distance_m, est.wall_yaw_rad) if est is not None else (math.nan, math.nan)
+    held = pose_ok and est.wall_valid
     return {
         "pose_ok": pose_ok,
-        "wall_ok": pose_ok and all(math.isfinite(w) for w in wall),
+        "wall_ok": held and all(math.isfinite(w) for w in wall),
         "velocity_ok": velocity_ok,
         "wall_distance_m": wall[0],
         "wall_yaw_rad": wall[1],
+        "along_wall_m": est.along_wall_m if fresh else math.nan,
+        "along_limits_m": est.along_limits_m if held else (-math.inf, math.inf),
+        "edge_side": est.edge_side if held else 0,
     }
 
 
@@ -260,9 +277,9 @@ def _target(config: ModesConfig, s: ModeState, i: ModeInputs) -> tuple[Mode, str
             refusal = f"NWPS: {wanted.name} refused, no {what} estimate"
             wanted = s.mode
     if wanted in HORIZONTAL and not _healthy(config, wanted, i):
-        if s.offboard_confirmed:
-            return Mode.BRAKE, "estimate_lost", refusal
-        return Mode.MANUAL, "estimate_lost", refusal
+        wall_lost = i.pose_ok and _needs_wall(config, wanted)
+        reason = "wall_lost" if wall_lost else "estimate_lost"
+        return (Mode.BRAKE if s.offboard_confirmed else Mode.MANUAL), reason, refusal
     return wanted, "switch", refusal
 
 
@@ -311,6 +328,9 @@ def _change(
     if mode == Mode.AUTO_HORIZONTAL:
         hold = min(max(i.wall_distance_m, config.min_hold_m), config.hold_max_m)
         s = replace(s, hold_distance_m=hold)
+    if mode == Mode.BRAKE:
+        hold = s.hold_distance_m if s.mode == Mode.AUTO_HORIZONTAL else math.nan
+        s = replace(s, brake_along_m=i.along_wall_m, hold_distance_m=hold)
     return replace(s, mode=mode, mode_since=i.t)
 
 
@@ -341,16 +361,56 @@ def _targets(config: ModesConfig, s: ModeState, i: ModeInputs, dt: float) -> Mod
     return s
 
 
+def _stop_speed(config: ModesConfig, room_m: float) -> float:
+    """The fastest speed (m/s) towards a limit room_m ahead that still stops at it braking at
+    edge_decel_mps2, and no faster than place_gain_per_s * room (negative past it: back)."""
+    if room_m == math.inf:
+        return math.inf
+    speed = min(
+        math.sqrt(2.0 * config.edge_decel_mps2 * abs(room_m)), config.place_gain_per_s * abs(room_m)
+    )
+    return math.copysign(speed, room_m)
+
+
+def _sideways(config: ModesConfig, i: ModeInputs) -> float:
+    """Auto-horizontal's speed along the wall (m/s, + right): the roll stick's, slowed to stop
+    before the beams leave the surveyed wall, never towards a side where beams left it."""
+    limit = config.max_sideways_speed_mps
+    speed = _stick(i.sticks.roll) * limit
+    along, (lo, hi) = i.along_wall_m, i.along_limits_m
+    if math.isfinite(along):
+        speed = max(min(speed, _stop_speed(config, hi - along)), -_stop_speed(config, along - lo))
+        speed = min(max(speed, -limit), limit)
+    if i.edge_side > 0:
+        speed = min(speed, 0.0)
+    elif i.edge_side < 0:
+        speed = max(speed, 0.0)
+    return speed
+
+
+def _brake(config: ModesConfig, s: ModeState, i: ModeInputs) -> Reference:
+    """Brake: hold the place along the wall where the wall was lost, and the distance, on the
+    UWB + IMU position (never on a LIDAR distance from another surface); a zero velocity when
+    the position is not known."""
+    error = i.along_wall_m - s.brake_along_m
+    if not math.isfinite(error):
+        return Reference("velocity", "body", (0.0, 0.0))
+    limit = config.max_sideways_speed_mps
+    speed = min(max(-config.place_gain_per_s * error, -limit), limit)
+    if math.isfinite(s.hold_distance_m) and math.isfinite(i.wall_distance_m):
+        return Reference("hold", "wall", (0.0, speed), s.hold_distance_m)
+    return Reference("velocity", "wall", (0.0, speed))
+
+
 def _reference(config: ModesConfig, s: ModeState, i: ModeInputs) -> Reference:
     if s.mode == Mode.MANUAL_HORIZONTAL:
         v = config.max_speed_mps
         velocity = (_stick(i.sticks.pitch) * v, _stick(i.sticks.roll) * v)
         return Reference("velocity", config.velocity_frame, velocity)
     if s.mode == Mode.AUTO_HORIZONTAL:
-        sideways = _stick(i.sticks.roll) * config.max_sideways_speed_mps
         distance = config.tool_reach_m if i.contact else s.hold_distance_m
-        return Reference("hold", "wall", (0.0, sideways), distance, i.contact)
-    return Reference("velocity", "body", (0.0, 0.0))  # BRAKE
+        return Reference("hold", "wall", (0.0, _sideways(config, i)), distance, i.contact)
+    return _brake(config, s, i)
 
 
 def _output(
@@ -398,7 +458,8 @@ def step_modes(config: ModesConfig, s: ModeState, i: ModeInputs) -> tuple[ModeSt
         mode, reason, refusal = _target(config, s, i)
     if refusal:
         texts.append(StatusText(Severity.WARNING, refusal))
-    if reason in ("pilot_takeover", "offboard_refused", "estimate_lost") and mode != s.mode:
+    failsafe_reasons = ("pilot_takeover", "offboard_refused", "estimate_lost", "wall_lost")
+    if reason in failsafe_reasons and mode != s.mode:
         failsafes.append(reason)
     if mode != s.mode:
         s = _change(config, s, mode, reason, i, texts)

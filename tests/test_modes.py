@@ -17,6 +17,7 @@ from flight_modes.modes import (
     ModeInputs,
     ModesConfig,
     ModeState,
+    Reference,
     Request,
     estimate_fields,
     step_modes,
@@ -248,7 +249,7 @@ def test_a_flight_through_every_mode_and_the_estimate_failsafe():
 
     out = f.tick(wall_ok=False)
     t_brake = f.i.t
-    assert out.mode == Mode.BRAKE and "estimate_lost" in out.failsafes
+    assert out.mode == Mode.BRAKE and "wall_lost" in out.failsafes  # the pose is still there
     assert out.thrusters_enabled and out.reference.velocity_mps == (0.0, 0.0)
     out = f.tick(pose_ok=False, velocity_ok=False)
     assert out.mode == Mode.BRAKE and not out.thrusters_enabled  # no velocity: nothing to hold
@@ -443,3 +444,80 @@ def test_stopping_the_companion_zeroes_thrusters_and_leaves_offboard():
     assert out.mode == Mode.MANUAL and not out.thrusters_enabled
     assert out.request == Request.LEAVE_OFFBOARD and out.restore_mode == "POSCTL"
     assert any("stopping" in t.text for t in out.statustexts)
+
+
+def auto_flight(**kw) -> Flight:
+    """Auto-horizontal, OFFBOARD confirmed, holding 1.2 m at along_wall_m = 0."""
+    f = Flight(switch=SwitchPosition.AUTO_HORIZONTAL, along_wall_m=0.0, **kw)
+    f.tick()
+    assert f.tick().mode == Mode.AUTO_HORIZONTAL
+    return f
+
+
+def test_wall_lost_in_auto_brakes_and_holds_the_place_along_the_wall():
+    f = auto_flight()
+    out = f.tick(wall_ok=False, along_wall_m=0.05)  # the beams left the wall; the pose is fine
+    assert out.mode == Mode.BRAKE and out.failsafes == ("wall_lost",)
+    assert out.statustexts[0].text == "NWPS: BRAKE, wall lost"
+    assert out.reference.kind == "hold" and out.reference.distance_m == pytest.approx(1.2)
+    assert out.reference.velocity_mps == (0.0, 0.0)  # at the place where it was lost
+    out = f.tick(along_wall_m=0.15)  # slid 0.1 m right on: back to the left
+    assert out.reference.velocity_mps[1] == pytest.approx(-CFG.place_gain_per_s * 0.1)
+    out = f.tick(along_wall_m=-2.0)
+    assert out.reference.velocity_mps[1] == CFG.max_sideways_speed_mps  # bounded
+
+
+def test_brake_without_a_position_holds_a_zero_velocity():
+    f = auto_flight()
+    out = f.tick(wall_ok=False, along_wall_m=math.nan)
+    assert out.mode == Mode.BRAKE and out.reference == Reference("velocity", "body", (0.0, 0.0))
+
+
+@pytest.mark.parametrize(
+    "along, expected",
+    [
+        (-0.5, 0.3),  # far from the end: the stick's speed
+        (-3.0, 0.3),  # past the other end: back, at most at the stick's full speed
+        (1.0 - 0.05, 0.05),  # 5 cm before it: place gain * room (< sqrt(2 a room))
+        (1.0, 0.0),  # at it: stopped
+        (1.1, -0.1),  # past it: back
+    ],
+)
+def test_auto_horizontal_towards_the_wall_end_stops_before_it(along, expected):
+    f = auto_flight(along_limits_m=(-1.0, 1.0))
+    out = f.tick(sticks=Sticks(roll=1.0), along_wall_m=along)
+    assert out.mode == Mode.AUTO_HORIZONTAL
+    assert out.reference.velocity_mps[1] == pytest.approx(expected)
+    # Away from the end the stick is free, unless past the other end.
+    away = f.tick(sticks=Sticks(roll=-1.0)).reference.velocity_mps[1]
+    assert away < 0.0 if along > -1.0 else away == pytest.approx(0.3)
+
+
+def test_the_braking_curve_to_the_wall_end():
+    # Full stick, 0.5 m before the end: no faster than stops there at edge_decel_mps2.
+    f = auto_flight(along_limits_m=(-1.0, 1.0))
+    out = f.tick(sticks=Sticks(roll=1.0), along_wall_m=0.9)
+    assert out.reference.velocity_mps[1] == pytest.approx(0.1)
+    out = f.tick(sticks=Sticks(roll=1.0), along_wall_m=0.85)
+    room = 0.15
+    assert out.reference.velocity_mps[1] == pytest.approx(
+        min(math.sqrt(2 * CFG.edge_decel_mps2 * room), CFG.place_gain_per_s * room)
+    )
+
+
+@pytest.mark.parametrize("side", [1, -1])
+def test_no_sideways_speed_towards_beams_that_left_the_wall(side):
+    f = auto_flight(edge_side=side)
+    out = f.tick(sticks=Sticks(roll=float(side)))
+    assert out.mode == Mode.AUTO_HORIZONTAL and out.reference.velocity_mps[1] == 0.0
+    away = f.tick(sticks=Sticks(roll=-float(side))).reference.velocity_mps[1]
+    assert away == pytest.approx(-side * CFG.max_sideways_speed_mps)
+
+
+def test_estimate_fields_carry_the_wall_edges():
+    lost = replace(estimate(), wall_valid=False, wall_reason="x", along_wall_m=0.4)
+    f = estimate_fields(lost, 10.1, 0.2)
+    assert f["pose_ok"] and not f["wall_ok"] and f["along_wall_m"] == 0.4
+    held = replace(estimate(), along_limits_m=(-1.0, 1.0), edge_side=1)
+    f = estimate_fields(held, 10.1, 0.2)
+    assert f["wall_ok"] and f["along_limits_m"] == (-1.0, 1.0) and f["edge_side"] == 1
