@@ -103,6 +103,8 @@ def _modes(s: Section, tool_reach_m: float, tool_clearance_m: float) -> ModesCon
         clearance_margin_m=s.number("clearance_margin_m", d.clearance_margin_m, min=0.0),
         brake_time_s=s.number("brake_time_s", d.brake_time_s, min=0.0),
         offboard_timeout_s=s.number("offboard_timeout_s", d.offboard_timeout_s, positive=True),
+        edge_decel_mps2=s.number("edge_decel_mps2", d.edge_decel_mps2, positive=True),
+        place_gain_per_s=s.number("place_gain_per_s", d.place_gain_per_s, positive=True),
     )
     if not m.hold_max_m >= m.min_hold_m:
         s.fail(

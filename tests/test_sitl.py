@@ -223,3 +223,24 @@ def test_auto_horizontal_is_refused_without_a_wall_estimate(tmp_path):
     assert refusals and "AUTO" in refusals[0].upper()
     assert "OFFBOARD" not in run.autopilot_modes(run.truth_after(0.0))
     assert run.max_thruster_command(run.truth_after(0.0)) < 1e-9
+
+
+# --- wall edges (issue 12, item 6) -------------------------------------------------------
+
+BEAM_HALF_SPAN_M = 0.20  # the LIDARs' lateral offset (x930.toml): footprints at +/-0.2 m
+PLACE_TOLERANCE_M = 0.15  # issue 12 item 4: the place along the wall held within +/-0.15 m
+
+
+def test_auto_horizontal_towards_the_wall_end_stops_before_it(tmp_path):
+    run = fly(tmp_path, "wall_end")
+    flying = run.truth_after(10.0)
+    east = run.truth["e"][flying]
+    wall_end = CONFIG.extra["estimator"]["wall_extent_m"][1]
+    assert east.max() + BEAM_HALF_SPAN_M < wall_end  # every footprint stayed on the wall
+    assert east.max() > 1.2  # it did go most of the way (0.8 m at 10 s)
+    # No Brake: Auto-horizontal to the end of the run (the companion's stop gives Manual).
+    assert "wall_lost" not in run.failsafes()
+    assert run.summary["modes"] == ["manual", "auto_horizontal", "manual"]
+    last = run.truth_after(run.truth["t"][-1] - 4.0)  # stopped at the limit, stick still full
+    assert np.ptp(run.truth["e"][last]) <= PLACE_TOLERANCE_M
+    assert np.min(run.truth["tool_clearance_m"][flying]) >= CLEARANCE_M - 0.01
