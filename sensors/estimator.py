@@ -405,12 +405,13 @@ class Estimator:
         along = self.fusion.along_wall(t)
         return None if along is None else (along[0], 3.0 * math.sqrt(along[1]))
 
-    def _along_offset(self, x: float, y: float) -> float:
-        """A levelled-frame offset from the body origin (m), along the wall (wall frame)."""
+    def _along_axis(self) -> tuple[float, float]:
+        """(a, b) such that a x + b y is a levelled-frame offset (x, y) from the body origin
+        (m) along the wall (wall frame y, + right facing it), at the current heading."""
         heading = self._heading()
         c, s = math.cos(heading), math.sin(heading)
         n, e = self._wall_normal
-        return n * (s * x + c * y) - e * (c * x - s * y)
+        return n * s - e * c, n * c + e * s
 
     def _off_survey(self, t: float, d: list[float], beams) -> list[int]:
         """Drop the beams whose hit point (UWB + IMU along-wall position, the beam's measured
@@ -422,10 +423,11 @@ class Estimator:
             return []
         position, three_sigma = along
         lo, hi = self.settings.wall_extent_m
+        a, b = self._along_axis()
         off = []
         for i, ((x, y, _, _), r) in enumerate(zip(beams, d, strict=True)):
             if r == r:
-                foot = position + self._along_offset(x, y)
+                foot = position + a * x + b * y
                 if not lo + three_sigma <= foot <= hi - three_sigma:
                     off.append(i)
                     d[i] = math.nan
@@ -436,11 +438,12 @@ class Estimator:
         """Each beam's footprint on a wall at distance (m, the filtered normal), along the wall
         from the body origin (m); NaN for a beam that does not meet it."""
         c, s = self._levelled_normal()
+        a, b = self._along_axis()
         feet = []
         for sx, sy, ax, ay in self._frame().horizontal:
             facing = c * ax + s * ay
             r = (distance - c * sx - s * sy) / facing if facing > 0.0 else math.nan
-            feet.append(self._along_offset(sx + r * ax, sy + r * ay) if r > 0.0 else math.nan)
+            feet.append(a * (sx + r * ax) + b * (sy + r * ay) if r > 0.0 else math.nan)
         return feet
 
     def _side(self, dropped: list[int], predicted) -> int:

@@ -20,6 +20,7 @@ import pytest
 from companion.config import load_config
 from sensors.estimator import OUTPUT_COLUMNS, Estimator, parse_estimator_settings, run_rows
 from sim import estimator_data
+from sim.scenario import load_scenario
 
 CONFIG = load_config()
 SETTINGS = parse_estimator_settings(CONFIG.extra["estimator"], [])
@@ -82,3 +83,34 @@ def test_the_wall_lost_is_said_and_why():
     assert e.wall_reason == "beams off the surveyed wall"
     assert math.isfinite(e.wall_distance_m)  # the UWB + IMU prediction, flagged: not a NaN
     assert e.wall_distance_m == pytest.approx(recording.truth_distance_m[-1], abs=0.3)
+
+
+@pytest.mark.parametrize(
+    "east, surface, range_m",
+    [
+        (-2.0, "wall", 1.0),
+        (-0.1, "beyond_wall", 4.0),  # through the doorway
+        (1.2, "pillar0", 0.7),  # 0.3 m proud
+        (2.3, "recess1", 1.3),  # 0.3 m deep
+        (3.2, "beyond_wall", 4.0),  # past the wall's end (east 3 m)
+    ],
+)
+def test_the_wall_features_scenario_has_its_doorway_pillar_recess_and_end(east, surface, range_m):
+    world = load_scenario("wall_features", CONFIG).world
+    hit = world.raycast(np.array([-1.0, east, -1.5]), np.array([1.0, 0.0, 0.0]))
+    assert hit.plane.name == surface and hit.range_m == pytest.approx(range_m)
+
+
+def test_along_limits_keep_every_footprint_on_the_surveyed_wall():
+    # Square to the wall at 1 m: the footprints are the mounts' +/-0.2 m; the body origin may
+    # go no nearer the ends than 0.2 m + the margin + 3 sigma of its along-wall position.
+    recording = estimator_data.static(CONFIG, 1.0, samples=300)
+    estimator = Estimator(CONFIG, SETTINGS)
+    recording.replay(estimator)
+    t = float(recording.t[-1])
+    three_sigma = 3.0 * math.sqrt(estimator.fusion.along_wall(t)[1])
+    lo, hi = estimator.estimate(t).along_limits_m
+    inside = 0.2 + SETTINGS.wall_edge_margin_m + three_sigma
+    wall_lo, wall_hi = SETTINGS.wall_extent_m
+    assert (lo, hi) == pytest.approx((wall_lo + inside, wall_hi - inside), abs=0.01)
+    assert 0.0 < three_sigma < 0.3
