@@ -46,6 +46,10 @@ from sensors.fusion import CHI2_3DOF_999, FUSIONS, WallPose, make_fusion
 from sensors.readings import GRAVITY_MPS2, AccelSample, AttitudeSample, LidarSample, UwbFix
 
 FITS = ("levelled", "free")
+# The free fit's distance under-reads (D = d cos(tilt) with a noisy tilt: up to 9 cm in the
+# bench's approaches), and the prediction gate measures the beams against it: with the free
+# fit the gate is at least the 0.25 m it was before the wall edges' 0.10 m.
+FREE_FIT_GATE_M = 0.25
 # Why the wall is lost (NwpsEstimate.wall_reason).
 WALL_JUMPED = "ranges off the predicted wall"  # every beam: another surface, or none
 WALL_OFF_SURVEY = "beams off the surveyed wall"
@@ -186,6 +190,9 @@ class Estimator:
             imu_bias_drift=s.imu_bias_drift,
         )
         self._levelled_fit = s.fit == "levelled"
+        self._gate_m = (
+            s.outlier_gate_m if self._levelled_fit else max(s.outlier_gate_m, FREE_FIT_GATE_M)
+        )
         # The sources healthy() requires: the levelled fit needs the attitude, and the fusion
         # the LIDAR, the UWB or both.
         self._needs_attitude = s.fusion != "uwb" and self._levelled_fit
@@ -374,7 +381,7 @@ class Estimator:
         if predicted is None:
             return []
         distance, variance = predicted
-        fixed = self.settings.outlier_gate_m
+        fixed = self._gate_m
         gate = fixed + 3 * math.sqrt(variance)
         c, s = normal
         other = self._other

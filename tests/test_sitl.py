@@ -244,3 +244,20 @@ def test_auto_horizontal_towards_the_wall_end_stops_before_it(tmp_path):
     last = run.truth_after(run.truth["t"][-1] - 4.0)  # stopped at the limit, stick still full
     assert np.ptp(run.truth["e"][last]) <= PLACE_TOLERANCE_M
     assert np.min(run.truth["tool_clearance_m"][flying]) >= CLEARANCE_M - 0.01
+
+
+def test_lidars_on_another_surface_brake_and_hold_the_place(tmp_path):
+    # All four beams jump 1.5 m at once (as on the real PX4, where the LIDARs locked onto
+    # another surface): the wall is lost; Brake holds the place along the wall and the
+    # distance on the UWB + IMU, never the 3 m the LIDARs read; then Manual.
+    opening = [Fault(FAULT_T, "lidar_opening", index=i, magnitude=1.5) for i in range(4)]
+    run = fly(tmp_path, "hold_near_wall", faults=opening)
+    assert "wall_lost" in run.failsafes()
+    assert run.summary["modes"][:4] == ["manual", "auto_horizontal", "brake", "manual"]
+    brake_s = CONFIG.extra["modes"]["brake_time_s"]
+    braking = run.truth_after(FAULT_T) & ~run.truth_after(FAULT_T + brake_s)
+    at_fault = run.truth["e"][run.truth_after(FAULT_T)][0]
+    assert np.max(np.abs(run.truth["e"][braking] - at_fault)) <= PLACE_TOLERANCE_M
+    distance = run.truth["wall_distance_m"][braking]
+    assert np.max(np.abs(distance - 1.5)) <= 0.15  # held: did not fly towards a 3 m wall
+    assert np.min(run.truth["tool_clearance_m"][run.truth_after(5.0)]) >= CLEARANCE_M - 0.01
