@@ -229,6 +229,7 @@ def test_auto_horizontal_is_refused_without_a_wall_estimate(tmp_path):
 
 BEAM_HALF_SPAN_M = 0.20  # the LIDARs' lateral offset (x930.toml): footprints at +/-0.2 m
 PLACE_TOLERANCE_M = 0.15  # issue 12 item 4: the place along the wall held within +/-0.15 m
+UWB_BIAS_M = 0.16  # sim/sensor_models.py: the UWB's multipath bias towards the wall, at most
 
 
 def test_auto_horizontal_towards_the_wall_end_stops_before_it(tmp_path):
@@ -258,6 +259,11 @@ def test_lidars_on_another_surface_brake_and_hold_the_place(tmp_path):
     braking = run.truth_after(FAULT_T) & ~run.truth_after(FAULT_T + brake_s)
     at_fault = run.truth["e"][run.truth_after(FAULT_T)][0]
     assert np.max(np.abs(run.truth["e"][braking] - at_fault)) <= PLACE_TOLERANCE_M
+    # The distance is held on the UWB + IMU: never towards the wall the LIDARs put 1.5 m
+    # further, and away from it by no more than the UWB's bias towards walls (docs/estimator,
+    # sensor models: at most 0.16 m) with the place tolerance.
     distance = run.truth["wall_distance_m"][braking]
-    assert np.max(np.abs(distance - 1.5)) <= 0.15  # held: did not fly towards a 3 m wall
+    at_fault_m = distance[0]
+    assert np.min(distance) >= at_fault_m - PLACE_TOLERANCE_M
+    assert np.max(distance) <= at_fault_m + UWB_BIAS_M + PLACE_TOLERANCE_M
     assert np.min(run.truth["tool_clearance_m"][run.truth_after(5.0)]) >= CLEARANCE_M - 0.01
