@@ -575,9 +575,14 @@ class Estimator:
         dropped = self._drop_stuck(d)
         predicted = self.fusion.wall_distance(t)
         off = self._off_survey(t, d, beams)
-        # After the LIDARs fell silent with the wall in view, the first cycle back fits as at
-        # the start; after cycles without a fit (another surface) the prediction still rules.
-        resumed = self._without_fit == 0 and t - self._wall_t > self.settings.lidar_stale_s
+        # After the LIDARs fell silent with the wall in view and nothing else (no UWB fix) to
+        # carry the prediction, the first cycle back fits as at the start; after cycles
+        # without a fit (another surface), or with the UWB heard since, the prediction rules.
+        resumed = (
+            self._without_fit == 0
+            and t - self._wall_t > self.settings.lidar_stale_s
+            and self._uwb_t <= self._wall_t
+        )
         gated = [] if resumed else self._gate(d, beams, self._levelled_normal(), predicted)
         self._edge_side = 0
         if off or gated:

@@ -114,3 +114,21 @@ def test_along_limits_keep_every_footprint_on_the_surveyed_wall():
     wall_lo, wall_hi = SETTINGS.wall_extent_m
     assert (lo, hi) == pytest.approx((wall_lo + inside, wall_hi - inside), abs=0.01)
     assert 0.0 < three_sigma < 0.3
+
+
+def test_a_lidar_silence_does_not_let_another_surface_in():
+    # The companion stalls (a loaded machine): no LIDAR cycle for 0.5 s, and when they come
+    # back every beam reads 1.5 m further (another surface). The UWB spoke meanwhile, so the
+    # first cycle back is measured against the prediction, not fitted as at the start.
+    recording = estimator_data.static(CONFIG, 1.2, samples=400)
+    lidar = recording.lidar_m.copy()
+    present = np.repeat(recording.has_lidar[:, None], 4, axis=1)
+    silent = (recording.t >= 2.0) & (recording.t < 2.5)
+    present[silent] = False
+    lidar[recording.t >= 2.5] += 1.5
+    estimator = Estimator(CONFIG, SETTINGS)
+    out = run_rows(estimator, recording.t, lidar, present, recording.uwb_ned, recording.attitude)
+    valid = out[:, WALL_VALID].astype(bool)
+    rows = recording.has_lidar & (recording.t >= 0.2)
+    assert np.max(np.abs(out[rows & valid, 1] - recording.truth_distance_m[rows & valid])) <= 0.06
+    assert not valid[recording.t >= 2.5 + (SETTINGS.wall_lost_cycles + 1) * LIDAR_PERIOD_S].any()
