@@ -180,13 +180,17 @@ class ModeState:
     offboard_since: float = 0.0
     restore_mode: str = ""
     hold_distance_m: float = math.nan
-    brake_along_m: float = math.nan  # the place along the wall Brake holds (m, wall frame y)
+    # The place along the wall (m, wall frame y) Auto-horizontal and Brake hold: Brake where
+    # the wall was lost, Auto-horizontal where the roll stick leaves it (it moves with the stick).
+    place_along_m: float = math.nan
     yaw_target_rad: float = math.nan
     rc_lost: bool = False
     link_lost: bool = False
     deadline_missed: bool = False
     deadline_misses: int = 0  # ticks, since start
 
+
+PLACE_LEAD_M = 0.2  # how far the stick may move the place ahead of the vehicle
 
 REASON_TEXT = {
     "switch": "",
@@ -327,10 +331,10 @@ def _change(
         )
     if mode == Mode.AUTO_HORIZONTAL:
         hold = min(max(i.wall_distance_m, config.min_hold_m), config.hold_max_m)
-        s = replace(s, hold_distance_m=hold)
+        s = replace(s, hold_distance_m=hold, place_along_m=i.along_wall_m)
     if mode == Mode.BRAKE:
         hold = s.hold_distance_m if s.mode == Mode.AUTO_HORIZONTAL else math.nan
-        s = replace(s, brake_along_m=i.along_wall_m, hold_distance_m=hold)
+        s = replace(s, place_along_m=i.along_wall_m, hold_distance_m=hold)
     return replace(s, mode=mode, mode_since=i.t)
 
 
@@ -357,8 +361,24 @@ def _targets(config: ModesConfig, s: ModeState, i: ModeInputs, dt: float) -> Mod
             s,
             yaw_target_rad=wrap_angle(i.yaw_rad + i.wall_yaw_rad),
             hold_distance_m=min(max(hold, config.min_hold_m), config.hold_max_m),
+            place_along_m=_moved_place(config, s.place_along_m, i, dt),
         )
     return s
+
+
+def _moved_place(config: ModesConfig, place: float, i: ModeInputs, dt: float) -> float:
+    """Auto-horizontal's place along the wall, moved by the roll stick at its speed; never more
+    than PLACE_LEAD_M ahead of the vehicle (no wind-up while it cannot follow), nor past the
+    surveyed wall's limits. NaN while the estimate gives no along-wall position."""
+    along = i.along_wall_m
+    if not math.isfinite(along):
+        return math.nan
+    if not math.isfinite(place):
+        place = along
+    place += _stick(i.sticks.roll) * config.max_sideways_speed_mps * dt
+    place = min(max(place, along - PLACE_LEAD_M), along + PLACE_LEAD_M)
+    lo, hi = i.along_limits_m
+    return min(max(place, lo), hi)
 
 
 def _stop_speed(config: ModesConfig, room_m: float) -> float:
@@ -372,12 +392,16 @@ def _stop_speed(config: ModesConfig, room_m: float) -> float:
     return math.copysign(speed, room_m)
 
 
-def _sideways(config: ModesConfig, i: ModeInputs) -> float:
-    """Auto-horizontal's speed along the wall (m/s, + right): the roll stick's, slowed to stop
-    before the beams leave the surveyed wall, never towards a side where beams left it."""
+def _sideways(config: ModesConfig, s: ModeState, i: ModeInputs) -> float:
+    """Auto-horizontal's speed along the wall (m/s, + right): the roll stick's, plus what
+    brings the vehicle back to its place (the UWB + IMU position drifts, a zero speed alone
+    would let it slide), slowed to stop before the beams leave the surveyed wall, never
+    towards a side where beams left it."""
     limit = config.max_sideways_speed_mps
     speed = _stick(i.sticks.roll) * limit
     along, (lo, hi) = i.along_wall_m, i.along_limits_m
+    if math.isfinite(along) and math.isfinite(s.place_along_m):  # hold the place, not 0 m/s
+        speed += config.place_gain_per_s * (s.place_along_m - along)
     if math.isfinite(along):
         speed = max(min(speed, _stop_speed(config, hi - along)), -_stop_speed(config, along - lo))
         speed = min(max(speed, -limit), limit)
@@ -392,7 +416,7 @@ def _brake(config: ModesConfig, s: ModeState, i: ModeInputs) -> Reference:
     """Brake: hold the place along the wall where the wall was lost, and the distance, on the
     UWB + IMU position (never on a LIDAR distance from another surface); a zero velocity when
     the position is not known."""
-    error = i.along_wall_m - s.brake_along_m
+    error = i.along_wall_m - s.place_along_m
     if not math.isfinite(error):
         return Reference("velocity", "body", (0.0, 0.0))
     limit = config.max_sideways_speed_mps
@@ -409,7 +433,7 @@ def _reference(config: ModesConfig, s: ModeState, i: ModeInputs) -> Reference:
         return Reference("velocity", config.velocity_frame, velocity)
     if s.mode == Mode.AUTO_HORIZONTAL:
         distance = config.tool_reach_m if i.contact else s.hold_distance_m
-        return Reference("hold", "wall", (0.0, _sideways(config, i)), distance, i.contact)
+        return Reference("hold", "wall", (0.0, _sideways(config, s, i)), distance, i.contact)
     return _brake(config, s, i)
 
 
