@@ -152,3 +152,35 @@ class UwbModel:
             victim = list(ranges)[int(self.rng.integers(len(ranges)))]
             ranges[victim] += float(np.linalg.norm(spike))
         return ranges
+
+
+@dataclass
+class ImuModel:
+    """The autopilot's own sensors for an external-simulator interface (PX4's HIL_SENSOR):
+    white noise per sample on the truth, figures from the datasheets of the parts a flight
+    controller carries, at a 250 Hz sample (125 Hz bandwidth):
+    - accelerometer (ICM-42688-P, 70 ug/sqrt(Hz)): 70e-6 * 9.81 * sqrt(125) = 7.7 mm/s^2;
+    - gyroscope (ICM-42688-P, 0.0028 deg/s/sqrt(Hz)): 0.031 deg/s = 5.5e-4 rad/s;
+    - magnetometer (IST8310, 3 mG RMS at its 200 Hz rate): 0.003 gauss;
+    - barometer (MS5611 at OSR 4096, 0.012 mbar RMS): 0.012 hPa (about 10 cm).
+    """
+
+    rng: np.random.Generator
+    accel_sigma_mps2: float = 0.0077
+    gyro_sigma_rad_s: float = 5.5e-4
+    mag_sigma_gauss: float = 0.003
+    baro_sigma_hpa: float = 0.012
+
+    def accel(self, specific_force_frd) -> np.ndarray:
+        return np.asarray(
+            specific_force_frd, float
+        ) + self.accel_sigma_mps2 * self.rng.standard_normal(3)
+
+    def gyro(self, rates_frd) -> np.ndarray:
+        return np.asarray(rates_frd, float) + self.gyro_sigma_rad_s * self.rng.standard_normal(3)
+
+    def mag(self, field_frd) -> np.ndarray:
+        return np.asarray(field_frd, float) + self.mag_sigma_gauss * self.rng.standard_normal(3)
+
+    def pressure(self, pressure_hpa: float) -> float:
+        return pressure_hpa + self.baro_sigma_hpa * float(self.rng.standard_normal())

@@ -16,6 +16,7 @@ import math
 import threading
 import time
 import tomllib
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,7 @@ from sim.scenario import Scenario
 from sim.sensor_rig import LIDAR_PERIOD_S, SensorRig
 from sim.thruster_board_device import SimulatedThrusterBoard
 from sim.vehicle import VehicleSim
+from sim.world import Plane
 
 TRUTH_LOG_PERIOD_S = 0.02
 ARDUPILOT_PARM = Path(__file__).resolve().parent.parent / "sitl_configs" / "ardupilot_nwps.parm"
@@ -53,6 +55,42 @@ def mock_autopilot(config: Config):
     known = MockArduPilot.DEFAULT_PARAMS
     params = {p.name: p.value for p in load_param_file(ARDUPILOT_PARM) if p.name in known}
     return functools.partial(MockArduPilot, params=params)
+
+
+def runtime_config(
+    base_path: Path, link_url: str, sensors: SensorRig | None, board_path: str | None = None
+) -> str:
+    """The vehicle's configuration (TOML) with the simulated devices' pseudo-terminals and
+    the autopilot's URL swapped in: what the companion runs with beside a simulator."""
+    data = tomllib.loads(Path(base_path).read_text())
+    if sensors is not None:
+        for lidar, path in zip(data["lidars"], sensors.lidar_paths, strict=True):
+            lidar["port"] = path
+        data["uwb"]["port"] = sensors.pozyx.path
+    data.setdefault("link", {})["url"] = link_url
+    if board_path is not None:
+        data["thruster_output"]["board_port"] = board_path
+    return dump_toml(data)
+
+
+def truth_row(
+    truth: TruthState, wall: Plane, t_mono: float, scenario_t: float, commands: Sequence[float]
+) -> dict:
+    """A truth.csv row from the vehicle's state (mode, UWB and faults are the caller's)."""
+    p = np.array(truth.position_ned)
+    forces = list(truth.thruster_forces_n) + [math.nan] * 4
+    (vn, ve, vd), (roll, pitch, yaw) = truth.velocity_ned, truth.attitude_rpy
+    return {
+        "t_mono": t_mono, "t": scenario_t,
+        "n": p[0], "e": p[1], "d": p[2], "vn": vn, "ve": ve, "vd": vd,
+        "roll": roll, "pitch": pitch, "yaw": yaw,
+        "wall_distance_m": wall.signed_distance(p),
+        "tool_clearance_m": wall.signed_distance(np.array(truth.tool_tip_ned)),
+        "contact": truth.contact, "contact_speed_mps": truth.contact_speed_mps,
+        "f1": forces[0], "f2": forces[1], "f3": forces[2], "f4": forces[3],
+        **{f"u{i + 1}": u for i, u in enumerate(commands)},
+        "mode": "", "uwb_wall_distance_m": math.nan, "faults": "",
+    }  # fmt: skip
 
 
 class SitlError(Exception):
@@ -111,15 +149,10 @@ class SitlWorld:
 
     def runtime_config(self, base_path: Path, log_url_port: int | None = None) -> str:
         """The vehicle's configuration with the ptys and the mock's port swapped in (TOML)."""
-        data = tomllib.loads(Path(base_path).read_text())
-        if self.sensors is not None:
-            for lidar, path in zip(data["lidars"], self.sensors.lidar_paths, strict=True):
-                lidar["port"] = path
-            data["uwb"]["port"] = self.sensors.pozyx.path
-        data.setdefault("link", {})["url"] = f"udpout://127.0.0.1:{self.autopilot.port}"
-        if self.board is not None:
-            data["thruster_output"]["board_port"] = self.board.path
-        return dump_toml(data)
+        board = None if self.board is None else self.board.path
+        return runtime_config(
+            base_path, f"udpout://127.0.0.1:{self.autopilot.port}", self.sensors, board
+        )
 
     def _step_vehicle(self, rotor: RotorCommand, actuators: list[float]) -> TruthState:
         """The thrusters follow the board when there is one, else the autopilot's actuator
@@ -213,22 +246,13 @@ class SitlWorld:
         return t - self._vision_since >= 1.0
 
     def _log(self, truth: TruthState, t_mono: float, scenario_t: float) -> None:
-        p = np.array(truth.position_ned)
-        distance = self.wall.signed_distance(p)
-        clearance = self.wall.signed_distance(np.array(truth.tool_tip_ned))
-        forces = list(truth.thruster_forces_n) + [math.nan] * 4
-        (vn, ve, vd), (roll, pitch, yaw) = truth.velocity_ned, truth.attitude_rpy
-        self.truth_log.write({
-            "t_mono": t_mono, "t": scenario_t,
-            "n": p[0], "e": p[1], "d": p[2], "vn": vn, "ve": ve, "vd": vd,
-            "roll": roll, "pitch": pitch, "yaw": yaw,
-            "wall_distance_m": distance, "tool_clearance_m": clearance,
-            "contact": truth.contact, "contact_speed_mps": truth.contact_speed_mps,
-            "f1": forces[0], "f2": forces[1], "f3": forces[2], "f4": forces[3],
-            **{f"u{i + 1}": u for i, u in enumerate(self._thruster_commands())},
+        row = truth_row(truth, self.wall, t_mono, scenario_t, self._thruster_commands())
+        row |= {
             "faults": " ".join(f.kind for f in self._faults),
-            "mode": self.autopilot.mode_name, "uwb_wall_distance_m": self.uwb_wall_distance,
-        })  # fmt: skip
+            "mode": self.autopilot.mode_name,
+            "uwb_wall_distance_m": self.uwb_wall_distance,
+        }
+        self.truth_log.write(row)
 
     def _thruster_commands(self) -> tuple[float, ...]:
         return tuple(

@@ -4,10 +4,15 @@ Frames: body FRD, world local NED (gravity +z). ``VehicleSim.step`` advances the
 time by dt with semi-implicit Euler (velocities first, then positions with the new
 velocities), 500 Hz by default.
 
-- Main rotors: collective thrust along body -z with a first-order motor lag, scaled by the
-  ground effect; the autopilot's attitude controller is folded in: a P attitude loop with
-  a ~0.1 s time constant and PX4's rate limits, driving a PI rate loop that produces
-  torque (saturated), so external moments (thruster yaw, wall effect, contact) disturb it.
+- Main rotors, two ways in:
+  ``step(RotorCommand, ...)``: collective thrust along body -z with a first-order motor lag,
+  scaled by the ground effect; the autopilot's attitude controller is folded in: a P attitude
+  loop with a ~0.1 s time constant and PX4's rate limits, driving a PI rate loop that
+  produces torque (saturated), so external moments (thruster yaw, wall effect, contact)
+  disturb it (the mock autopilots fly this way).
+  ``step_motors(outputs, ...)``: a real autopilot's own mixer outputs (0..1 per rotor of a
+  ``RotorLayout``): each rotor's thrust is linear in its output (PX4's THR_MDL_FAC = 0) with
+  the same lag, its torque the lever arm and the drag moment; no controller folded in.
 - Thrusters (config order): command -1..1 -> force by ``command_to_force`` (power law,
   weaker in reverse), first-order lag and slew limit, yaw moment from their lever arms.
 - Drag per body axis on the air-relative velocity: linear + quadratic (config for x, y).
@@ -99,6 +104,37 @@ class Airframe:
 
 
 X930 = Airframe()
+
+
+@dataclass(frozen=True)
+class Rotor:
+    """One main rotor as an autopilot's mixer sees it: position (m, body FRD) and the yaw
+    moment per newton of its thrust (m), positive for a propeller turning counter-clockwise
+    seen from above (PX4's CA_ROTORn_PX, _PY, _KM)."""
+
+    x_m: float
+    y_m: float
+    km: float
+
+
+@dataclass(frozen=True)
+class RotorLayout:
+    """The main rotors in the autopilot's output order, each up to max_thrust_n (N)."""
+
+    rotors: tuple[Rotor, ...]
+    max_thrust_n: float
+
+    @classmethod
+    def quad_x(cls, airframe: Airframe, arm_m: float, km: float = 0.05) -> RotorLayout:
+        """A quad X with the airframe's total thrust, in PX4's order: front right (CCW),
+        rear left (CCW), front left (CW), rear right (CW)."""
+        a = arm_m / math.sqrt(2.0)
+        rotors = (Rotor(a, a, km), Rotor(-a, -a, km), Rotor(a, -a, -km), Rotor(-a, a, -km))
+        return cls(rotors, airframe.max_thrust_n / len(rotors))
+
+    def torque_per_newton(self) -> np.ndarray:
+        """3 x n: body FRD moment (N m) per newton of each rotor's thrust (along -z)."""
+        return np.array([[-r.y_m, r.x_m, r.km] for r in self.rotors]).T
 
 
 def command_to_force(command: float, thruster: Thruster, exponent: float = 1.5) -> float:
@@ -208,6 +244,9 @@ class VehicleSim:
         airborne = self._height_above_floor() > airframe.rest_height_m + 0.05
         self.thrust_n = self.mass * GRAVITY if airborne else 0.0  # placed in the air: hovering
         self.rate_integral = np.zeros(3)
+        self.rotor_thrusts_n: np.ndarray | None = None  # step_motors only: each rotor's (N)
+        self.specific_force_frd = self.rot.T @ np.array([0.0, 0.0, -GRAVITY])  # what an
+        # accelerometer reads (m/s^2, body FRD): at rest on the gear or hovering, -g along z
         self.thruster_forces = np.zeros(len(vehicle.thrusters))
         self.contacts: tuple[Contact, ...] = ()
         self._contact_speed = 0.0
@@ -230,27 +269,47 @@ class VehicleSim:
 
     def step(self, rotor: RotorCommand, thruster_commands: Sequence[float]) -> TruthState:
         """Advance dt under these commands; return the truth at the new time."""
+        values = (rotor.roll_rad, rotor.pitch_rad, rotor.yaw_rad, rotor.thrust_n)
+        self._check_commands(values, thruster_commands)
+        self._lag_thrust(min(max(rotor.thrust_n, 0.0), self.airframe.max_thrust_n))
+        return self._advance(thruster_commands, lambda scale: self._control_torque(rotor))
+
+    def step_motors(
+        self, layout: RotorLayout, outputs: Sequence[float], thruster_commands: Sequence[float]
+    ) -> TruthState:
+        """Advance dt under an autopilot's mixer outputs (0..1, one per rotor of layout)."""
+        self._check_commands(tuple(outputs), thruster_commands)
+        if len(outputs) != len(layout.rotors):
+            raise ValueError(f"expected {len(layout.rotors)} rotor outputs, got {len(outputs)}")
+        if self.rotor_thrusts_n is None:
+            self.rotor_thrusts_n = np.full(len(outputs), self.thrust_n / len(outputs))
+        target = np.clip(np.asarray(outputs, float), 0.0, 1.0) * layout.max_thrust_n
+        gain = 1 - math.exp(-self.dt / self.airframe.rotor_time_constant_s)
+        self.rotor_thrusts_n = self.rotor_thrusts_n + gain * (target - self.rotor_thrusts_n)
+        self.thrust_n = float(self.rotor_thrusts_n.sum())
+        moments = layout.torque_per_newton() @ self.rotor_thrusts_n
+        return self._advance(thruster_commands, lambda scale: moments * scale)
+
+    def _check_commands(self, values: tuple[float, ...], thruster_commands) -> None:
         if len(thruster_commands) != len(self.thruster_forces):
             raise ValueError(
                 f"expected {len(self.thruster_forces)} thruster commands, got "
                 f"{len(thruster_commands)}"
             )
-        values = (
-            rotor.roll_rad,
-            rotor.pitch_rad,
-            rotor.yaw_rad,
-            rotor.thrust_n,
-            *thruster_commands,
-        )
-        if not all(math.isfinite(x) for x in values):
-            raise ValueError(f"non-finite command: {rotor}, thrusters {tuple(thruster_commands)}")
+        if not all(math.isfinite(x) for x in (*values, *thruster_commands)):
+            raise ValueError(f"non-finite command: {values}, thrusters {tuple(thruster_commands)}")
+
+    def _advance(self, thruster_commands: Sequence[float], rotor_torque) -> TruthState:
+        """One step with the rotors' thrust already lagged; rotor_torque(ground-effect ratio)
+        is the main rotors' body FRD moment (N m)."""
         dt = self.dt
         wind = self.wind.step(self.t, dt)
-        self._update_actuators(rotor, thruster_commands)
+        self._update_thrusters(thruster_commands)
 
         up = self.rot[:, 2] * -1.0
         rotor_centre = self.p + self.rot[:, 2] * self.aero.rotor_plane_z_m
-        thrust = self.thrust_n * self._ground_effect(rotor_centre)
+        ground_effect = self._ground_effect(rotor_centre)
+        thrust = self.thrust_n * ground_effect
         aero_f, aero_m = wall_effects(self.world.planes, self.p, up, thrust, self.aero)
 
         body_f = self._thruster_axis.T @ self.thruster_forces
@@ -261,9 +320,10 @@ class VehicleSim:
         gravity = np.array([0.0, 0.0, self.mass * GRAVITY])
         force = self.rot @ body_f + aero_f + contact_f + gravity + self.external_force_ned
         torque = (
-            self._control_torque(rotor) + body_m + self.rot.T @ (aero_m + contact_m)
+            rotor_torque(ground_effect) + body_m + self.rot.T @ (aero_m + contact_m)
         ) - _cross(self.w, self._inertia * self.w)
 
+        self.specific_force_frd = self.rot.T @ (force - gravity) / self.mass
         self.v = self.v + force / self.mass * dt
         self.p = self.p + self.v * dt
         self.w = self.w + torque / self._inertia * dt
@@ -273,10 +333,12 @@ class VehicleSim:
         self.state = self._truth()
         return self.state
 
-    def _update_actuators(self, rotor: RotorCommand, commands: Sequence[float]) -> None:
+    def _lag_thrust(self, target_n: float) -> None:
+        gain = 1 - math.exp(-self.dt / self.airframe.rotor_time_constant_s)
+        self.thrust_n += gain * (target_n - self.thrust_n)
+
+    def _update_thrusters(self, commands: Sequence[float]) -> None:
         af, dt = self.airframe, self.dt
-        target = min(max(rotor.thrust_n, 0.0), af.max_thrust_n)
-        self.thrust_n += (1 - math.exp(-dt / af.rotor_time_constant_s)) * (target - self.thrust_n)
         for i, (thruster, command) in enumerate(zip(self.vehicle.thrusters, commands, strict=True)):
             wanted = command_to_force(float(command), thruster, af.thrust_curve_exponent)
             tau = thruster.time_constant_s
