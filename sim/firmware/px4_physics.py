@@ -14,7 +14,7 @@ its start-up waits for the connection) and runs the lockstep, every 4 ms of simu
 2. HIL_SENSOR (accelerometer, gyroscope, magnetometer, barometer; ``sim.sensor_models.
    ImuModel``) stamped with the simulated time, which is PX4's clock in lockstep; HIL_GPS at
    10 Hz when GNSS is on; HIL_STATE_QUATERNION at 50 Hz (PX4 streams it back as its ground
-   truth);
+   truth); RC_CHANNELS at 50 Hz once ``rc_channels`` is set (a receiver: the pilot);
 3. it waits for the HIL_ACTUATOR_CONTROLS PX4 computes from that sample (stamped with the
    same time), then paces itself to the wall clock: the companion beside it is a real-time
    process.
@@ -164,6 +164,8 @@ class Px4Physics:
         self.gnss, self.sensors, self.on_step = gnss, sensors, on_step
         self.imu = ImuModel(rng_for(seed, "px4-imu"))
         self.stats = LinkStats()
+        self.uwb_wall_distance = math.nan  # the newest UWB fix's, m (sensors only)
+        self.rc_channels: list[int] | None = None  # us; set: PX4 has an RC receiver
         self.motors = [0.0] * len(layout.rotors)
         self.thrusters = [0.0] * len(self.thruster_outputs)
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=200)
@@ -231,7 +233,8 @@ class Px4Physics:
                     self.sensors.emit_lidars(state.position_ned, state.attitude_rpy)
                     next_lidar += LIDAR_PERIOD_S
                 if t >= next_uwb:
-                    self.sensors.emit_uwb(state.position_ned, state.attitude_rpy, t)
+                    uwb = self.sensors.emit_uwb(state.position_ned, state.attitude_rpy, t)
+                    self.uwb_wall_distance = self.uwb_wall_distance if math.isnan(uwb) else uwb
                     next_uwb += self.sensors.uwb_period_s
             if self.on_step is not None:
                 self.on_step(vehicle.state)
@@ -263,6 +266,8 @@ class Px4Physics:
             self._send(self._gps(t_us))
         if self.stats.steps % TRUTH_EVERY == 0:
             self._send(self._truth(t_us))
+            if self.rc_channels is not None:
+                self._send(self._rc(t_us, self.rc_channels))
 
     def _gps(self, t_us: int):
         lat, lon, alt = ned_to_global(self.vehicle.p, self.home)
@@ -273,6 +278,13 @@ class Px4Physics:
             round(math.hypot(vn, ve) * 100), round(vn * 100), round(ve * 100), round(vd * 100),
             round(cog * 100), 12,
         )  # fmt: skip
+
+    def _rc(self, t_us: int, channels_us: Sequence[int]):
+        """RC_CHANNELS on the simulator link: PX4 takes it as its RC receiver (input_rc)."""
+        values = [int(c) for c in channels_us[:18]]
+        values += [65535] * (18 - len(values))
+        count = max((i + 1 for i, v in enumerate(values) if v != 65535), default=0)
+        return self.mav.rc_channels_encode(t_us // 1000, count, *values, 255)
 
     def _truth(self, t_us: int):
         v = self.vehicle
