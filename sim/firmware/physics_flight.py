@@ -8,8 +8,8 @@ simulator being PX4's physics (sim/firmware/px4_physics.py).
    pseudo-terminals; PX4 (``px4-sitl`` from ``../shared/sitl``, airframe none_iris) starts
    with the project's ``sitl_configs/px4_nwps.params``, the airframe's mixer and the RC map
    as PX4_PARAM_* (``firmware_env``), GNSS off.
-2. A ground station sets the EKF origin (SET_GPS_GLOBAL_ORIGIN), as a user's does without GNSS;
-   the companion (`nwps run`) starts with the vehicle's configuration, the ptys swapped in.
+2. The companion (`nwps run`) starts with the vehicle's configuration, the ptys swapped in,
+   and the EKF origin at the simulator's home ([link].ekf_origin: it sets it on PX4).
 3. Once PX4's pre-arm checks pass on the companion's vision, the scenario's clock starts: its
    transmitter goes to PX4 as its RC receiver (RC_CHANNELS on the simulator link), its
    actions (arm, take-off, land) as commands; then land, disarm, SIGINT to the companion.
@@ -136,11 +136,13 @@ def fly(
         firmware.start()
         gcs = Gcs(firmware.gcs_url, bytewise_params=True, target_system=instance + 1)
         gcs.listen("HEARTBEAT", lambda m, t: setattr(flight, "mode", _mode_name(m)))
-        _set_origin(gcs)
         runtime = out / "companion.toml"
         url = firmware.companion_url
         hover = round(config.vehicle.mass_kg * 9.80665 / (4 * flight.layout.max_thrust_n), 3)
-        runtime.write_text(_with_hover(runtime_config(config_path, url, flight.sensors), hover))
+        link = {"autopilot_system_id": instance + 1, "ekf_origin": list(HOME),
+                "connect_timeout_s": 30.0}  # fmt: skip
+        text = runtime_config(config_path, url, flight.sensors)
+        runtime.write_text(_companion_overrides(text, hover, link))
         command = [sys.executable, "-m", "companion.cli", "run", "--config", str(runtime),
                    "--log-dir", str(out / "companion")]  # fmt: skip
         companion_log = open(out / "companion.out", "w")  # noqa: SIM115
@@ -172,24 +174,13 @@ def _mode_name(heartbeat) -> str:
     return mode.name if mode is not None else f"custom {heartbeat.custom_mode:#x}"
 
 
-def _with_hover(toml_text: str, hover: float) -> str:
-    """The companion's altitude hold's hover thrust: the simulated airframe's (MPC_THR_HOVER)."""
+def _companion_overrides(toml_text: str, hover: float, link: dict) -> str:
+    """The companion's altitude hold's hover thrust: the simulated airframe's (MPC_THR_HOVER);
+    its link to this PX4 (system id, EKF origin at the simulator's home)."""
     data = tomllib.loads(toml_text)
     data.setdefault("modes", {}).setdefault("altitude", {})["hover_thrust"] = hover
+    data["link"] = data.get("link", {}) | link
     return dump_toml(data)
-
-
-def _set_origin(gcs: Gcs, timeout_s: float = 20.0) -> None:
-    """SET_GPS_GLOBAL_ORIGIN at the simulator's home, once a second until PX4 reports it."""
-    lat, lon, alt = HOME
-    deadline = time.monotonic() + timeout_s
-    while gcs.newest("GPS_GLOBAL_ORIGIN") is None:
-        if time.monotonic() > deadline:
-            raise FlightError(f"PX4 reported no GPS_GLOBAL_ORIGIN within {timeout_s:.0f} s")
-        gcs.connection.mav.set_gps_global_origin_send(
-            gcs.target, round(lat * 1e7), round(lon * 1e7), round(alt * 1e3)
-        )
-        time.sleep(1.0)
 
 
 def _wait_ready(gcs: Gcs, companion: subprocess.Popen) -> float:

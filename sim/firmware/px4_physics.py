@@ -134,6 +134,7 @@ class LinkStats:
     lockstep_misses: int = 0  # samples PX4 did not answer within LOCKSTEP_TIMEOUT_S
     lag_resets: int = 0  # times the loop fell MAX_LAG_S behind the wall clock
     armed: bool = False
+    connections: int = 0  # PX4 starts (a restart connects again)
 
 
 class Px4Physics:
@@ -173,7 +174,7 @@ class Px4Physics:
         self._server = socket.create_server(("127.0.0.1", self.port), reuse_port=False)
         self._server.settimeout(0.2)
         self._conn: socket.socket | None = None
-        self._controls_t_us = -1
+        self._controls_t_us, self._answering = -1, False  # PX4 answers each sample
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
@@ -202,23 +203,39 @@ class Px4Physics:
                     s.close()
 
     def _run(self) -> None:
+        """Serve PX4 until stopped; a restarted PX4 connects again and the lockstep goes on
+        from the same simulated time (its new clock starts there)."""
+        t_us = 0
         try:
-            while self._conn is None and not self._stop.is_set():
-                with contextlib.suppress(TimeoutError):
-                    self._conn, _ = self._server.accept()
-            if self._conn is None:
-                return
-            self._conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._lockstep()
-        except (OSError, ValueError) as e:  # PX4 went away, or a bad command: say so
+            while not self._stop.is_set():
+                if not self._accept():
+                    return
+                try:
+                    t_us = self._lockstep(t_us)
+                except ConnectionError:  # PX4 stopped (a restart): wait for the next one
+                    self._conn.close()
+                    self._conn = None
+        except (OSError, ValueError) as e:  # a bad command or a broken socket: say so
             if not self._stop.is_set():
                 self.error = e
 
-    def _lockstep(self) -> None:
+    def _accept(self) -> bool:
+        while self._conn is None and not self._stop.is_set():
+            with contextlib.suppress(TimeoutError):
+                self._conn, _ = self._server.accept()
+        if self._conn is None:
+            return False
+        self._conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._controls_t_us, self._answering = -1, False
+        self.motors = [0.0] * len(self.layout.rotors)
+        self.thrusters = [0.0] * len(self.thruster_outputs)
+        self.stats.connections += 1
+        return True
+
+    def _lockstep(self, t_us: int) -> int:
         vehicle, per_sample = self.vehicle, round(SENSOR_PERIOD_US * 1e-6 / self.vehicle.dt)
-        wall0 = time.monotonic()
-        t_us = 0
-        next_lidar = next_uwb = 0.0
+        wall0 = time.monotonic() - t_us * 1e-6
+        next_lidar = next_uwb = t_us * 1e-6
         while not self._stop.is_set():
             for _ in range(per_sample):
                 vehicle.step_motors(self.layout, self.motors, self.thrusters)
@@ -244,6 +261,7 @@ class Px4Physics:
             elif ahead < -MAX_LAG_S:
                 wall0 -= ahead
                 self.stats.lag_resets += 1
+        return t_us
 
     # --- messages -------------------------------------------------------------------------
     def _send(self, message) -> None:
@@ -301,7 +319,7 @@ class Px4Physics:
         for before PX4's first: its mixer starts some seconds after the sensors)."""
         deadline = time.monotonic() + LOCKSTEP_TIMEOUT_S
         while True:
-            waiting = self.stats.controls > 0 and self._controls_t_us < t_us
+            waiting = self._answering and self._controls_t_us < t_us
             timeout = deadline - time.monotonic() if waiting else 0.0
             if waiting and timeout <= 0:
                 self.stats.lockstep_misses += 1
@@ -325,7 +343,7 @@ class Px4Physics:
 
     def _on_controls(self, message) -> None:
         self.stats.controls += 1
-        self._controls_t_us = message.time_usec
+        self._controls_t_us, self._answering = message.time_usec, True
         self.stats.armed = bool(message.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         self.motors, self.thrusters = split_controls(
             message.controls, len(self.layout.rotors), self.thruster_outputs
