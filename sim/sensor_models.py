@@ -171,16 +171,13 @@ class ImuModel:
     mag_sigma_gauss: float = 0.003
     baro_sigma_hpa: float = 0.012
 
-    def accel(self, specific_force_frd) -> np.ndarray:
-        return np.asarray(
-            specific_force_frd, float
-        ) + self.accel_sigma_mps2 * self.rng.standard_normal(3)
-
-    def gyro(self, rates_frd) -> np.ndarray:
-        return np.asarray(rates_frd, float) + self.gyro_sigma_rad_s * self.rng.standard_normal(3)
-
-    def mag(self, field_frd) -> np.ndarray:
-        return np.asarray(field_frd, float) + self.mag_sigma_gauss * self.rng.standard_normal(3)
-
-    def pressure(self, pressure_hpa: float) -> float:
-        return pressure_hpa + self.baro_sigma_hpa * float(self.rng.standard_normal())
+    def sample(self, specific_force_frd, rates_frd, field_frd, pressure_hpa: float):
+        """(accelerometer m/s^2, gyroscope rad/s, magnetometer gauss: body FRD; pressure hPa)
+        from the truth; one draw of the generator for all ten."""
+        z = self.rng.standard_normal(10)
+        return (
+            np.asarray(specific_force_frd, float) + self.accel_sigma_mps2 * z[0:3],
+            np.asarray(rates_frd, float) + self.gyro_sigma_rad_s * z[3:6],
+            np.asarray(field_frd, float) + self.mag_sigma_gauss * z[6:9],
+            pressure_hpa + self.baro_sigma_hpa * float(z[9]),
+        )

@@ -62,15 +62,21 @@ def runtime_config(
 ) -> str:
     """The vehicle's configuration (TOML) with the simulated devices' pseudo-terminals and
     the autopilot's URL swapped in: what the companion runs with beside a simulator."""
-    data = tomllib.loads(Path(base_path).read_text())
+    data = swap_devices(tomllib.loads(Path(base_path).read_text()), sensors, board_path)
+    data.setdefault("link", {})["url"] = link_url
+    return dump_toml(data)
+
+
+def swap_devices(data: dict, sensors: SensorRig | None, board_path: str | None = None) -> dict:
+    """A configuration's device paths (LIDARs, UWB, thruster board) set to the simulated
+    devices' (in place; returned)."""
     if sensors is not None:
         for lidar, path in zip(data["lidars"], sensors.lidar_paths, strict=True):
             lidar["port"] = path
         data["uwb"]["port"] = sensors.pozyx.path
-    data.setdefault("link", {})["url"] = link_url
     if board_path is not None:
         data["thruster_output"]["board_port"] = board_path
-    return dump_toml(data)
+    return data
 
 
 def truth_row(

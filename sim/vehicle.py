@@ -259,6 +259,12 @@ class VehicleSim:
         self._thruster_moments = np.cross(self._thruster_pos, self._thruster_axis)
         self._gear = np.array(airframe.gear_feet_m)
         self._tool = np.array(vehicle.tool_tip_m)
+        # No probe is farther than this from the centre: beyond it from every plane, no contact.
+        self._reach = max(
+            float(np.linalg.norm(self._tool)),
+            float(np.max(np.linalg.norm(self._gear, axis=1), initial=0.0)),
+            self.aero.rotor_tip_radius_m,
+        )
         self.state = self._truth()
 
     def _height_above_floor(self) -> float:
@@ -408,7 +414,9 @@ class VehicleSim:
         """Total contact force and moment about the centre of mass, world NED."""
         force, moment = np.zeros(3), np.zeros(3)
         contacts, approach = [], None
-        for part, point, law, only in self._probes():
+        nearest = self._normals @ self.p - self._offsets  # depth of the centre into each plane
+        probes = self._probes() if nearest.size and nearest.max() + self._reach > 0 else ()
+        for part, point, law, only in probes:
             depths = point @ self._normals.T - self._offsets
             for i in np.flatnonzero(depths > 0):
                 plane, n = self.world.planes[i], self._normals[i]

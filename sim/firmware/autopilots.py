@@ -13,6 +13,7 @@ from pymavlink import mavutil
 
 from companion import px4 as px4_modes
 from sim.firmware.gcs import Gcs
+from sim.firmware.px4_physics import HOME
 
 mav = mavutil.mavlink
 CONFIGS = Path(__file__).resolve().parents[2] / "sitl_configs"
@@ -113,4 +114,23 @@ class Px4:
         }
 
 
+class Px4NwpsPhysics(Px4):
+    """The same PX4 flying the project's simulator through simulator_mavlink (sim/firmware/
+    px4_physics.py): the configuration's own vehicle with its thrusters (MAIN 5-8, Actuator
+    Set 1-4), the EKF origin at the simulator's home; the truth is the simulator's."""
+
+    truth_message = None
+
+    @staticmethod
+    def companion_link(params: dict[str, tuple[float, int]]) -> dict:
+        system_id = int(params["MAV_SYS_ID"][0])
+        return {"autopilot": "px4", "ekf_origin": list(HOME), "autopilot_system_id": system_id}
+
+    @staticmethod
+    def companion_vehicle(params: dict[str, tuple[float, int]]) -> dict:
+        return {"modes": {"altitude": {"hover_thrust": params["MPC_THR_HOVER"][0]}}}
+
+
 AUTOPILOTS = {"px4": Px4}
+# --physics: the firmware's own (SIH, SITL's quad) or the project's simulator.
+PHYSICS = {"builtin": AUTOPILOTS, "nwps": {"px4": Px4NwpsPhysics}}

@@ -37,14 +37,16 @@ from pymavlink import mavutil
 from companion.cli import UsageError
 from companion.config import DEFAULT_CONFIG, dump_toml, load_config
 from companion.logger import TickLog
-from sim.firmware.autopilots import AUTOPILOTS
+from sim.firmware.autopilots import AUTOPILOTS, PHYSICS
 from sim.firmware.gcs import Gcs, GcsError
 from sim.firmware.launch import Firmware, FirmwareError, default_sitl_dir
 from sim.firmware.params import load_param_files
 from sim.firmware.pilot import FirmwarePilot, PilotError
+from sim.firmware.px4_physics import PhysicsWorld
 from sim.firmware.truth import TruthRecorder
 from sim.plots import plot_sitl
 from sim.scenario import Fault, Scenario, load_scenario, scenario_names
+from sim.sitl import swap_devices
 from sim.sitl_command import _events, _signal, _stop_companion
 from sim.summary import read_csv, summarise
 
@@ -105,9 +107,14 @@ def run_firmware(
     sitl_dir: Path | None = None,
     config_path: Path | None = None,
     instance: int = 0,
+    physics: str = "builtin",
 ) -> dict:
-    """One flight on the real firmware; returns the summary (also DIR/summary.json)."""
-    autopilot = AUTOPILOTS[autopilot_name]()
+    """One flight on the real firmware; returns the summary (also DIR/summary.json).
+    ``physics``: the firmware's own ("builtin": SIH, SITL's quad) or "nwps", the project's
+    simulator as its physics (PX4 only; sim/firmware/px4_physics.py)."""
+    if autopilot_name not in PHYSICS[physics]:
+        raise UsageError(f"--physics {physics} is for {', '.join(PHYSICS[physics])} only")
+    autopilot = PHYSICS[physics][autopilot_name]()
     config_path = Path(config_path or DEFAULT_CONFIG)
     config = load_config(config_path)
     reference = scenario.name if isinstance(scenario, Scenario) else str(scenario)
@@ -115,19 +122,26 @@ def run_firmware(
     if scenario.pilot is None:
         raise UsageError(f"{scenario.name} is a conveyor run: it has no flight to fly")
     out.mkdir(parents=True, exist_ok=True)
+    world = PhysicsWorld(scenario, config, instance) if physics == "nwps" else None
     firmware = Firmware(autopilot.name, Path(sitl_dir or default_sitl_dir()), out / "firmware",
-                        instance)  # fmt: skip
+                        instance, world.firmware_env() if world else {})  # fmt: skip
     started = time.monotonic()
-    gcs = None
+    gcs, summary_extra = None, {"physics": physics}
     try:
+        if world is not None:
+            world.start()  # PX4's start-up waits for its simulator
         gcs, params, version = _configured(firmware, autopilot, out)
-        summary_extra = {"autopilot_firmware": version}
-        flown = _fly(firmware, autopilot, gcs, params, (scenario, reference), config_path, out)
+        summary_extra["autopilot_firmware"] = version
+        flown = _fly(firmware, autopilot, gcs, params, (scenario, reference), config_path, out,
+                     world)  # fmt: skip
         summary_extra.update(flown)
     finally:
         if gcs is not None:
             gcs.close()
         firmware.stop()
+        if world is not None:
+            world.close()
+            summary_extra |= _lockstep_figures(world)
     summary_extra["run_s"] = time.monotonic() - started
     figures = {**_autopilot_figures(out / "autopilot.csv"), **_fault_figures(out, scenario)}
     summary = summarise(
@@ -204,7 +218,8 @@ def _version(gcs: Gcs, name: str) -> str:
     return f"{name} {v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF}"
 
 
-def _fly(firmware, autopilot, gcs: Gcs, params, scenario_and_ref, config_path, out) -> dict:
+def _fly(firmware, autopilot, gcs: Gcs, params, scenario_and_ref, config_path, out,
+         world: PhysicsWorld | None) -> dict:  # fmt: skip
     scenario, reference = scenario_and_ref
     for message_id, rate in autopilot.streams.values():
         gcs.request_interval(message_id, rate)
@@ -216,15 +231,21 @@ def _fly(firmware, autopilot, gcs: Gcs, params, scenario_and_ref, config_path, o
 
     types = {k: v[1] for k, v in params.items()}
     pilot = FirmwarePilot(scenario, gcs, autopilot, types, on_fault=on_fault)
-    truth = TruthRecorder(gcs, autopilot.truth_message, scenario, load_config(config_path),
-                          out / "truth.csv", scenario_time=pilot.scenario_time,
-                          mode=lambda: autopilot.mode(gcs), faults=pilot.active_faults)  # fmt: skip
+    mode = lambda: autopilot.mode(gcs)  # noqa: E731
+    if world is None:
+        truth = TruthRecorder(gcs, autopilot.truth_message, scenario, load_config(config_path),
+                              out / "truth.csv", scenario_time=pilot.scenario_time,
+                              mode=mode, faults=pilot.active_faults)  # fmt: skip
+        truth.keep_streaming()
+    else:  # the simulator's own truth; the companion's sensors are its ptys
+        world.record(out / "truth.csv", scenario_time=pilot.scenario_time, mode=mode,
+                     faults=pilot.active_faults)  # fmt: skip
     log = AutopilotLog(gcs, autopilot, out, pilot.scenario_time)
-    truth.keep_streaming()
     runtime = out / "companion.toml"
-    runtime.write_text(_companion_config(config_path, firmware, autopilot, params))
+    runtime.write_text(_companion_config(config_path, firmware, autopilot, params, world))
     command = [sys.executable, "-m", "companion.cli", "run", "--config", str(runtime),
-               "--log-dir", str(out / "companion"), "--virtual-world", reference]  # fmt: skip
+               "--log-dir", str(out / "companion")]  # fmt: skip
+    command += ["--virtual-world", reference] if world is None else []
     with open(out / "companion.out", "w") as companion_log:
         companion = subprocess.Popen(command, stdout=companion_log, stderr=subprocess.STDOUT)
         disarmed = False
@@ -236,14 +257,14 @@ def _fly(firmware, autopilot, gcs: Gcs, params, scenario_and_ref, config_path, o
             raise RunError(f"{e}; see {out}") from None
         finally:
             cpu_s = _stop_companion(companion)
-            truth.close()
+            (truth.close if world is None else world.close_log)()
             log.close()
     return {
         "companion_exit_code": companion.returncode,
         "companion_cpu_s": cpu_s,
         "disarmed_at_end": disarmed,
         "pilot_actions": pilot.log,
-        "truth_samples": truth.samples,
+        "truth_samples": (truth if world is None else world).samples,
     }
 
 
@@ -257,9 +278,13 @@ def _wait_for_vision(gcs: Gcs, autopilot, companion: subprocess.Popen, out: Path
         time.sleep(0.2)
 
 
-def _companion_config(config_path: Path, firmware: Firmware, autopilot, params) -> str:
-    """The vehicle's configuration with what the firmware's physics dictates swapped in."""
+def _companion_config(config_path: Path, firmware: Firmware, autopilot, params,
+                      world: PhysicsWorld | None = None) -> str:  # fmt: skip
+    """The vehicle's configuration with what the firmware's physics dictates swapped in (and
+    the simulator's ptys for its LIDARs and UWB when the physics is ours)."""
     data = tomllib.loads(config_path.read_text())
+    if world is not None:
+        swap_devices(data, world.sensors)
     for section, values in autopilot.companion_vehicle(params).items():
         _merge(data.setdefault(section, {}), values)
     link = {"url": firmware.companion_url, "connect_timeout_s": 30.0,
@@ -274,6 +299,13 @@ def _merge(into: dict, values: dict) -> None:
             _merge(into.setdefault(key, {}), value)
         else:
             into[key] = value
+
+
+def _lockstep_figures(world: PhysicsWorld) -> dict:
+    s = world.physics.stats
+    return {"lockstep": {"samples": s.steps, "misses": s.lockstep_misses,
+                         "lag_resets": s.lag_resets, "connections": s.connections},
+            "simulated_s": world.vehicle.t}  # fmt: skip
 
 
 def _autopilot_figures(path: Path) -> dict:
@@ -353,12 +385,17 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--fault", action="append", default=[], metavar="KIND@T",
                         help="a fault at scenario time T s, e.g. companion_sigkill@14; one of: "
                         + ", ".join(FIRMWARE_FAULTS))  # fmt: skip
+    parser.add_argument("--physics", choices=sorted(PHYSICS), default="builtin",
+                        help="builtin: the firmware's own (PX4 SIH: no thrusters); nwps: the "
+                        "project's simulator (walls, thrusters, sensor models) as PX4's "
+                        "physics through simulator_mavlink")  # fmt: skip
     args = parser.parse_args(argv)
     scenario = load_scenario(args.scenario, load_config(args.config or DEFAULT_CONFIG))
     scenario = dataclasses.replace(scenario, faults=tuple(map(parse_fault, args.fault)))
     try:
         summary = run_firmware(args.autopilot, scenario, args.out, sitl_dir=args.sitl_dir,
-                               config_path=args.config, instance=args.instance)  # fmt: skip
+                               config_path=args.config, instance=args.instance,
+                               physics=args.physics)  # fmt: skip
     except (RunError, FirmwareError) as e:
         raise UsageError(str(e)) from None
     print(json.dumps(summary, indent=2))

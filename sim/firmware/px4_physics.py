@@ -13,8 +13,7 @@ its start-up waits for the connection) and runs the lockstep, every 4 ms of simu
    which MAV_CMD_DO_SET_ACTUATOR drives; pwm_out_sim scales their PWM_MAIN_MIN..MAX to -1..1);
 2. HIL_SENSOR (accelerometer, gyroscope, magnetometer, barometer; ``sim.sensor_models.
    ImuModel``) stamped with the simulated time, which is PX4's clock in lockstep; HIL_GPS at
-   10 Hz when GNSS is on; HIL_STATE_QUATERNION at 50 Hz (PX4 streams it back as its ground
-   truth); RC_CHANNELS at 50 Hz once ``rc_channels`` is set (a receiver: the pilot);
+   10 Hz when GNSS is on;
 3. it waits for the HIL_ACTUATOR_CONTROLS PX4 computes from that sample (stamped with the
    same time), then paces itself to the wall clock: the companion beside it is a real-time
    process.
@@ -38,17 +37,20 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.config import Vehicle
+from companion.config import Config
+from companion.logger import TickLog
 from sim.interfaces import TruthState
+from sim.scenario import Scenario
 from sim.sensor_models import ImuModel
 from sim.sensor_rig import LIDAR_PERIOD_S, SensorRig
+from sim.sitl import TRUTH_COLUMNS, TRUTH_LOG_PERIOD_S, truth_row
 from sim.vehicle import GRAVITY, X930, Airframe, RotorLayout, VehicleSim, rng_for
 
 SIMULATOR_PORT = 4560  # + INSTANCE
 SENSOR_PERIOD_US = 4000  # 250 Hz
 GPS_EVERY = 25  # sensor periods: 10 Hz
-TRUTH_EVERY = 5  # 50 Hz
 LOCKSTEP_TIMEOUT_S = 0.05  # PX4 skipped a sample: step on with the old outputs
+PHYSICS_DT_S = 0.004  # one vehicle step per HIL_SENSOR: its 500 Hz step costs 0.4-1 ms of Python
 MAX_LAG_S = 0.2  # further behind the wall clock than this: give up catching up
 EARTH_RADIUS_M = 6378137.0
 # PX4 SITL's default home, and the WMM field there (0.479 gauss, inclination 63.3 deg) with
@@ -75,17 +77,6 @@ def ned_to_global(position_ned, home=HOME) -> tuple[float, float, float]:
     lat = lat0 + math.degrees(n / EARTH_RADIUS_M)
     lon = lon0 + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
     return lat, lon, alt0 - d
-
-
-def quaternion_from_rotation(r: np.ndarray) -> tuple[float, float, float, float]:
-    """(w, x, y, z) of a body FRD -> world NED rotation matrix."""
-    w = math.sqrt(max(1.0 + r[0, 0] + r[1, 1] + r[2, 2], 1e-12)) / 2.0
-    return (
-        w,
-        (r[2, 1] - r[1, 2]) / (4 * w),
-        (r[0, 2] - r[2, 0]) / (4 * w),
-        (r[1, 0] - r[0, 1]) / (4 * w),
-    )
 
 
 def split_controls(
@@ -166,7 +157,6 @@ class Px4Physics:
         self.imu = ImuModel(rng_for(seed, "px4-imu"))
         self.stats = LinkStats()
         self.uwb_wall_distance = math.nan  # the newest UWB fix's, m (sensors only)
-        self.rc_channels: list[int] | None = None  # us; set: PX4 has an RC receiver
         self.motors = [0.0] * len(layout.rotors)
         self.thrusters = [0.0] * len(self.thruster_outputs)
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=200)
@@ -178,10 +168,6 @@ class Px4Physics:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
-
-    @classmethod
-    def params_for(cls, vehicle: Vehicle, layout: RotorLayout, *, gnss: bool) -> dict[str, str]:
-        return airframe_params(layout, vehicle.mass_kg, (4, 5, 6, 7), gnss=gnss)
 
     @property
     def state(self) -> TruthState:
@@ -270,10 +256,9 @@ class Px4Physics:
     def _send_sensors(self, t_us: int) -> None:
         v, imu = self.vehicle, self.imu
         altitude = self.home[2] - float(v.p[2])
-        accel = imu.accel(v.specific_force_frd)
-        gyro = imu.gyro(v.w)
-        mag = imu.mag(v.rot.T @ MAG_FIELD_NED_GAUSS)
-        pressure = imu.pressure(pressure_hpa(altitude))
+        accel, gyro, mag, pressure = imu.sample(
+            v.specific_force_frd, v.w, v.rot.T @ MAG_FIELD_NED_GAUSS, pressure_hpa(altitude)
+        )
         self._send(
             self.mav.hil_sensor_encode(
                 t_us, *accel, *gyro, *mag, pressure, 0.0, altitude, 20.0,
@@ -282,10 +267,6 @@ class Px4Physics:
         )  # fmt: skip
         if self.gnss and self.stats.steps % GPS_EVERY == 0:
             self._send(self._gps(t_us))
-        if self.stats.steps % TRUTH_EVERY == 0:
-            self._send(self._truth(t_us))
-            if self.rc_channels is not None:
-                self._send(self._rc(t_us, self.rc_channels))
 
     def _gps(self, t_us: int):
         lat, lon, alt = ned_to_global(self.vehicle.p, self.home)
@@ -295,23 +276,6 @@ class Px4Physics:
             t_us, 3, round(lat * 1e7), round(lon * 1e7), round(alt * 1e3), 30, 40,
             round(math.hypot(vn, ve) * 100), round(vn * 100), round(ve * 100), round(vd * 100),
             round(cog * 100), 12,
-        )  # fmt: skip
-
-    def _rc(self, t_us: int, channels_us: Sequence[int]):
-        """RC_CHANNELS on the simulator link: PX4 takes it as its RC receiver (input_rc)."""
-        values = [int(c) for c in channels_us[:18]]
-        values += [65535] * (18 - len(values))
-        count = max((i + 1 for i, v in enumerate(values) if v != 65535), default=0)
-        return self.mav.rc_channels_encode(t_us // 1000, count, *values, 255)
-
-    def _truth(self, t_us: int):
-        v = self.vehicle
-        lat, lon, alt = ned_to_global(v.p, self.home)
-        accel_mg = (v.rot @ v.specific_force_frd + np.array([0, 0, GRAVITY])) / GRAVITY * 1000
-        return self.mav.hil_state_quaternion_encode(
-            t_us, quaternion_from_rotation(v.rot), *(float(x) for x in v.w),
-            round(lat * 1e7), round(lon * 1e7), round(alt * 1e3),
-            *(round(float(x) * 100) for x in v.v), 0, 0, *(round(float(a)) for a in accel_mg),
         )  # fmt: skip
 
     def _wait_for_controls(self, t_us: int) -> None:
@@ -348,3 +312,76 @@ class Px4Physics:
         self.motors, self.thrusters = split_controls(
             message.controls, len(self.layout.rotors), self.thruster_outputs
         )
+
+
+class PhysicsWorld:
+    """A scenario's vehicle and world, and the companion's LIDARs and UWB tag on
+    pseudo-terminals, as PX4's physics (GNSS off): what `nwps sitl px4 --physics nwps` flies
+    in place of SIH. Listening from __init__; ``start()`` before PX4 starts."""
+
+    def __init__(self, scenario: Scenario, config: Config, instance: int):
+        self.config, self.wall = config, scenario.world.wall()
+        self.vehicle = VehicleSim(
+            config.vehicle, scenario.world, seed=scenario.seed, dt=PHYSICS_DT_S,
+            initial_position_ned=scenario.initial_position_ned,
+            initial_yaw=scenario.initial_yaw_rad, wind=scenario.wind,
+        )  # fmt: skip
+        self.layout = x930_quad()
+        self.sensors = SensorRig(config, scenario.world, scenario.seed)
+        self.physics = Px4Physics(
+            self.vehicle, self.layout, instance=instance, seed=scenario.seed, gnss=False,
+            sensors=self.sensors, on_step=self._on_step,
+        )  # fmt: skip
+        self.samples = 0
+        self._log: TickLog | None = None
+        self._scenario_time: Callable[[], float] = lambda: -1.0
+        self._mode: Callable[[], str] = lambda: ""
+        self._faults: Callable[[], str] = lambda: ""
+        self._next_log = 0.0
+        self._log_lock = threading.Lock()  # the lockstep thread writes, the runner closes
+
+    def firmware_env(self) -> dict[str, str]:
+        """PX4's start: airframe none_iris (simulator_mavlink), this vehicle's mixer."""
+        mass = self.config.vehicle.mass_kg
+        params = airframe_params(self.layout, mass, self.physics.thruster_outputs, gnss=False)
+        return {"PX4_SIM_MODEL": "none_iris", **params}
+
+    def start(self) -> PhysicsWorld:
+        self.physics.start()
+        return self
+
+    def record(
+        self,
+        path,
+        *,
+        scenario_time: Callable[[], float],
+        mode: Callable[[], str],
+        faults: Callable[[], str] = lambda: "",
+    ):
+        """truth.csv from now on (sim.sitl.TRUTH_COLUMNS, 50 Hz of simulated time)."""
+        self._scenario_time, self._mode, self._faults = scenario_time, mode, faults
+        self._log = TickLog(path, TRUTH_COLUMNS)
+
+    def _on_step(self, truth: TruthState) -> None:
+        if self._log is None or truth.t < self._next_log:
+            return
+        self._next_log = truth.t + TRUTH_LOG_PERIOD_S
+        row = truth_row(truth, self.wall, time.monotonic(), self._scenario_time(),
+                        self.physics.thrusters)  # fmt: skip
+        row |= {"mode": self._mode(), "faults": self._faults(),
+                "uwb_wall_distance_m": self.physics.uwb_wall_distance}  # fmt: skip
+        with self._log_lock:
+            if self._log is not None:
+                self._log.write(row)
+                self.samples += 1
+
+    def close_log(self) -> None:
+        with self._log_lock:
+            log, self._log = self._log, None
+        if log is not None:
+            log.close()
+
+    def close(self) -> None:
+        self.physics.stop()
+        self.close_log()
+        self.sensors.close()
