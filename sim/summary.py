@@ -94,6 +94,7 @@ def summarise(
         },
         **hold_figures(t[holding], truth, towards_wall),
         "max_tilt_deg": float(tilt[truth_horizontal].max()) if truth_horizontal.any() else math.nan,
+        "thruster_force_n": _thruster_usage(truth, truth_horizontal),
         "min_tool_clearance_m": float(np.nanmin(truth["tool_clearance_m"])),
         "max_contact_speed_mps": float(np.nanmax(truth["contact_speed_mps"])),
         "mpc_solve_ms": _percentiles(solve),
@@ -127,6 +128,13 @@ def hold_figures(t_hold: np.ndarray, truth: dict, towards_wall) -> dict:
             "max": float(tilt.max()) if tilt.size else math.nan,
         },
     }
+
+
+def _thruster_usage(truth: dict, horizontal: np.ndarray) -> dict[str, float]:
+    """The thrusters' actual forces (truth f1-f4, N) while the companion flies: RMS and max of
+    |F| over the four (NaN where a run has none: tilt propulsion, a firmware's own physics)."""
+    forces = np.stack([truth[f"f{i}"] for i in range(1, 5) if f"f{i}" in truth], axis=-1)
+    return _rms_max(forces[horizontal][np.isfinite(forces[horizontal])])
 
 
 def _rms_max(errors: np.ndarray) -> dict[str, float]:

@@ -304,7 +304,8 @@ def _merge(into: dict, values: dict) -> None:
 def _lockstep_figures(world: PhysicsWorld) -> dict:
     s = world.physics.stats
     return {"lockstep": {"samples": s.steps, "misses": s.lockstep_misses,
-                         "lag_resets": s.lag_resets, "connections": s.connections},
+                         "lag_resets": s.lag_resets, "max_lag_s": s.max_lag_s,
+                         "connections": s.connections},
             "simulated_s": world.vehicle.t}  # fmt: skip
 
 

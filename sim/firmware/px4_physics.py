@@ -51,7 +51,10 @@ SENSOR_PERIOD_US = 4000  # 250 Hz
 GPS_EVERY = 25  # sensor periods: 10 Hz
 LOCKSTEP_TIMEOUT_S = 0.05  # PX4 skipped a sample: step on with the old outputs
 PHYSICS_DT_S = 0.004  # one vehicle step per HIL_SENSOR: its 500 Hz step costs 0.4-1 ms of Python
-MAX_LAG_S = 0.2  # further behind the wall clock than this: give up catching up
+# Behind the wall clock, the loop runs flat out until it has caught up: PX4's clock (the
+# simulated time) must keep its offset to the companion's, or PX4's TIMESYNC-mapped vision
+# timestamps drift off and EKF2 stops fusing them. Only this far behind does it give up.
+MAX_LAG_S = 1.0
 EARTH_RADIUS_M = 6378137.0
 # PX4 SITL's default home, and the WMM field there (0.479 gauss, inclination 63.3 deg) with
 # its declination taken as 0: PX4 is told so (EKF2_DECL_TYPE 0, EKF2_MAG_DECL 0), so that its
@@ -124,6 +127,7 @@ class LinkStats:
     controls: int = 0
     lockstep_misses: int = 0  # samples PX4 did not answer within LOCKSTEP_TIMEOUT_S
     lag_resets: int = 0  # times the loop fell MAX_LAG_S behind the wall clock
+    max_lag_s: float = 0.0  # the furthest behind it has been (s)
     armed: bool = False
     connections: int = 0  # PX4 starts (a restart connects again)
 
@@ -244,9 +248,11 @@ class Px4Physics:
             ahead = wall0 + t - time.monotonic()
             if ahead > 0:
                 time.sleep(ahead)
-            elif ahead < -MAX_LAG_S:
-                wall0 -= ahead
-                self.stats.lag_resets += 1
+            else:
+                self.stats.max_lag_s = max(self.stats.max_lag_s, -ahead)
+                if ahead < -MAX_LAG_S:
+                    wall0 -= ahead
+                    self.stats.lag_resets += 1
         return t_us
 
     # --- messages -------------------------------------------------------------------------
