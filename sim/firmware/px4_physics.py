@@ -56,11 +56,12 @@ PHYSICS_DT_S = 0.004  # one vehicle step per HIL_SENSOR: its 500 Hz step costs 0
 # timestamps drift off and EKF2 stops fusing them. Only this far behind does it give up.
 MAX_LAG_S = 1.0
 EARTH_RADIUS_M = 6378137.0
-# PX4 SITL's default home, and the WMM field there (0.479 gauss, inclination 63.3 deg) with
-# its declination taken as 0: PX4 is told so (EKF2_DECL_TYPE 0, EKF2_MAG_DECL 0), so that its
-# heading is the simulated one.
+# PX4 SITL's default home, and the field PX4's own World Magnetic Model gives there (measured
+# on PX4 v1.16 SIH at that place: 0.486 gauss, inclination 63.0 deg, declination 4.1 deg)
+# with its declination taken as 0: PX4 is told so (EKF2_DECL_TYPE 0, EKF2_MAG_DECL 0), so
+# that its heading is the simulated one.
 HOME = (47.397742, 8.545594, 488.0)  # latitude, longitude (deg), altitude AMSL (m)
-MAG_FIELD_NED_GAUSS = np.array([0.21523, 0.0, 0.42741])
+MAG_FIELD_NED_GAUSS = np.array([0.2205, 0.0, 0.4327])
 # HIL_SENSOR.fields_updated (PX4's SensorSource): accel xyz, gyro xyz, mag xyz, and the
 # barometer's abs_pressure, pressure_alt and temperature.
 ACCEL, GYRO, MAG, BARO = 0b111, 0b111 << 3, 0b111 << 6, 0b1101 << 9
