@@ -126,9 +126,7 @@ def _wait(predicate, timeout_s: float, what: str) -> None:
         time.sleep(0.05)
 
 
-@pytest.mark.skipif(
-    not launch.sitl_available(), reason=f"no real PX4 SITL at {launch.default_sitl_dir()}"
-)
+@pytest.mark.real_sitl
 def test_px4_hovers_on_our_physics_and_a_thruster_command_pushes_the_vehicle(tmp_path):
     """GNSS on (HIL_GPS): the thruster path without the companion. PX4 arms, takes off and
     holds on our physics; DO_SET_ACTUATOR on Actuator Set 3-4 (the two y thrusters, no net
