@@ -6,11 +6,12 @@ and answers with HIL_ACTUATOR_CONTROLS. ``Px4Physics`` listens there (before PX4
 its start-up waits for the connection) and runs the lockstep, every 4 ms of simulated time
 (250 Hz, PX4's IMU_INTEG_RATE in SITL):
 
-1. the vehicle (``sim.vehicle.VehicleSim.step_motors`` at its own 500 Hz: walls, wall
+1. the vehicle (``sim.vehicle.VehicleSim.step_motors``, steps of its dt: walls, wall
    aerodynamics, ground effect, contacts, the thrusters) advances under the newest
-   HIL_ACTUATOR_CONTROLS: outputs 1-4 are the rotors (0..1, PWM_MAIN_FUNC1-4 = Motor 1-4),
-   outputs 5-8 the thrusters (-1..1: PWM_MAIN_FUNC5-8 = 301-304, "Offboard Actuator Set 1-4",
-   which MAV_CMD_DO_SET_ACTUATOR drives; pwm_out_sim scales their PWM_MAIN_MIN..MAX to -1..1);
+   HIL_ACTUATOR_CONTROLS: controls 0-3 are the rotors (0..1, PWM_MAIN_FUNC1-4 = Motor 1-4),
+   controls 4-7 the thrusters (PWM_MAIN_FUNC5-8 = 301-304, "Offboard Actuator Set 1-4",
+   which MAV_CMD_DO_SET_ACTUATOR drives: pwm_out_sim's 1000-2000 us back to -1..1 is the
+   command's value itself, measured on PX4 v1.16);
 2. HIL_SENSOR (accelerometer, gyroscope, magnetometer, barometer; ``sim.sensor_models.
    ImuModel``) stamped with the simulated time, which is PX4's clock in lockstep; HIL_GPS at
    10 Hz when GNSS is on;
@@ -50,7 +51,10 @@ SIMULATOR_PORT = 4560  # + INSTANCE
 SENSOR_PERIOD_US = 4000  # 250 Hz
 GPS_EVERY = 25  # sensor periods: 10 Hz
 LOCKSTEP_TIMEOUT_S = 0.05  # PX4 skipped a sample: step on with the old outputs
-PHYSICS_DT_S = 0.004  # one vehicle step per HIL_SENSOR: its 500 Hz step costs 0.4-1 ms of Python
+# One vehicle step per HIL_SENSOR: at the mock's 500 Hz the Python could not keep up with the
+# wall clock on a loaded machine. Semi-implicit Euler is stable there: the stiffest contact
+# (the four feet, 40 kN/m on 4.5 kg) has omega * dt = 0.38.
+PHYSICS_DT_S = 0.004
 # Behind the wall clock, the loop runs flat out until it has caught up: PX4's clock (the
 # simulated time) must keep its offset to the companion's, or PX4's TIMESYNC-mapped vision
 # timestamps drift off and EKF2 stops fusing them. Only this far behind does it give up.
