@@ -1,8 +1,9 @@
 """The project's simulator as PX4's physics (sim/firmware/px4_physics.py): the mixer geometry
 and PX4's conventions, the HIL messages' contents, and on the real PX4 v1.16 SITL a hover
 on our physics with a thruster command (MAV_CMD_DO_SET_ACTUATOR) acting in the simulated
-state. The real-SITL test starts PX4 from ../shared/sitl (NWPS_SITL_DIR) on INSTANCE 8 in
-its own RUNDIR, and is skipped only when that folder is absent.
+state, and the companion's thruster flight (`nwps sitl px4 --physics nwps`, hold_near_wall,
+about 45 s). The real-SITL tests start PX4 from ../shared/sitl (NWPS_SITL_DIR) on INSTANCE
+8 and 9 in their own RUNDIRs, and are skipped only when that folder is absent.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import pytest
 
 from companion.config import load_config
 from sim.firmware import launch
+from sim.firmware.command import run_firmware
 from sim.firmware.gcs import Gcs, mav
 from sim.firmware.px4_physics import (
     MAG_FIELD_NED_GAUSS,
@@ -30,7 +32,7 @@ from sim.vehicle import GRAVITY, VehicleSim, command_to_force, rng_for
 from sim.world import paper_lab
 
 CONFIG = load_config()
-INSTANCE = 8
+INSTANCE, FLIGHT_INSTANCE = 8, 9
 THRUSTER_OUTPUTS = (4, 5, 6, 7)  # MAIN 5-8
 
 
@@ -178,3 +180,27 @@ def test_px4_hovers_on_our_physics_and_a_thruster_command_pushes_the_vehicle(tmp
             gcs.close()
         firmware.stop()
         physics.stop()
+
+
+@pytest.fixture(scope="module")
+def thruster_flight(tmp_path_factory):
+    out = tmp_path_factory.mktemp("px4_thrusters")
+    return run_firmware("px4", "hold_near_wall", out, instance=FLIGHT_INSTANCE, physics="nwps")
+
+
+@pytest.mark.real_sitl
+def test_the_companion_flies_its_thrusters_on_the_real_px4_without_gnss(thruster_flight):
+    """The paper's propulsion on the real firmware: GNSS off, EKF2 on the companion's vision,
+    Auto-horizontal in OFFBOARD with the MPC's forces through DO_SET_ACTUATOR; the hold
+    within issue 12's targets (RMS 2 cm, max 6 cm), the tool outside its clearance."""
+    s = thruster_flight
+    assert s["physics"] == "nwps" and s["autopilot_firmware"] == "px4 1.16.0"
+    assert s["modes"] == ["manual", "auto_horizontal", "manual"]
+    assert "OFFBOARD" in s["autopilot_modes"]
+    assert s["ekf_vision_fused_fraction"] >= 0.95
+    assert s["hold_distance_error_m"]["samples"] > 0
+    assert s["hold_distance_error_m"]["rms"] <= 0.02 and s["hold_distance_error_m"]["max"] <= 0.06
+    assert s["thruster_force_n"]["max"] > 0.5  # the MPC pushed with them
+    assert s["min_tool_clearance_m"] > 0.15  # [mpc].clearance_m
+    assert s["disarmed_at_end"] and s["companion_exit_code"] == 0
+    assert s["lockstep"]["misses"] <= s["lockstep"]["samples"] // 100
