@@ -388,9 +388,11 @@ def test_offboard_needs_a_setpoint_stream_and_falls_back_when_it_stops(rig):
     stopped = sim.t
     sim.run(1.5, feed)
     t_fallback, mode = sim.mock.mode_history[-1]
-    assert mode == Px4Mode.POSCTL  # COM_OBL_RC_ACT 0, with a position estimate
+    # COM_OBL_RC_ACT 1 (px4_nwps.params): Altitude, though it has a position estimate
+    assert mode == Px4Mode.ALTCTL
     # the last setpoint was sent at most one 20 Hz period before the stop
-    assert stopped - 0.05 + DEFAULT_PARAMS["COM_OF_LOSS_T"] <= t_fallback <= stopped + 1.0 + 0.01
+    loss_s = DEFAULT_PARAMS["COM_OF_LOSS_T"]
+    assert stopped - 0.05 + loss_s <= t_fallback <= stopped + loss_s + 0.06
     assert any("Offboard signal lost" in m.text for m in c.of("STATUSTEXT"))
 
 
