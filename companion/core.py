@@ -78,9 +78,13 @@ class LinkInputs:
     t: float
     flight_mode: str  # the autopilot's mode name (companion.settings.Flavour)
     armed: bool
+    in_air: bool  # EXTENDED_SYS_STATE: in the air or landing (not on the ground, not unknown)
     heartbeat_t: float
     rc_channels: tuple[int, ...]  # chanN_raw in us, index 0 = channel 1; () = none
     rc_t: float
+    # the autopilot's own word on its receiver (SYS_STATUS): ArduPilot keeps sending the last
+    # RC_CHANNELS when the receiver is lost, so their timing does not show it
+    rc_receiver_ok: bool
     lidar_t: float  # arrival of the newest LIDAR frame
     local_ned: tuple[float, ...] | None = None  # autopilot's LOCAL_POSITION_NED: p, v (NED)
     local_t: float = -math.inf
@@ -165,7 +169,7 @@ class CompanionCore:
             self.switch = self.switch.update(t, channel_us(frame, self.flight.rc.mode_channel))
         if inputs.flight_mode not in (self.offboard_mode, "UNKNOWN"):
             self.pilot_mode = inputs.flight_mode  # restored when we hand back
-        rc_ok = not rc_lost(self.flight.rc, frame, t)
+        rc_ok = inputs.rc_receiver_ok and not rc_lost(self.flight.rc, frame, t)
         sticks = decode_sticks(self.flight.rc, frame)
         mode_inputs = ModeInputs(
             t=t,
@@ -174,6 +178,7 @@ class CompanionCore:
             rc_ok=rc_ok,
             link_ok=t - inputs.heartbeat_t <= self.link.heartbeat_timeout_s,
             offboard_active=inputs.flight_mode == self.offboard_mode,
+            flying=inputs.armed and inputs.in_air,
             pilot_mode=self.pilot_mode,
             yaw_rad=estimate.yaw_rad,
             contact=contact_requested(self.flight.rc, frame),

@@ -1,7 +1,8 @@
 """The autopilot link: MAVSDK 4.x (native binding) for connection, telemetry, offboard and mocap;
 its raw-message plugin (MavlinkDirect) for RC_CHANNELS, HEARTBEAT (times, mode, armed), the
 accelerometer (HIGHRES_IMU or SCALED_IMU), DISTANCE_SENSOR, NAMED_VALUE_FLOAT, STATUSTEXT,
-DO_SET_MODE, the streamed DO_SET_ACTUATOR or RC_CHANNELS_OVERRIDE, and SET_GPS_GLOBAL_ORIGIN.
+EXTENDED_SYS_STATE, DO_SET_MODE, the streamed DO_SET_ACTUATOR (PX4's actuators, or ArduPilot's
+thruster script), and SET_GPS_GLOBAL_ORIGIN.
 
 PX4 or ArduPilot ([link].autopilot, companion.settings.Flavour); where they differ:
 - entering the horizontal modes: PX4 OFFBOARD through MAVSDK's offboard.start(); ArduCopter
@@ -12,10 +13,11 @@ PX4 or ArduPilot ([link].autopilot, companion.settings.Flavour); where they diff
   autopilot's own roll and pitch. PX4 gets NaN ("unknown").
 - ArduPilot has no local position without GNSS until its EKF origin is set
   (SET_GPS_GLOBAL_ORIGIN, repeated until GPS_GLOBAL_ORIGIN comes back).
-- ArduPilot takes RC_CHANNELS_OVERRIDE only from system id SYSID_MYGCS
-  (GCS_MAVLINK::handle_rc_channels_override), and MavlinkDirect sends every message with this
-  MAVSDK instance's own id (measured: a system_id in the message is ignored), so with
-  ArduPilot the whole link runs as that id ([link].gcs_system_id, 255), as MAVROS users do.
+- identity: PX4, MAVSDK's companion default; ArduPilot, the vehicle's own system id
+  ([link].autopilot_system_id = SYSID_THISMAV) and component MAV_COMP_ID_ONBOARD_COMPUTER (191), so that
+  the companion is never taken for the ground station (MAV_GCS_SYSID, 4.7; SYSID_MYGCS before):
+  ArduPilot's GCS failsafe keeps watching the real one. MavlinkDirect sends every message with
+  this MAVSDK instance's id (a system_id in the message is ignored), so that is set at connect.
 
 Two rules from ../shared/notes/autopilot-facts.md shape it:
 - MAVSDK's asyncio subscriptions queue without bound, so a busy loop would read stale bursts.
@@ -56,14 +58,20 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 PX4_DEFAULT = LinkSettings()
-MAVSDK_COMPANION_COMPID = 195  # MAVSDK's own component id as a companion computer (measured)
+MAV_COMP_ID_ONBOARD_COMPUTER = 191  # the companion's component id on ArduPilot
+MAV_LANDED_STATE_IN_AIR = 2
+MAV_LANDED_STATE_LANDING = 4
 ORIGIN_RETRY_S = 1.0
 # rad^2: roll/pitch are the autopilot's own, yaw its heading plus the LIDAR offset; ArduPilot
 # floors the angle error at VISO_YAW_M_NSE (0.2 rad) anyway and, with the compass as its yaw
 # source, does not fuse it.
 ARDUPILOT_ANGLE_VARIANCE = 0.1**2
-# What the tick reads, at PX4's default rates: ATTITUDE, LOCAL_POSITION_NED, RC_CHANNELS.
-ARDUPILOT_STREAMS = {30: 50.0, 32: 30.0, 65: 20.0}
+# What the tick reads, at PX4's default rates: ATTITUDE, LOCAL_POSITION_NED, RC_CHANNELS,
+# EXTENDED_SYS_STATE (landed or flying).
+# SYS_STATUS (the RC receiver's health: ArduPilot's RC_CHANNELS go on at 20 Hz with the last
+# values when the receiver is lost, measured on 4.7; this bit drops within 1-2 s).
+ARDUPILOT_STREAMS = {30: 50.0, 32: 30.0, 65: 20.0, 245: 2.0, 1: 5.0}
+MAV_SYS_STATUS_SENSOR_RC_RECEIVER = 0x10000
 # The accelerometer for the estimator's prediction, asked of both flavours (PX4 streams it at
 # this rate in onboard mode only; ArduPilot only when asked).
 IMU_RATE_HZ = 50.0
@@ -90,8 +98,11 @@ class LinkState:
     attitude_t: float = -math.inf
     flight_mode: str = "UNKNOWN"  # the autopilot's mode name (companion.settings.Flavour)
     armed: bool = False
+    in_air: bool = False  # EXTENDED_SYS_STATE: in the air or landing; not known: False
     rc_channels: tuple[int, ...] = ()
     rc_t: float = -math.inf
+    # SYS_STATUS: the RC receiver present and enabled, and whether healthy (None: not reported)
+    rc_receiver_ok: bool | None = None
     # The autopilot's own local position and velocity (LOCAL_POSITION_NED: its EKF, which
     # fuses our vision with its IMU and baro/rangefinder), world NED, m and m/s.
     local_ned: tuple[float, float, float, float, float, float] | None = None
@@ -137,7 +148,7 @@ class AutopilotLink:
         log_subscribe(_quiet_mavsdk_log)
         if self.ardupilot:
             config = Configuration.create_manual(
-                self.settings.gcs_system_id, MAVSDK_COMPANION_COMPID, True
+                self.target, MAV_COMP_ID_ONBOARD_COMPUTER, True
             )
         else:
             config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
@@ -186,6 +197,15 @@ class AutopilotLink:
                 s.heartbeat_t = self.clock()
                 s.counters["heartbeat"] += 1
 
+        def on_extended_state(message, _):
+            if message.system_id == self.target and message.component_id == 1:
+                landed = int(json.loads(message.fields_json).get("landed_state", 0))
+                s.in_air = landed in (MAV_LANDED_STATE_IN_AIR, MAV_LANDED_STATE_LANDING)
+
+        def on_sys_status(message, _):
+            if message.system_id == self.target and message.component_id == 1:
+                s.rc_receiver_ok = rc_receiver_health(json.loads(message.fields_json))
+
         def on_origin(message, _):
             if message.system_id == self.target and message.component_id == 1:
                 s.origin_set = True
@@ -210,6 +230,8 @@ class AutopilotLink:
         self._telemetry.subscribe_attitude_euler(on_attitude)
         self._telemetry.subscribe_position_velocity_ned(on_local)
         self._direct_sync.subscribe_message("HEARTBEAT", on_heartbeat)
+        self._direct_sync.subscribe_message("EXTENDED_SYS_STATE", on_extended_state)
+        self._direct_sync.subscribe_message("SYS_STATUS", on_sys_status)
         if self.settings.ekf_origin is not None:
             self._direct_sync.subscribe_message("GPS_GLOBAL_ORIGIN", on_origin)
         self._direct_sync.subscribe_message("RC_CHANNELS", on_rc)
@@ -276,11 +298,6 @@ class AutopilotLink:
         """
         finite = {k: v for k, v in fields.items() if not (isinstance(v, float) and math.isnan(v))}
         self._send("COMMAND_LONG", finite)
-
-    def send_rc_override(self, fields: dict) -> None:
-        """RC_CHANNELS_OVERRIDE (built by companion.thruster_output), under this link's system
-        id: ArduPilot's SYSID_MYGCS when the flavour is ArduPilot."""
-        self._send("RC_CHANNELS_OVERRIDE", fields)
 
     def keep_ekf_origin(self, now: float) -> None:
         """SET_GPS_GLOBAL_ORIGIN from [link].ekf_origin (when given), once a second until the
@@ -452,6 +469,16 @@ def _reason(error: Exception) -> str:
     """MAVSDK's error text without its "; origin: ...(<object at 0x...>)" tail, so that one
     kind of failure reads the same each time (the log records each new kind once)."""
     return str(error).splitlines()[0].split(";")[0]
+
+
+def rc_receiver_health(fields: dict) -> bool | None:
+    """SYS_STATUS's RC receiver bit: its health if the autopilot has one enabled, else None."""
+    bit = MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    present = int(fields.get("onboard_control_sensors_present", 0))
+    enabled = int(fields.get("onboard_control_sensors_enabled", 0))
+    if not present & enabled & bit:
+        return None
+    return bool(int(fields.get("onboard_control_sensors_health", 0)) & bit)
 
 
 def accel_frd(fields: dict, to_mps2: float) -> tuple[float, float, float] | None:

@@ -2,8 +2,9 @@
 
 - "px4_actuator": MAV_CMD_DO_SET_ACTUATOR through the autopilot link, all four values in one
   COMMAND_LONG per tick, never waiting for the ack.
-- "rc_override": ArduPilot, RC_CHANNELS_OVERRIDE of the passthrough channels through the
-  autopilot link (which runs as the ground station's system id, as ArduPilot requires).
+- "ardupilot_lua": ArduPilot, the same command through the autopilot link, for the Lua script
+  that drives the thruster outputs (sitl_configs/scripts/nwps_thrusters.lua) and stops them
+  200 ms after the last one.
 - "board": the serial thruster board (companion/thruster_board.py, docs/thruster_board.md);
   its watchdog stops the thrusters on its own when frames stop (a killed companion).
 A failing port is counted and retried, never raised into the control loop.
@@ -20,15 +21,13 @@ from companion.thruster_board import FrameParser, encode_command
 from companion.thruster_output import (
     parse_thruster_output,
     px4_actuator_command,
-    rc_override_fields,
 )
 
 
 class LinkOutput:
     """A backend through the autopilot link: each tick's commands as one message, built by
     ``encode`` and sent by ``send_message``. Nothing to do at close: on PX4 the zeros sent last
-    hold; on ArduPilot they hold until it drops the override (RC_OVERRIDE_TIME) and the outputs
-    follow the receiver's channels."""
+    hold; on ArduPilot the script returns the outputs to 1500 us 200 ms after the last one."""
 
     def __init__(self, send_message, encode):
         self.send_message, self.encode = send_message, encode
@@ -84,8 +83,6 @@ def make_thruster_output(config: Config, link):
     settings = parse_thruster_output(config)
     if settings.backend == "board":
         return BoardOutput(settings.board_port, settings.board_baudrate)
-    if settings.backend == "rc_override":
-        first = settings.rc_first_channel
-        return LinkOutput(link.send_rc_override, lambda c: rc_override_fields(c, first))
-    first = settings.px4_first_actuator
+    # ardupilot_lua: the script reads params 1-4
+    first = settings.px4_first_actuator if settings.backend == "px4_actuator" else 1
     return LinkOutput(link.send_actuators, lambda c: px4_actuator_command(c, first))

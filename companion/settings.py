@@ -66,6 +66,9 @@ class LinkSettings:
     url: str = "serial:///dev/ttyAMA0:921600"  # a real vehicle: the autopilot's TELEM port
     autopilot: str = "px4"
     autopilot_system_id: int = 1  # the autopilot's MAV_SYS_ID (PX4 SITL instance i: i + 1)
+    # On ArduPilot the companion is a component of that system (MAV_COMP_ID_ONBOARD_COMPUTER,
+    # 191), not a ground station: ArduPilot's GCS failsafe and MAV_GCS_SYSID (SYSID_MYGCS
+    # before 4.7) stay the real ground station's.
     connect_timeout_s: float = 10.0
     heartbeat_timeout_s: float = 3.0  # as MAVSDK's is_connected
     control_rate_hz: float = 50.0
@@ -76,9 +79,6 @@ class LinkSettings:
     # position either; PX4: no Hold, no arming), and they take the compass declination from
     # it, so it is the site's real location. ArduPilot: required; PX4: when it has no GNSS.
     ekf_origin: tuple[float, float, float] | None = None
-    # ArduPilot only: the companion's MAVLink system id, ArduPilot's SYSID_MYGCS, because
-    # ArduPilot takes RC_CHANNELS_OVERRIDE (the thrusters) from that id alone.
-    gcs_system_id: int = 255
 
     @property
     def flavour(self) -> Flavour:
@@ -90,7 +90,6 @@ def parse_link_settings(config: Config) -> LinkSettings:
     s = Section(config.extra.get("link", {}), "link", problems)
     d = LinkSettings()
     autopilot = s.string("autopilot", d.autopilot, choices=tuple(FLAVOURS))
-    gcs_system_id = d.gcs_system_id
     # ArduPilot must have it; PX4 needs it without GNSS (its Hold and arming want a global
     # position), and with GNSS it must not be given (GNSS sets it).
     origin = s.vector("ekf_origin") if autopilot == "ardupilot" or s.has("ekf_origin") else None
@@ -98,8 +97,6 @@ def parse_link_settings(config: Config) -> LinkSettings:
         finite = all(math.isfinite(v) for v in origin)  # else vector() has said so
         if finite and not (-90 <= origin[0] <= 90 and -180 <= origin[1] <= 180):
             s.fail("ekf_origin", f"expected [lat_deg, lon_deg, alt_m], got {list(origin)}")
-    if autopilot == "ardupilot":  # with PX4 this key is an unknown key
-        gcs_system_id = _system_id(s, "gcs_system_id", d.gcs_system_id)
     settings = LinkSettings(
         url=s.string("url", d.url),
         autopilot=autopilot,
@@ -110,7 +107,6 @@ def parse_link_settings(config: Config) -> LinkSettings:
         poll_period_s=s.number("poll_period_s", d.poll_period_s, min=0.0005, max=0.02),
         telemetry_rate_hz=s.number("telemetry_rate_hz", d.telemetry_rate_hz, min=0.5, max=50.0),
         ekf_origin=origin,
-        gcs_system_id=gcs_system_id,
     )
     s.finish()
     if problems:

@@ -14,10 +14,11 @@ Backends ([thruster_output].backend):
 - "px4_actuator": MAV_CMD_DO_SET_ACTUATOR in a COMMAND_LONG, all four values in one command,
   for outputs set to "Peripheral via Actuator Set N". Stream it at the control rate; do not
   wait for the ack (MAVSDK's set_actuator does, 2 s timeout).
-- "rc_override": ArduPilot. RC_CHANNELS_OVERRIDE of the four channels rc_first_channel..+3
-  (9..12 by default), which the autopilot passes through to outputs set to SERVOn_FUNCTION =
-  RCINn (sitl_configs/ardupilot_nwps.parm): 1500 us + 500 us x command. Streamed at the control
-  rate: ArduPilot drops an override older than RC_OVERRIDE_TIME.
+- "ardupilot_lua": ArduPilot. The same MAV_CMD_DO_SET_ACTUATOR (params 1-4), taken by the Lua
+  script sitl_configs/scripts/nwps_thrusters.lua, which drives SERVO9-12 (1500 us + 500 us x
+  command) for 200 ms per command: the autopilot stops the thrusters when the stream stops.
+  (RC_CHANNELS_OVERRIDE is not used: a real ArduCopter 4.7 held overrides of channels 9-12
+  for 10 s and more, and overrides mask its radio failsafe.)
 - "board": the serial thruster board, companion.thruster_board.encode_command frames.
 """
 
@@ -28,16 +29,11 @@ from dataclasses import dataclass
 
 from companion.config import Config, ConfigError, Section, Thruster
 from companion.settings import FLAVOURS, LinkSettings
-from flight_modes.rc import AXES, RcConfig
 
 MAV_CMD_DO_SET_ACTUATOR = 187
-BACKENDS = ("px4_actuator", "rc_override", "board")
+BACKENDS = ("px4_actuator", "ardupilot_lua", "board")
 # The autopilot each backend needs (the board needs none).
-BACKEND_AUTOPILOT = {"px4_actuator": "px4", "rc_override": "ardupilot"}
-# RC_CHANNELS_OVERRIDE (MAVLink common.xml): channels 1-8 ignore UINT16_MAX, 9-18 ignore 0.
-RC_IGNORE_LOW, RC_IGNORE_HIGH = 65535, 0
-RC_TRIM_US, RC_RANGE_US = 1500, 500  # bidirectional ESCs: 1000..2000 us, 1500 = stopped
-RC_PASSTHROUGH_LAST = 16  # SERVOn_FUNCTION 51..66 = RCIN1..16
+BACKEND_AUTOPILOT = {"px4_actuator": "px4", "ardupilot_lua": "ardupilot"}
 
 
 @dataclass(frozen=True)
@@ -47,7 +43,6 @@ class ThrusterOutputConfig:
     deadband: float = 0.05  # command units
     min_force_n: float = 0.02
     px4_first_actuator: int = 1  # the four thrusters are Actuator Set N..N+3 (N in 1..3)
-    rc_first_channel: int = 9  # the four thrusters are RC channels N..N+3 (N in 9..13)
     board_port: str = "/dev/ttyS1"
     board_baudrate: int = 115200
     board_watchdog_s: float = 0.2  # the board's setting; the simulated board uses it
@@ -64,17 +59,12 @@ def parse_thruster_output(config: Config) -> ThrusterOutputConfig:
         deadband=s.number("deadband", d.deadband, min=0.0, max=0.5),
         min_force_n=s.number("min_force_n", d.min_force_n, min=0.0),
         px4_first_actuator=s.integer("px4_first_actuator", d.px4_first_actuator, min=1),
-        rc_first_channel=s.integer("rc_first_channel", d.rc_first_channel, min=9),
         board_port=s.string("board_port", d.board_port),
         board_baudrate=s.integer("board_baudrate", d.board_baudrate, min=1200),
         board_watchdog_s=s.number("board_watchdog_ms", 200.0, min=20.0, max=5000.0) / 1000,
     )
     if out.px4_first_actuator > 3:
         s.fail("px4_first_actuator", f"expected 1..3 (4 of 6 slots), got {out.px4_first_actuator}")
-    if out.rc_first_channel > RC_PASSTHROUGH_LAST - 3:
-        s.fail("rc_first_channel", f"expected 9..13 (RCIN9..16), got {out.rc_first_channel}")
-    if out.backend == "rc_override":
-        _check_rc_channels(config, out.rc_first_channel, s)
     needs = BACKEND_AUTOPILOT.get(out.backend)
     autopilot = _autopilot(config)
     if needs is not None and autopilot in FLAVOURS and needs != autopilot:
@@ -83,17 +73,6 @@ def parse_thruster_output(config: Config) -> ThrusterOutputConfig:
     if problems:
         raise ConfigError(config.source, problems)
     return out
-
-
-def _check_rc_channels(config: Config, first: int, s: Section) -> None:
-    """The overridden channels must not be the companion's own sticks or switches: it would
-    read its thruster commands back as the pilot's (ArduPilot reports overrides in
-    RC_CHANNELS)."""
-    for name in (*AXES, "mode", "contact"):
-        key = f"{name}_channel"
-        channel = _as_written(config, ("modes", "rc"), key, getattr(RcConfig(), key))
-        if isinstance(channel, int) and first <= channel <= first + 3:
-            s.fail("rc_first_channel", f"channels {first}..{first + 3} include [modes.rc].{key}")
 
 
 def _autopilot(config: Config) -> str | None:
@@ -166,24 +145,4 @@ def px4_actuator_command(
     }
     fields.update({f"param{k + 1}": p for k, p in enumerate(params)})
     fields["param7"] = 0.0
-    return fields
-
-
-def rc_override_fields(
-    values: tuple[float, ...],
-    first_channel: int = 9,
-    target_system: int = 1,
-    target_component: int = 1,
-) -> dict:
-    """RC_CHANNELS_OVERRIDE fields carrying the four commands (-1..1) as pulses (us) on
-    channels first_channel..+3; every other channel is left alone (channels 1-8, the pilot's
-    sticks and switches, UINT16_MAX; 9-18 zero). Values are clamped; NaN is sent as stopped."""
-    if len(values) != 4 or not 9 <= first_channel <= RC_PASSTHROUGH_LAST - 3:
-        raise ValueError(f"need 4 values and first_channel in 9..13, got {values}, {first_channel}")
-    fields = {"target_system": target_system, "target_component": target_component}
-    for channel in range(1, 19):
-        fields[f"chan{channel}_raw"] = RC_IGNORE_LOW if channel <= 8 else RC_IGNORE_HIGH
-    for k, v in enumerate(values):
-        u = 0.0 if math.isnan(v) else max(-1.0, min(1.0, v))
-        fields[f"chan{first_channel + k}_raw"] = round(RC_TRIM_US + RC_RANGE_US * u)
     return fields

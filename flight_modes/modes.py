@@ -114,6 +114,9 @@ class ModeInputs:
     link_ok: bool
     offboard_active: bool
     pilot_mode: str
+    # armed and in the air: the horizontal modes are never asked for on the ground (ArduCopter
+    # accepts GUIDED_NOGPS there, disarmed, without vision)
+    flying: bool
     pose_ok: bool
     wall_ok: bool
     velocity_ok: bool
@@ -200,6 +203,7 @@ REASON_TEXT = {
     "offboard_refused": "offboard not entered",
     "estimate_lost": "estimate lost",
     "wall_lost": "wall lost",
+    "landed": "not flying",
     "brake_done": "brake done",
     "stopping": "companion stopping",
 }
@@ -276,10 +280,15 @@ def _target(config: ModesConfig, s: ModeState, i: ModeInputs) -> tuple[Mode, str
     if wanted != s.mode and wanted != Mode.MANUAL:
         if s.locked or s.refused == i.switch:
             wanted = s.mode
+        elif not i.flying:
+            refusal = f"NWPS: {wanted.name} refused, not flying"
+            wanted = s.mode
         elif not _healthy(config, wanted, i):
             what = "wall" if _needs_wall(config, wanted) and i.pose_ok else "pose"
             refusal = f"NWPS: {wanted.name} refused, no {what} estimate"
             wanted = s.mode
+    if wanted in HORIZONTAL and not i.flying:
+        return Mode.MANUAL, "landed", refusal
     if wanted in HORIZONTAL and not _healthy(config, wanted, i):
         wall_lost = i.pose_ok and _needs_wall(config, wanted)
         reason = "wall_lost" if wall_lost else "estimate_lost"
@@ -482,7 +491,13 @@ def step_modes(config: ModesConfig, s: ModeState, i: ModeInputs) -> tuple[ModeSt
         mode, reason, refusal = _target(config, s, i)
     if refusal:
         texts.append(StatusText(Severity.WARNING, refusal))
-    failsafe_reasons = ("pilot_takeover", "offboard_refused", "estimate_lost", "wall_lost")
+    failsafe_reasons = (
+        "pilot_takeover",
+        "offboard_refused",
+        "estimate_lost",
+        "wall_lost",
+        "landed",
+    )
     if reason in failsafe_reasons and mode != s.mode:
         failsafes.append(reason)
     if mode != s.mode:

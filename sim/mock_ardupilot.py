@@ -24,17 +24,20 @@ sitl_configs/ardupilot_nwps.parm):
   channel alone, 0 releases it; channels 9-18: 0 and UINT16_MAX leave it alone, UINT16_MAX - 1
   releases it (GCS_MAVLINK::handle_rc_channels_override). Each override expires after
   RC_OVERRIDE_TIME s; the receiver's value takes over again.
-- Thrusters on SERVO9-12 in [[vehicle.thrusters]] order: SERVOn_FUNCTION 51..66 passes
-  RCIN1..16 through, 1500 us +- 500 us = command 0 +- 1; any other function leaves it at trim.
+- Thrusters on SERVO9-12 in [[vehicle.thrusters]] order, driven by the Lua script
+  sitl_configs/scripts/nwps_thrusters.lua (SCR_ENABLE 1, SERVOn_FUNCTION Script 1..4 = 94..97):
+  it takes MAV_CMD_DO_SET_ACTUATOR params 1-4 (blocked from ArduPilot: no COMMAND_ACK) and holds
+  each output for 200 ms (SRV_Channels:set_output_pwm_chan_timeout); then trim (stopped).
+  Measured on ArduCopter 4.7.0-dev SITL (tests/test_ardupilot_sitl.py).
 - The accelerometer: SCALED_IMU (IMU 0), AP_InertialSensor's low-passed get_accel() in mG
   (accel * 1000 / GRAVITY_MSS, cast to int16), gyro in mrad/s, time_boot_ms
   (GCS_MAVLINK::send_scaled_imu). It is in no SRn_ stream group (RAW_SENS holds RAW_IMU and
   SCALED_IMU2/3: ArduCopter/GCS_Mavlink.cpp), so it comes only when SET_MESSAGE_INTERVAL asks.
   HIGHRES_IMU (boards with more than 1 MB of flash only) is not modelled.
 
-Stricter than ArduCopter, on purpose: GUIDED_NOGPS is refused without a vision fix and the
-origin (ArduCopter itself needs no position for it; the companion must not ask before its
-vision is fused). Take-off is ArduCopter's "user takeoff": NAV_TAKEOFF in LOITER, param7 m
+Stricter than ArduCopter, on purpose: GUIDED_NOGPS is refused disarmed, on the ground, and
+without a vision fix and the origin (ArduCopter 4.7 accepts it in all of these, measured; the
+companion must not ask). Take-off is ArduCopter's "user takeoff": NAV_TAKEOFF in LOITER, param7 m
 above home, then LOITER holds.
 """
 
@@ -67,8 +70,9 @@ from sim.vehicle import VehicleSim
 
 FAILED = mavlink.MAV_RESULT_FAILED
 RC_UNSET, RC_RELEASE_HIGH = 65535, 65534
-PASSTHROUGH_FIRST, PASSTHROUGH_LAST = 51, 66  # SERVOn_FUNCTION RCIN1 .. RCIN16
+SCRIPT_FUNCTION_FIRST = 94  # SERVOn_FUNCTION Script 1 (.. Script 16 = 109)
 THRUSTER_SERVO_FIRST = 9  # SERVO9.. carry [[vehicle.thrusters]] in order
+THRUSTER_SCRIPT_TIMEOUT_S = 0.2  # nwps_thrusters.lua's TIMEOUT_MS
 GUID_OPTIONS_THRUST = 8  # bit 3: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate
 
 # ArduCopter's defaults (4.6) for what the mock models, except MOT_THST_HOVER: the simulated
@@ -77,8 +81,10 @@ ARDUPILOT_PARAMS: dict[str, int | float] = {
     "SYSID_THISMAV": 1,
     "SYSID_MYGCS": 255,  # RC_CHANNELS_OVERRIDE is taken from this system id only
     "RC_OVERRIDE_TIME": 3.0,  # s an override holds without a new one
+    "RC_FS_TIMEOUT": 1.0,  # s without the receiver's pulses: RC lost (radio failsafe)
     "GUID_TIMEOUT": 3.0,  # s without SET_ATTITUDE_TARGET: level and hold altitude
     "GUID_OPTIONS": 0,
+    "SCR_ENABLE": 0,  # 1: the thruster script runs (it needs the script in APM/scripts)
     "VISO_TYPE": 0,  # 0 none: external vision ignored
     "VISO_POS_M_NSE": 0.2,  # m, floor of the position error
     "VISO_DELAY_MS": 10,  # accepted, not modelled
@@ -166,7 +172,8 @@ class MockArduPilot(MockPx4):
     """An ArduCopter-flavoured MockPx4 (same constructor; ``params`` are ArduPilot names).
 
     Records, beside MockPx4's: ``rc_overrides`` (accepted RC_CHANNELS_OVERRIDE messages),
-    ``origin`` ((lat deg, lon deg, alt m) once set, else None). ``mode_name`` is the
+    ``script_commands`` (DO_SET_ACTUATOR taken by the thruster script), ``origin`` ((lat deg,
+    lon deg, alt m) once set, else None). ``mode_name`` is the
     ArduCopter name of the mode flown.
     """
 
@@ -181,6 +188,8 @@ class MockArduPilot(MockPx4):
         super().__init__(**kwargs)
         self.origin: tuple[float, float, float] | None = None
         self.rc_overrides = 0
+        self.script_commands = 0
+        self._script: tuple[tuple[float, ...], float] | None = None  # commands, arrival
         self._overrides: dict[int, tuple[int, float]] = {}  # channel index -> (us, time)
         self._handlers["SET_GPS_GLOBAL_ORIGIN"] = self._on_set_gps_global_origin
 
@@ -204,6 +213,9 @@ class MockArduPilot(MockPx4):
         name = self._mode_label(mode)
         if mode == Px4Mode.POSCTL and not self.estimator.xy_valid:
             self._statustext(now, f"Flight mode change failed: {name} needs position")
+            return FAILED
+        if mode == Px4Mode.OFFBOARD and not (self.armed and not self.landed):
+            self._statustext(now, f"Flight mode change failed: {name} not flying")
             return FAILED
         if mode == Px4Mode.OFFBOARD and not (self.estimator.xy_valid and self.origin):
             self._statustext(now, f"Flight mode change failed: {name} before vision and origin")
@@ -349,7 +361,8 @@ class MockArduPilot(MockPx4):
 
     def _rc_input(self, t: float) -> tuple[int, ...]:
         """The receiver's channels with the live overrides on top; () when neither is live."""
-        receiver = super()._rc_input(t)
+        timeout = float(self.params["RC_FS_TIMEOUT"])  # ArduPilot's, not PX4's COM_RC_LOSS_T
+        receiver = self._rc if t - self._rc_t <= timeout else ()
         live = {
             i: v for i, (v, stamped) in self._overrides.items() if self._override_fresh(stamped, t)
         }
@@ -360,16 +373,42 @@ class MockArduPilot(MockPx4):
             channels[i] = value
         return tuple(channels)
 
+    def _command(self, msg, params: tuple[float, ...], now: float) -> None:
+        """The thruster script blocks DO_SET_ACTUATOR from ArduPilot: it takes it, unanswered."""
+        if msg.command != mavlink.MAV_CMD_DO_SET_ACTUATOR or not int(self.params["SCR_ENABLE"]):
+            super()._command(msg, params, now)
+            return
+        if self._for_us(msg) and params[6] == 0:
+            self._script = (params[:4], now)
+            self.script_commands += 1
+
+    def _cmd_set_actuator(self, _p: tuple[float, ...], _now: float) -> int:
+        return mavlink.MAV_RESULT_UNSUPPORTED  # not an ArduPilot command: the script's only
+
+    def _send_rc_channels(self, now: float) -> None:
+        """ArduCopter 4.7 (measured): RC_CHANNELS go on with the last values when the
+        receiver is lost; SYS_STATUS's RC receiver bit says it."""
+        if self._rc:
+            live = self._rc_input(now)
+            channels = [c if c else 65535 for c in (live or self._rc)[:18]]
+            channels += [65535] * (18 - len(channels))
+            self._mav.rc_channels_send(int(now * 1e3), len(self._rc[:18]), *channels, 255)
+
+    def _send_sys_status(self, now: float) -> None:
+        rc = mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+        sensors = self._sys_status_sensors() | rc
+        health = sensors if self._rc_input(now) else sensors & ~rc
+        self._mav.sys_status_send(sensors, sensors, health, 200, 12400, -1, -1, 0, 0, 0, 0, 0, 0)
+
     def _thruster_outputs(self, t: float) -> list[float]:
-        rc = self._rc_input(t)
+        fresh = self._script is not None and t - self._script[1] <= THRUSTER_SCRIPT_TIMEOUT_S
         for k in range(len(self.thruster_commands)):
             function = int(self.params.get(f"SERVO{THRUSTER_SERVO_FIRST + k}_FUNCTION", 0))
-            pwm = 1500
-            if PASSTHROUGH_FIRST <= function <= PASSTHROUGH_LAST:
-                i = function - PASSTHROUGH_FIRST
-                value = rc[i] if i < len(rc) else 0
-                pwm = value if 800 <= value <= 2200 else 1500  # no pulse: trim
-            self.thruster_commands[k] = max(-1.0, min(1.0, (pwm - 1500) / 500))
+            u = 0.0  # the trim
+            command = self._script[0][k] if fresh else math.nan
+            if function == SCRIPT_FUNCTION_FIRST + k and math.isfinite(command):
+                u = max(-1.0, min(1.0, command))
+            self.thruster_commands[k] = u
         return super()._thruster_outputs(t)
 
 

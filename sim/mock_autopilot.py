@@ -408,6 +408,7 @@ class MockPx4:
         self.mode_history: list[tuple[float, Px4Mode]] = [(0.0, initial_mode)]
         self.statustexts: list[tuple[float, str]] = []
         self.acks: list[tuple[float, int, int]] = []
+        self.senders: set[tuple[int, int]] = set()  # (system, component) ids heard from
         self.actuator_commands: tuple[float, ...] = (math.nan,) * 4
         self.thruster_commands: list[float] = [0.0] * n_thrusters
         self.stalls = 0  # real-time loop stalls skipped by run_realtime
@@ -596,6 +597,7 @@ class MockPx4:
         if msg.get_srcSystem() == SYSID and msg.get_srcComponent() == COMPID:
             return  # our own echo
         self.received[name] += 1
+        self.senders.add((msg.get_srcSystem(), msg.get_srcComponent()))
         handler = self._handlers.get(name)
         if handler is None:
             return
@@ -1216,7 +1218,7 @@ class MockPx4:
             self._range_m,
         )
 
-    def _send_sys_status(self, _now: float) -> None:
+    def _sys_status_sensors(self) -> int:
         sensors = (
             mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
             | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -1224,6 +1226,11 @@ class MockPx4:
         )
         if self.estimator.xy_valid:
             sensors |= mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+        return sensors
+
+    def _send_sys_status(self, _now: float) -> None:
+        """Flavour hook."""
+        sensors = self._sys_status_sensors()
         self._mav.sys_status_send(sensors, sensors, sensors, 200, 12400, -1, -1, 0, 0, 0, 0, 0, 0)
 
     def _send_extended_sys_state(self, _now: float) -> None:

@@ -1,4 +1,4 @@
-"""ArduPilot support: the companion's flavour (config, RC override builder, mode decoding), the
+"""ArduPilot support: the companion's flavour (config, thruster command, mode decoding), the
 mock ArduCopter over real loopback MAVLink driven by pymavlink in simulated time, and the whole
 companion against it in real-time SITL (marked sitl).
 
@@ -28,9 +28,9 @@ from test_sitl import FAULT_T, SLACK_S, fly
 from companion import ardupilot, px4
 from companion.config import ConfigError, load_config
 from companion.core import CompanionCore
-from companion.link import AutopilotLink, LinkError
+from companion.link import AutopilotLink, LinkError, rc_receiver_health
 from companion.settings import parse_link_settings
-from companion.thruster_output import parse_thruster_output, rc_override_fields
+from companion.thruster_output import parse_thruster_output, px4_actuator_command
 from sim.mock_ardupilot import (
     SCALED_IMU_NOISE_MPS2,
     CopterMode,
@@ -48,7 +48,8 @@ ARDUPILOT_CONFIG = CONFIGS / "x930_ardupilot.toml"
 GUIDED_NOGPS, LOITER, ALT_HOLD = 20, 5, 2
 SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
 CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-THRUSTER_PARAMS = {f"SERVO{9 + k}_FUNCTION": 59 + k for k in range(4)}  # as ardupilot_nwps.parm
+# as ardupilot_nwps.parm: the thruster script drives SERVO9-12 (functions Script 1-4)
+THRUSTER_PARAMS = {"SCR_ENABLE": 1, **{f"SERVO{9 + k}_FUNCTION": 94 + k for k in range(4)}}
 ORIGIN = (int(43.3336e7), int(-8.4115e7), 0)
 
 
@@ -64,8 +65,8 @@ def _with(config, **sections):
 def test_the_ardupilot_vehicle_config_selects_the_flavour():
     config = load_config(ARDUPILOT_CONFIG)
     link = parse_link_settings(config)
-    assert link.flavour.offboard_mode == "GUIDED_NOGPS" and link.gcs_system_id == 255
-    assert parse_thruster_output(config).backend == "rc_override"
+    assert link.flavour.offboard_mode == "GUIDED_NOGPS" and link.autopilot_system_id == 1
+    assert parse_thruster_output(config).backend == "ardupilot_lua"
     core = CompanionCore(config)
     assert core.pilot_mode == "LOITER"
     assert core.restore_mode_if_offboard("GUIDED_NOGPS") == "LOITER"
@@ -78,19 +79,9 @@ def test_px4_actuators_on_ardupilot_is_one_error_naming_the_key():
         parse_thruster_output(config)
     assert len(error.value.problems) == 1  # one line
     assert "[thruster_output].backend" in str(error.value) and "ardupilot" in str(error.value)
-    px4 = _with(load_config(), thruster_output={"backend": "rc_override"})  # and the reverse
+    px4 = _with(load_config(), thruster_output={"backend": "ardupilot_lua"})  # and the reverse
     with pytest.raises(ConfigError, match=r"\[thruster_output\]\.backend"):
         parse_thruster_output(px4)
-
-
-def test_overridden_channels_may_not_be_the_companions_own_rc_inputs():
-    config = load_config(ARDUPILOT_CONFIG)
-    rc = {**config.extra["modes"]["rc"], "contact_channel": 11}
-    clash = _with(config, modes={"rc": rc})
-    with pytest.raises(ConfigError, match=r"rc_first_channel: .*contact_channel"):
-        parse_thruster_output(clash)
-    moved = parse_thruster_output(_with(clash, thruster_output={"rc_first_channel": 12}))
-    assert moved.rc_first_channel == 12  # 12..15 leave the contact switch on 11 alone
 
 
 def test_ardupilot_needs_its_ekf_origin_and_px4_may_have_one():
@@ -103,23 +94,9 @@ def test_ardupilot_needs_its_ekf_origin_and_px4_may_have_one():
     px4 = parse_link_settings(_with(load_config(), link={"ekf_origin": [43.0, -8.0, 0.0]}))
     assert px4.ekf_origin == (43.0, -8.0, 0.0)  # PX4 without GNSS needs one too
     assert parse_link_settings(load_config()).ekf_origin is None  # with GNSS it must not
+    # the companion no longer poses as the ground station: no id of its own to give
     with pytest.raises(ConfigError, match=r"\[link\]\.gcs_system_id: unknown key"):
-        parse_link_settings(_with(load_config(), link={"gcs_system_id": 255}))
-
-
-@given(
-    st.lists(st.floats(-2.0, 2.0) | st.just(math.nan), min_size=4, max_size=4), st.integers(9, 13)
-)
-def test_rc_override_carries_the_commands_on_their_channels_only(values, first):
-    fields = rc_override_fields(tuple(values), first)
-    for channel in range(1, 19):
-        value = fields[f"chan{channel}_raw"]
-        k = channel - first
-        if 0 <= k < 4:
-            u = 0.0 if math.isnan(values[k]) else max(-1.0, min(1.0, values[k]))
-            assert value == round(1500 + 500 * u)
-        else:  # MAVLink: UINT16_MAX leaves channels 1-8 alone, 0 leaves 9-18 alone
-            assert value == (65535 if channel <= 8 else 0)
+        parse_link_settings(_with(config, link={"gcs_system_id": 255}))
 
 
 def test_mode_tables_of_companion_and_mocks_agree():
@@ -153,7 +130,7 @@ def _rig(vehicle, **params):
 
 @pytest.fixture
 def rig(vehicle):
-    sim = _rig(vehicle, GUID_OPTIONS=8, GUID_TIMEOUT=1.0, RC_OVERRIDE_TIME=0.5)
+    sim = _rig(vehicle, GUID_OPTIONS=8, GUID_TIMEOUT=1.0)
     yield sim, vehicle, np.random.default_rng(3)
     sim.client.close()
     sim.mock.close()
@@ -197,7 +174,8 @@ def test_parameters_travel_as_c_cast_floats(rig):
     assert values["RC_OVERRIDE_TIME"].param_value == pytest.approx(0.7)
 
 
-def test_guided_nogps_needs_vision_and_the_origin_which_is_set_once(rig):
+def test_guided_nogps_needs_flight_vision_and_the_origin_which_is_set_once(rig):
+    """Stricter than ArduCopter 4.7, which takes GUIDED_NOGPS disarmed on the ground."""
     sim, vehicle, rng = rig
     feed = vision_feed(sim.client, lambda: vehicle.state, rng)
     sim.run(0.5, feed)
@@ -215,6 +193,9 @@ def test_guided_nogps_needs_vision_and_the_origin_which_is_set_once(rig):
     sim.run(0.2, feed)
     assert len(sim.client.of("GPS_GLOBAL_ORIGIN")) == 1  # no second answer
     assert sim.mock.origin == pytest.approx((43.3336, -8.4115, 0.0))
+    assert _set_mode(sim, GUIDED_NOGPS, feed) == mavlink.MAV_RESULT_FAILED  # on the ground
+    assert any("not flying" in m.text for m in sim.client.of("STATUSTEXT"))
+    _take_off(sim, feed)
     assert _set_mode(sim, GUIDED_NOGPS, feed) == mavlink.MAV_RESULT_ACCEPTED
 
 
@@ -313,53 +294,47 @@ def test_without_guid_options_bit_3_the_thrust_field_is_a_climb_rate(vehicle):
         sim.mock.close()
 
 
-def _override(sim, sysid: int, channels: dict[int, int]) -> None:
-    values = [65535] * 8 + [0] * 10
-    for channel, us in channels.items():
-        values[channel - 1] = us
-    sim.client.mav.srcSystem = sysid
-    sim.client.mav.rc_channels_override_send(1, 1, *values)
+def _actuators(sim, values) -> None:
+    sim.client.mav.srcComponent = 191  # the companion: MAV_COMP_ID_ONBOARD_COMPUTER
+    sim.client.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_ACTUATOR, 0, *values, 0, 0, 0)
 
 
-def test_rc_override_drives_the_passthrough_thrusters_from_the_gcs_id_only(rig):
+def test_the_thruster_script_drives_the_outputs_and_stops_them_200_ms_after(rig):
     sim, _, _ = rig
-    _override(sim, 245, {9: 1750})
-    sim.run(0.05)
-    assert sim.mock.dropped["RC_CHANNELS_OVERRIDE not from SYSID_MYGCS"] == 1
-    assert sim.mock.thruster_commands == [0.0] * 4
-    _override(sim, 255, {9: 1750, 10: 1250, 11: 1500, 12: 2000})
+    _actuators(sim, (0.5, -0.5, 0.0, 1.0))
     sim.run(0.05)
     assert sim.mock.thruster_commands == pytest.approx([0.5, -0.5, 0.0, 1.0])
-    _override(sim, 255, {9: 65534})  # release channel 9 back to the receiver (none: trim)
-    sim.run(0.05)
-    assert sim.mock.thruster_commands == pytest.approx([0.0, -0.5, 0.0, 1.0])
-    sim.run(0.5)  # RC_OVERRIDE_TIME 0.5 s since the last override: all expire
+    assert sim.mock.script_commands == 1
+    assert mavlink.MAV_CMD_DO_SET_ACTUATOR not in [a[1] for a in sim.mock.acks]  # blocked
+    sim.run(0.14)  # 0.19 s since the command: still held
+    assert sim.mock.thruster_commands == pytest.approx([0.5, -0.5, 0.0, 1.0])
+    sim.run(0.02)  # past the script's 200 ms: the trim, stopped
     assert sim.mock.thruster_commands == [0.0] * 4
 
 
-def test_an_expired_override_gives_the_receiver_back(rig):
-    sim, _, _ = rig
-    receiver = [1500] * 8 + [1600] * 4 + [65535] * 6  # the receiver's channels 9-12 not centred
-    _override(sim, 255, {9: 1900})
-    sim.run(0.2, lambda t: sim.mock.set_rc_channels(t, receiver))
-    assert sim.mock.thruster_commands[0] == pytest.approx(0.8)
-    assert sim.mock.thruster_commands[1] == pytest.approx(0.2)  # not overridden: the receiver
-    sim.run(0.5, lambda t: sim.mock.set_rc_channels(t, receiver))
-    assert sim.mock.thruster_commands == pytest.approx([0.2] * 4)
+def test_without_the_script_the_outputs_stay_at_trim(vehicle):
+    sim = _rig(vehicle, SCR_ENABLE=0)  # DO_SET_ACTUATOR is then ArduPilot's, which lacks it
+    try:
+        _actuators(sim, (0.5, -0.5, 0.0, 1.0))
+        sim.run(0.05)
+        assert sim.mock.thruster_commands == [0.0] * 4
+        assert sim.client.ack(mavlink.MAV_CMD_DO_SET_ACTUATOR) != mavlink.MAV_RESULT_ACCEPTED
+    finally:
+        sim.client.close()
+        sim.mock.close()
 
 
 @settings(max_examples=40)
-@given(st.lists(st.integers(0, 65535) | st.integers(900, 2100), min_size=4, max_size=4))
-def test_any_override_pulse_gives_a_bounded_command(pulses):
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32), min_size=4, max_size=4))
+def test_any_script_command_gives_a_bounded_output(values):
     mock = MockArduPilot(vehicle_step=None, listen_port=0, params=THRUSTER_PARAMS)
     client = Client(mock.port)
     sim = SimTime(mock, client)
     try:
-        _override(sim, 255, dict(zip(range(9, 13), pulses, strict=True)))
+        _actuators(sim, values)
         sim.run(0.02)
-        for pulse, u in zip(pulses, mock.thruster_commands, strict=True):
-            live = 800 <= pulse <= 2200  # a pulse a servo output can carry; else trim
-            assert u == pytest.approx(max(-1.0, min(1.0, (pulse - 1500) / 500)) if live else 0.0)
+        for value, u in zip(values, mock.thruster_commands, strict=True):
+            assert u == (max(-1.0, min(1.0, value)) if math.isfinite(value) else 0.0)
     finally:
         client.close()
         mock.close()
@@ -398,10 +373,11 @@ def test_scaled_imu_comes_only_when_asked_in_milli_g():
 # ---------------------------------------------------------------------- the real link
 
 
-def test_the_link_talks_to_ardupilot_as_its_ground_station(against_mock):
+def test_the_link_talks_to_ardupilot_as_its_onboard_computer(against_mock):
     """The companion's AutopilotLink (real MAVSDK 4.1) against the mock in real time: mode from
-    the heartbeat, the EKF origin confirmed, RC overrides accepted as SYSID_MYGCS, and
-    GUIDED_NOGPS refused (no vision yet) as an error, not a hang."""
+    the heartbeat, the EKF origin confirmed, thruster commands taken by the script, all from
+    the vehicle's own system id as component 191, and GUIDED_NOGPS refused (on the ground, no
+    vision yet) as an error, not a hang."""
     settings = parse_link_settings(load_config(ARDUPILOT_CONFIG))
     mock = MockArduPilot(vehicle_step=None, listen_port=0, params=THRUSTER_PARAMS)
     slow = ("ATTITUDE", "LOCAL_POSITION_NED", "RC_CHANNELS")
@@ -414,7 +390,7 @@ def test_the_link_talks_to_ardupilot_as_its_ground_station(against_mock):
         try:
             for _ in range(60):  # up to 3 s: the origin and the first heartbeat after it
                 link.keep_ekf_origin(time.monotonic())
-                link.send_rc_override(rc_override_fields((0.5, 0.0, 0.0, -1.0)))
+                link.send_actuators(px4_actuator_command((0.5, 0.0, 0.0, -1.0)))
                 if link.state.origin_set and link.state.flight_mode == "LOITER":
                     break
                 await asyncio.sleep(0.05)
@@ -429,8 +405,9 @@ def test_the_link_talks_to_ardupilot_as_its_ground_station(against_mock):
     rates = [1 / mock._stream_period[name] for name in slow]
     assert rates == pytest.approx([50.0, 30.0, 20.0])
     assert state.flight_mode == "LOITER" and not state.armed
-    assert mock.rc_overrides > 0 and not mock.dropped["RC_CHANNELS_OVERRIDE not from SYSID_MYGCS"]
+    assert mock.script_commands > 0
     assert mock.thruster_commands == pytest.approx([0.5, 0.0, 0.0, -1.0])
+    assert mock.senders == {(1, 191)}
     assert (SET_MODE, mavlink.MAV_RESULT_FAILED) in [(a[1], a[2]) for a in mock.acks]
 
 
@@ -464,7 +441,7 @@ def test_sitl_auto_horizontal_holds_at_the_wall_on_ardupilot(tmp_path):
     t = run.truth["t"]
     horizontal = (t >= 5.0 + SLACK_S) & (t < 15.0)
     assert run.autopilot_modes(horizontal) == {"GUIDED_NOGPS"}
-    assert run.max_thruster_command(horizontal) > 0.05  # driven through RC override
+    assert run.max_thruster_command(horizontal) > 0.05  # driven through the thruster script
     tilt = np.degrees(np.hypot(run.truth["roll"], run.truth["pitch"]))
     assert tilt[(t >= 5.5 + SLACK_S) & (t < 15.0)].max() <= 1.0  # thrusters, not tilting
     after = run.truth_after(15.0 + SLACK_S)
@@ -481,3 +458,21 @@ def test_sitl_rc_lost_on_ardupilot_zeroes_the_thrusters_and_leaves_guided_nogps(
     after = run.truth_after(FAULT_T + 0.5 + SLACK_S)  # RC timeout 0.5 s
     assert run.max_thruster_command(after) < 1e-9
     assert "GUIDED_NOGPS" not in run.autopilot_modes(after)
+
+
+def test_rc_receiver_health_is_read_from_sys_status_only_when_reported():
+    rc = mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    gyro = mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+
+    def fields(present, enabled, health):
+        return {
+            "onboard_control_sensors_present": present,
+            "onboard_control_sensors_enabled": enabled,
+            "onboard_control_sensors_health": health,
+        }
+
+    assert rc_receiver_health(fields(rc | gyro, rc | gyro, rc | gyro)) is True
+    assert rc_receiver_health(fields(rc | gyro, rc | gyro, gyro)) is False  # lost
+    assert rc_receiver_health(fields(gyro, gyro, gyro)) is None  # no receiver reported
+    assert rc_receiver_health(fields(rc, 0, 0)) is None  # present, not enabled
+    assert rc_receiver_health({}) is None

@@ -42,6 +42,7 @@ def inputs(**kw) -> ModeInputs:
         link_ok=True,
         offboard_active=False,
         pilot_mode="POSCTL",
+        flying=True,
         pose_ok=True,
         wall_ok=True,
         velocity_ok=True,
@@ -84,6 +85,7 @@ FLAGS = (
     "rc_ok",
     "link_ok",
     "offboard_active",
+    "flying",
     "pose_ok",
     "wall_ok",
     "velocity_ok",
@@ -135,9 +137,12 @@ def check_step(s: ModeState, i: ModeInputs, new: ModeState, out) -> None:
         if i.offboard_active:
             assert out.request == Request.LEAVE_OFFBOARD and out.restore_mode == "POSCTL"
             assert out.stream_setpoints, why
-    # The autopilot is asked into OFFBOARD only for an offboard mode, out only in MANUAL.
+    # The autopilot is asked into OFFBOARD only for an offboard mode, out only in MANUAL;
+    # never on the ground or disarmed (ArduCopter takes GUIDED_NOGPS there).
     if out.request == Request.ENTER_OFFBOARD:
-        assert out.mode != Mode.MANUAL and not i.offboard_active, why
+        assert out.mode != Mode.MANUAL and not i.offboard_active and i.flying, why
+    if out.mode in HORIZONTAL:
+        assert i.flying, why
     if out.request == Request.LEAVE_OFFBOARD:
         assert out.mode == Mode.MANUAL, why
     # The pilot took over (OFFBOARD left after we had it): never asked back in.
@@ -200,8 +205,9 @@ def test_failsafe_to_manual_locks_until_the_switch_is_cycled():
         if out.mode != Mode.MANUAL:
             continue
         healthy = replace(
-            i, t=T + 0.02, rc_ok=True, link_ok=True, pose_ok=True, wall_ok=True, stopping=False
-        )
+            i, t=T + 0.02, rc_ok=True, link_ok=True, flying=True, pose_ok=True, wall_ok=True,
+            stopping=False,
+        )  # fmt: skip
         again, out2 = step_modes(CFG, new, healthy)
         assert out2.mode == Mode.MANUAL and out2.request != Request.ENTER_OFFBOARD, (s, i)
         cycled, _ = step_modes(CFG, again, replace(healthy, switch=SwitchPosition.MANUAL))
@@ -409,7 +415,15 @@ TICK = st.fixed_dictionaries(
         "dt": st.sampled_from((0.02, 0.02, 0.3, 3.0)),
         **{
             flag: MOSTLY_TRUE
-            for flag in ("rc_ok", "link_ok", "pose_ok", "wall_ok", "velocity_ok", "deadline_ok")
+            for flag in (
+                "rc_ok",
+                "link_ok",
+                "flying",
+                "pose_ok",
+                "wall_ok",
+                "velocity_ok",
+                "deadline_ok",
+            )  # fmt: skip
         },
         "contact": st.booleans(),
         "stopping": st.sampled_from((False,) * 19 + (True,)),
@@ -435,6 +449,20 @@ def test_invariants_hold_along_random_flights(ticks):
         elif autopilot == "obey" and out.request != Request.NONE:
             offboard = out.request == Request.ENTER_OFFBOARD
         s = new
+
+
+def test_no_horizontal_mode_on_the_ground():
+    """ArduCopter accepts GUIDED_NOGPS disarmed on the ground: the companion must not ask."""
+    f = Flight(switch=SwitchPosition.AUTO_HORIZONTAL, flying=False)
+    out = f.tick()
+    assert out.mode == Mode.MANUAL and out.request == Request.NONE
+    assert any("refused, not flying" in t.text for t in out.statustexts)
+    f.tick(switch=SwitchPosition.MANUAL)
+    f.tick(switch=SwitchPosition.AUTO_HORIZONTAL, flying=True)
+    assert f.tick().mode == Mode.AUTO_HORIZONTAL
+    out = f.tick(flying=False)  # landed (or disarmed) in the mode: hand back
+    assert out.mode == Mode.MANUAL and out.request == Request.LEAVE_OFFBOARD
+    assert "landed" in out.failsafes
 
 
 def test_stopping_the_companion_zeroes_thrusters_and_leaves_offboard():
