@@ -36,6 +36,11 @@ INTEGER_RANGES = {
     5: (0, 2**32 - 1), 6: (-(2**31), 2**31 - 1), 7: (0, 2**64 - 1), 8: (-(2**63), 2**63 - 1),
 }  # fmt: skip
 PX4_TYPES = {"INT32": 6, "FLOAT": 9}  # how PX4 declares them (PARAM_DEFINE_INT32 / _FLOAT)
+# ArduPilot 4.7 renamed these (4.5/4.6 name -> 4.7 name); the SRn_ stream rates became MAVn_.
+ARDUPILOT_RENAMED = {"SYSID_MYGCS": "MAV_GCS_SYSID"}
+_STREAMS = "RAW_SENS|EXT_STAT|RC_CHAN|RAW_CTRL|POSITION|EXTRA1|EXTRA2|EXTRA3|PARAMS|ADSB"
+_STREAM_RATE_46 = re.compile(rf"SR(\d)_({_STREAMS})")
+_STREAM_RATE_47 = re.compile(rf"MAV(\d)_({_STREAMS})")
 
 
 class ParamFileError(ValueError):
@@ -133,6 +138,19 @@ def parse_name_list(text: str, source: str = "<names>") -> NameList:
             _fail(source, number, f"{name} is listed twice")
         types[name] = fields[1] if len(fields) == 2 else None
     return NameList(types, "\n".join(header))
+
+
+def ardupilot_other_name(name: str) -> str | None:
+    """The same parameter's name in the other ArduPilot generation (4.5/4.6 <-> 4.7), None if
+    it was not renamed: SYSID_MYGCS <-> MAV_GCS_SYSID, SRn_X <-> MAVn_X."""
+    for old, new in ARDUPILOT_RENAMED.items():
+        if name in (old, new):
+            return new if name == old else old
+    if m := _STREAM_RATE_46.fullmatch(name):
+        return f"MAV{m[1]}_{m[2]}"
+    if m := _STREAM_RATE_47.fullmatch(name):
+        return f"SR{m[1]}_{m[2]}"
+    return None
 
 
 # --- helpers --------------------------------------------------------------------------

@@ -27,7 +27,8 @@ sitl_configs/ardupilot_nwps.parm):
 - Thrusters on SERVO9-12 in [[vehicle.thrusters]] order, driven by the Lua script
   sitl_configs/scripts/nwps_thrusters.lua (SCR_ENABLE 1, SERVOn_FUNCTION Script 1..4 = 94..97):
   it takes MAV_CMD_DO_SET_ACTUATOR params 1-4 (blocked from ArduPilot: no COMMAND_ACK) and holds
-  each output for 200 ms (SRV_Channels:set_output_pwm_chan_timeout); then trim (stopped).
+  each output for 200 ms (SRV_Channels:set_output_pwm_chan_timeout); then trim (stopped). In
+  GUIDED_NOGPS 1.5 s after the last command it switches to LOITER (ALT_HOLD without position).
   Measured on ArduCopter 4.7.0-dev SITL (tests/test_ardupilot_sitl.py).
 - The accelerometer: SCALED_IMU (IMU 0), AP_InertialSensor's low-passed get_accel() in mG
   (accel * 1000 / GRAVITY_MSS, cast to int16), gyro in mrad/s, time_boot_ms
@@ -73,6 +74,7 @@ RC_UNSET, RC_RELEASE_HIGH = 65535, 65534
 SCRIPT_FUNCTION_FIRST = 94  # SERVOn_FUNCTION Script 1 (.. Script 16 = 109)
 THRUSTER_SERVO_FIRST = 9  # SERVO9.. carry [[vehicle.thrusters]] in order
 THRUSTER_SCRIPT_TIMEOUT_S = 0.2  # nwps_thrusters.lua's TIMEOUT_MS
+THRUSTER_SCRIPT_COMPANION_S = 1.5  # its COMPANION_TIMEOUT_MS
 GUID_OPTIONS_THRUST = 8  # bit 3: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate
 
 # ArduCopter's defaults (4.6) for what the mock models, except MOT_THST_HOVER: the simulated
@@ -261,8 +263,14 @@ class MockArduPilot(MockPx4):
         self._hold = self._takeoff_target.copy()
 
     # --- GUIDED_NOGPS -------------------------------------------------------------------------
-    def _supervise_offboard(self, _t: float, _has_position: bool) -> None:
-        """ArduCopter never leaves GUIDED_NOGPS by itself: a lost stream levels (_offboard)."""
+    def _supervise_offboard(self, t: float, has_position: bool) -> None:
+        """ArduCopter never leaves GUIDED_NOGPS by itself: a lost stream levels (_offboard).
+        The thruster script does, THRUSTER_SCRIPT_COMPANION_S after the companion's last
+        command: LOITER, or ALT_HOLD without a position."""
+        if self._script is None or t - self._script[1] <= THRUSTER_SCRIPT_COMPANION_S:
+            return
+        self._script = None  # once per loss, as the script
+        self._set_mode(t, Px4Mode.POSCTL if has_position else Px4Mode.ALTCTL, "companion lost")
 
     def _offboard(self, t: float) -> RotorCommand:
         sp = self._offboard_sp

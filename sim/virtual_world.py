@@ -6,8 +6,10 @@ A thread in the companion's process feeds the companion's four TFMini ports and 
 port, which are pseudo-terminals (``sim.sensor_rig``), with frames synthesised from the
 scenario's world (walls, anchors) and the vehicle pose that the autopilot itself reports:
 
-- HIL_STATE_QUATERNION (the simulator's ground truth: PX4 SIH publishes it, so does the mock)
-  when it arrives; its lat/lon/alt are placed in the world by the first sample, which is where
+- the simulator's ground truth when it arrives: HIL_STATE_QUATERNION (PX4 SIH publishes it,
+  so does the mock) or, on ArduPilot, SIM_STATE (its SITL's physics: degE7 lat/lon, alt m,
+  quaternion), which both stream from boot, before any EKF has a position, so the sensors
+  start at once; its lat/lon/alt are placed in the world by the first sample, which is where
   the scenario starts the vehicle (``[initial]``): start the companion before take-off;
 - from an autopilot that has not sent it within HIL_WAIT_S of the first request (Gazebo),
   LOCAL_POSITION_NED + ATTITUDE, taken as world NED (the autopilot's local origin is the
@@ -26,6 +28,7 @@ import dataclasses
 import math
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from companion.config import Config
@@ -37,6 +40,7 @@ from sim.sensor_rig import LIDAR_PERIOD_S, SensorRig
 EARTH_RADIUS_M = 6_371_000.0  # PX4's CONSTANTS_RADIUS_OF_EARTH
 POSE_MAX_AGE_S = 0.2  # an older pose is not used: the sensors fall silent instead
 HIL_STATE_QUATERNION_ID = 115
+SIM_STATE_ID = 108
 HIL_RATE_HZ = 50.0  # as SIH publishes it; asked for again every HIL_REQUEST_S while it is silent
 HIL_REQUEST_S = 0.5  # a request sent before the link is up is lost: ask until it streams
 HIL_WAIT_S = 5.0  # no ground truth this long from the first ask: an autopilot without it
@@ -54,7 +58,7 @@ class Pose:
 
     position_ned: tuple[float, float, float]
     attitude_rpy: tuple[float, float, float]
-    source: str  # "hil" (HIL_STATE_QUATERNION) | "local" (LOCAL_POSITION_NED + ATTITUDE)
+    source: str  # "hil" (HIL_STATE_QUATERNION, SIM_STATE) | "local" (LOCAL_POSITION_NED + ATTITUDE)
 
 
 def rpy_from_quaternion(q) -> tuple[float, float, float]:
@@ -85,29 +89,59 @@ class GeoAnchor:
         return n0 + north, e0 + east, d0 + down
 
 
+def hil_fields(fields: dict) -> tuple[tuple[int, int, int], tuple[float, ...]]:
+    """HIL_STATE_QUATERNION -> (lat degE7, lon degE7, alt mm), quaternion [w, x, y, z]."""
+    geodetic = tuple(int(fields[k]) for k in ("lat", "lon", "alt"))
+    return geodetic, tuple(float(v) for v in fields["attitude_quaternion"])
+
+
+def sim_state_fields(fields: dict) -> tuple[tuple[int, int, int], tuple[float, ...]]:
+    """ArduPilot's SIM_STATE -> the same: lat/lon degE7 (lat_int/lon_int, else the float
+    degrees), alt m -> mm, q1..q4 = [w, x, y, z] (body FRD w.r.t. NED)."""
+    lat = int(fields.get("lat_int") or round(float(fields["lat"]) * 1e7))
+    lon = int(fields.get("lon_int") or round(float(fields["lon"]) * 1e7))
+    alt = round(float(fields["alt"]) * 1000)
+    return (lat, lon, alt), tuple(float(fields[f"q{i}"]) for i in range(1, 5))
+
+
+@dataclasses.dataclass(frozen=True)
+class TruthMessage:
+    """The SITL's ground-truth message: its name and id, and its decoder."""
+
+    name: str
+    message_id: int
+    decode: Callable[[dict], tuple[tuple[int, int, int], tuple[float, ...]]]
+
+
+TRUTH_MESSAGES = {
+    "px4": TruthMessage("HIL_STATE_QUATERNION", HIL_STATE_QUATERNION_ID, hil_fields),
+    "ardupilot": TruthMessage("SIM_STATE", SIM_STATE_ID, sim_state_fields),
+}
+
+
 class PoseSource:
     """The newest pose the autopilot reports (see the module docstring for which, and why).
 
-    HIL_STATE_QUATERNION comes through the link's raw subscription (its callback only stores
+    The truth message comes through the link's raw subscription (its callback only stores
     the newest message), asked for while it does not come (PX4 streams it on request only);
     LOCAL_POSITION_NED and ATTITUDE are the link's own LinkState.
     """
 
-    def __init__(self, link: AutopilotLink, start_ned):
+    def __init__(self, link: AutopilotLink, start_ned, truth: TruthMessage = TRUTH_MESSAGES["px4"]):
         self.link = link
+        self.truth = truth
         self.start_ned = tuple(float(v) for v in start_ned)
         self.anchor: GeoAnchor | None = None
-        self.dropped = 0  # HIL_STATE_QUATERNION messages with missing or corrupt fields
+        self.dropped = 0  # truth messages with missing or corrupt fields
         self._hil: tuple[tuple, float] | None = None
         self._next_request = -math.inf
         self._first_request = math.inf
-        link.subscribe_raw("HIL_STATE_QUATERNION", self._on_hil)
+        link.subscribe_raw(truth.name, self._on_hil)
 
     def _on_hil(self, fields: dict, t: float) -> None:
         """MAVSDK's thread: keep the newest sound sample (lat, lon, alt, quaternion)."""
         try:
-            geodetic = tuple(int(fields[k]) for k in ("lat", "lon", "alt"))
-            q = tuple(float(v) for v in fields["attitude_quaternion"])
+            geodetic, q = self.truth.decode(fields)
         except (KeyError, TypeError, ValueError, OverflowError):
             self.dropped += 1
             return
@@ -121,7 +155,7 @@ class PoseSource:
         if hil is not None and now - hil[1] <= POSE_MAX_AGE_S:
             return self._from_hil(*hil[0])
         if now >= self._next_request:
-            self.link.request_stream(HIL_STATE_QUATERNION_ID, HIL_RATE_HZ)
+            self.link.request_stream(self.truth.message_id, HIL_RATE_HZ)
             self._next_request = now + HIL_REQUEST_S
             self._first_request = min(self._first_request, now)
         if hil is not None or now - self._first_request < HIL_WAIT_S:
@@ -173,7 +207,8 @@ class VirtualWorld:
     def start(self, link: AutopilotLink, log_dir: Path) -> None:
         """Subscribe to the pose on ``link`` (before or after it connects) and start feeding
         the sensors; the pose used is logged to ``log_dir/virtual_world.csv``."""
-        self.source = PoseSource(link, self.scenario.initial_position_ned)
+        truth = TRUTH_MESSAGES[link.flavour.name]
+        self.source = PoseSource(link, self.scenario.initial_position_ned, truth)
         self._log = TickLog(Path(log_dir) / "virtual_world.csv", LOG_COLUMNS)
         self._thread = threading.Thread(target=self._run, name="virtual-world", daemon=True)
         self._thread.start()
@@ -214,7 +249,8 @@ class VirtualWorld:
         if self._log is not None:
             self._log.close()
         dropped = 0 if self.source is None else self.source.dropped
+        truth = "the truth" if self.source is None else self.source.truth.name
         return (
             f"virtual world {self.scenario.name}: {self.frames['hil']} LIDAR frames from "
-            f"HIL_STATE_QUATERNION, {self.frames['local']} from LOCAL_POSITION_NED + ATTITUDE"
-        ) + (f"; {dropped} corrupt HIL_STATE_QUATERNION dropped" if dropped else "")
+            f"{truth}, {self.frames['local']} from LOCAL_POSITION_NED + ATTITUDE"
+        ) + (f"; {dropped} corrupt {truth} dropped" if dropped else "")

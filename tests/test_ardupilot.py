@@ -312,6 +312,33 @@ def test_the_thruster_script_drives_the_outputs_and_stops_them_200_ms_after(rig)
     assert sim.mock.thruster_commands == [0.0] * 4
 
 
+def test_the_thruster_script_hands_guided_nogps_to_loiter_when_the_companion_goes(rig):
+    sim, vehicle, rng = rig
+    c = sim.client
+    feed = vision_feed(c, lambda: vehicle.state, rng)
+    _origin(sim)
+    _take_off(sim, feed)
+    alive = {"value": True}
+
+    def companion(t):
+        feed(t)
+        if round(t / TICK_S) % 5 == 0:  # 20 Hz
+            hover = [1, 0, 0, 0]
+            c.mav.set_attitude_target_send(int(t * 1e3), 1, 1, 0b00000111, hover, 0, 0, 0, 0.5)
+            if alive["value"]:
+                _actuators(sim, (0.0,) * 4)
+
+    sim.run(0.2, companion)
+    assert _set_mode(sim, GUIDED_NOGPS, companion) == mavlink.MAV_RESULT_ACCEPTED
+    sim.run(2.0, companion)
+    assert sim.mock.mode_name == "GUIDED_NOGPS"
+    alive["value"] = False  # its commands stop (the attitude stream would stop too)
+    sim.run(1.4, companion)
+    assert sim.mock.mode_name == "GUIDED_NOGPS"
+    sim.run(0.2, companion)  # 1.5 s after the last command
+    assert sim.mock.mode_name == "LOITER"
+
+
 def test_without_the_script_the_outputs_stay_at_trim(vehicle):
     sim = _rig(vehicle, SCR_ENABLE=0)  # DO_SET_ACTUATOR is then ArduPilot's, which lacks it
     try:

@@ -1,7 +1,8 @@
 """The real ArduCopter 4.7.0-dev SITL (../shared/sitl, sim.firmware.launch): what the mock
-ArduCopter cannot prove. One SITL for the module (about 10 s to boot and load), configured as
-a user would: the project's parameter file loaded over MAVLink in two passes with a reboot
-between, and the thruster script in RUNDIR/scripts.
+ArduCopter cannot prove. One SITL for the module (about 12 s to boot and load), configured as
+`nwps sitl ardupilot` does it (sim.firmware.command.configure_firmware): the thruster script
+in RUNDIR/scripts, the project's parameter files loaded over MAVLink, a restart, and a second
+load for the names that exist only after it (VISO_*).
 
 - every name of sitl_configs/ardupilot_nwps.parm exists in the firmware (an unknown one is a
   failure naming it);
@@ -28,20 +29,19 @@ import pytest
 
 from companion.link import rc_receiver_health
 from companion.param_files import load_param_file
-from sim.firmware import ardupilot
+from sim.firmware.autopilots import ArduPilot
+from sim.firmware.command import configure_firmware
 from sim.firmware.gcs import Gcs, mav
-from sim.firmware.launch import ardupilot as ardupilot_firmware
-from sim.firmware.launch import default_sitl_dir, sitl_available
+from sim.firmware.launch import Firmware, default_sitl_dir, sitl_available
 
 pytestmark = pytest.mark.skipif(not sitl_available(), reason="no ../shared/sitl")
 
 REPO = Path(__file__).resolve().parents[1]
-PARM = REPO / "sitl_configs" / "ardupilot_nwps.parm"
 CONFIG = REPO / "sitl_configs" / "x930_ardupilot.toml"
 INSTANCE = int(os.environ.get("NWPS_SITL_INSTANCE", "0"))
 GUIDED_NOGPS, LOITER, STABILIZE = 20, 5, 0
 SCRIPT_TIMEOUT_S = 0.2  # nwps_thrusters.lua TIMEOUT_MS
-COMPANION_TIMEOUT_S = 0.5  # nwps_thrusters.lua COMPANION_TIMEOUT_MS
+COMPANION_TIMEOUT_S = 1.5  # nwps_thrusters.lua COMPANION_TIMEOUT_MS
 SLACK_S = 0.1  # scheduling on a loaded 2-core machine
 SERVO_RATE_HZ = 20.0
 COMMANDS = (0.5, -0.5, 0.25, -1.0)
@@ -71,29 +71,26 @@ asyncio.run(main())
 
 @pytest.fixture(scope="module")
 def sitl(tmp_path_factory):
-    rundir = tmp_path_factory.mktemp("ardupilot")
-    ardupilot.install_scripts(rundir)
-    firmware = ardupilot_firmware(default_sitl_dir(), rundir, INSTANCE)
-    firmware.start()
-    gcs = Gcs(firmware.gcs_url, bytewise_params=False)
-    try:
-        ardupilot.wait_heartbeat(gcs)
-        loaded = ardupilot.load_with_reboot(gcs, load_param_file(PARM))
-        yield firmware, gcs, loaded
+    out = tmp_path_factory.mktemp("ardupilot")
+    firmware = Firmware("ardupilot", default_sitl_dir(), out / "firmware", INSTANCE)
+    gcs = None
+    try:  # RunError naming every parameter the firmware lacks after the second load
+        gcs, params, version = configure_firmware(firmware, ArduPilot(), out)
+        yield firmware, gcs, params, version
     finally:
-        gcs.close()
+        if gcs is not None:
+            gcs.close()
         firmware.stop()
 
 
-def test_every_parameter_of_the_parm_file_is_in_the_firmware(sitl):
-    firmware, gcs, loaded = sitl
-    assert loaded.rebooted  # VISO_TYPE, SCR_ENABLE: the second pass needed the reboot
-    assert not loaded.unknown, f"not in ArduCopter 4.7.0-dev: {loaded.unknown}"
-    assert not loaded.refused, f"refused: {loaded.refused}"
-    have = gcs.fetch_params()
-    for p in load_param_file(PARM):
-        assert have[p.name][0] == pytest.approx(p.value, rel=1e-6), p.name
-    assert "MAV_GCS_SYSID" in have and "SYSID_MYGCS" not in have  # 4.7's rename
+def test_every_parameter_of_the_parm_files_is_in_the_firmware(sitl):
+    firmware, gcs, params, version = sitl
+    assert version == "ardupilot 4.7.0"
+    for path in ArduPilot.param_files:
+        for p in load_param_file(path):
+            assert params[p.name][0] == pytest.approx(p.value, rel=1e-6), (path.name, p.name)
+    assert "MAV_GCS_SYSID" in params and "SYSID_MYGCS" not in params  # 4.7's rename
+    assert "MAV2_RAW_SENS" in params and "SR2_RAW_SENS" not in params
     assert firmware.alive
 
 
@@ -112,11 +109,10 @@ def _mode(gcs: Gcs) -> int:
 
 
 def test_a_killed_companion_stops_the_thrusters_and_hands_back_to_the_pilot(sitl):
-    firmware, gcs, _ = sitl
-    gcs.wait_for(
-        lambda: any("nwps thrusters" in text for _, _, text in gcs.statustexts), 10, "script"
-    )
+    firmware, gcs, _, _ = sitl
     samples = _servos(gcs)
+    # the script runs: it holds the outputs' Script 1-4 functions at trim (else no pulse, 0)
+    gcs.wait_for(lambda: samples and samples[-1][1] == [1500] * 4, 10, "the thruster script")
     # ArduCopter 4.7 takes GUIDED_NOGPS disarmed on the ground: why the companion must not ask
     assert gcs.command(mav.MAV_CMD_DO_SET_MODE, 1, GUIDED_NOGPS) == mav.MAV_RESULT_ACCEPTED
     gcs.wait_for(lambda: _mode(gcs) == GUIDED_NOGPS, 3, "GUIDED_NOGPS")
@@ -149,7 +145,7 @@ def test_a_killed_companion_stops_the_thrusters_and_hands_back_to_the_pilot(sitl
 
 
 def test_rc_loss_shows_in_sys_status_while_rc_channels_go_on(sitl):
-    _, gcs, _ = sitl
+    _, gcs, _, _ = sitl
     rc: list[float] = []
     gcs.listen("RC_CHANNELS", lambda m, t: rc.append(t))
     gcs.request_interval(mav.MAVLINK_MSG_ID_RC_CHANNELS, 20.0)

@@ -19,6 +19,7 @@ from companion.config import load_config
 from companion.param_files import (
     PX4_TYPES,
     ParamFileError,
+    ardupilot_other_name,
     load_param_file,
     parse_name_list,
     parse_parm,
@@ -26,6 +27,7 @@ from companion.param_files import (
 )
 from companion.settings import LinkSettings
 from companion.thruster_output import parse_thruster_output
+from sim.firmware.params import load_params
 from sim.mock_autopilot import DEFAULT_PARAMS as MOCK_PX4_PARAMS
 
 CONFIGS = Path(__file__).resolve().parent.parent / "sitl_configs"
@@ -115,7 +117,9 @@ def test_ardupilot_values_the_companion_depends_on():
     v = values(CONFIGS / "ardupilot_nwps.parm")
     assert v["EK3_SRC1_POSXY"] == 6 and v["VISO_TYPE"] != 0 and v["GPS1_TYPE"] == 0
     assert int(v["GUID_OPTIONS"]) & 8  # SET_ATTITUDE_TARGET thrust is thrust, not climb rate
-    assert [v[f"SERVO{n}_FUNCTION"] for n in range(9, 13)] == [59, 60, 61, 62]  # RCIN9-12
+    # the thruster script (sitl_configs/scripts/nwps_thrusters.lua) drives Script 1-4
+    assert v["SCR_ENABLE"] == 1
+    assert [v[f"SERVO{n}_FUNCTION"] for n in range(9, 13)] == [94, 95, 96, 97]
     assert all(v[f"SERVO{n}_TRIM"] == 1500 for n in range(9, 13))
 
 
@@ -239,3 +243,39 @@ def test_any_input_parses_or_fails_with_one_line(text):
             parse(text, "f")
         except ParamFileError as e:
             assert re.fullmatch(r"f:\d+: [^\n]+", str(e)), str(e)
+
+
+def test_ardupilot_names_of_both_generations():
+    """4.7 renamed SYSID_MYGCS to MAV_GCS_SYSID and the SRn_ stream rates to MAVn_ (checked
+    on the 4.7.0-dev SITL: tests/test_ardupilot_sitl.py); other MAVn_ names are not rates."""
+    assert ardupilot_other_name("SYSID_MYGCS") == "MAV_GCS_SYSID"
+    assert ardupilot_other_name("MAV_GCS_SYSID") == "SYSID_MYGCS"
+    assert ardupilot_other_name("SR2_EXTRA1") == "MAV2_EXTRA1"
+    assert ardupilot_other_name("MAV1_RAW_SENS") == "SR1_RAW_SENS"
+    assert ardupilot_other_name("MAV2_OPTIONS") is None
+    assert ardupilot_other_name("VISO_TYPE") is None
+
+
+class FakeGcs:
+    """A ground station over a dict of parameters (name -> value, MAV_PARAM_TYPE)."""
+
+    def __init__(self, have):
+        self.have = dict(have)
+
+    def fetch_params(self):
+        return dict(self.have)
+
+    def set_param(self, name, value, mav_type):
+        self.have[name] = (value, mav_type)
+        return value
+
+
+def test_a_46_parm_file_loads_on_47_under_the_new_names():
+    gcs = FakeGcs({"MAV_GCS_SYSID": (255.0, 4), "MAV2_EXTRA1": (4.0, 4), "VISO_TYPE": (0.0, 1)})
+    old = parse_parm("SYSID_MYGCS 250\nSR2_EXTRA1 10\nVISO_TYPE 1\nNOT_A_PARAM 1\n")
+    report = load_params(gcs, old, autopilot="ardupilot", source="old.parm")
+    assert report.renamed == {"SYSID_MYGCS": "MAV_GCS_SYSID", "SR2_EXTRA1": "MAV2_EXTRA1"}
+    assert gcs.have["MAV_GCS_SYSID"] == (250.0, 4) and gcs.have["MAV2_EXTRA1"] == (10.0, 4)
+    assert report.unknown == ["NOT_A_PARAM"] and "NOT_A_PARAM" in report.problems()
+    px4 = load_params(FakeGcs({"MAV_GCS_SYSID": (255.0, 4)}), old[:1], autopilot="px4", source="x")
+    assert px4.unknown == ["SYSID_MYGCS"]  # no renaming outside ArduPilot

@@ -40,6 +40,7 @@ from sim.virtual_world import (
     HIL_STATE_QUATERNION_ID,
     HIL_WAIT_S,
     POSE_MAX_AGE_S,
+    TRUTH_MESSAGES,
     GeoAnchor,
     PoseSource,
     rpy_from_quaternion,
@@ -142,6 +143,31 @@ def test_an_autopilot_without_ground_truth_gives_its_local_position_after_a_wait
     assert local.source == "local"
     assert local.position_ned == (-2.0, 0.5, -1.0) and local.attitude_rpy == (0.0, 0.1, 0.2)
     assert source.pose(t + POSE_MAX_AGE_S + 0.01) is None  # and only while it is fresh
+
+
+def test_on_ardupilot_the_truth_is_sim_state_from_boot():
+    """ArduPilot has no HIL_STATE_QUATERNION and no LOCAL_POSITION_NED before its EKF has a
+    position (which needs these very sensors): SIM_STATE, its SITL's physics, starts them."""
+    link = FakeLink()
+    source = PoseSource(link, start_ned=(-2.5, 0.0, -0.3), truth=TRUTH_MESSAGES["ardupilot"])
+    assert source.pose(10.0) is None
+    assert link.requests == [(108, 50.0)]  # SIM_STATE
+    level = {"q1": 1.0, "q2": 0.0, "q3": 0.0, "q4": 0.0, "alt": 0.3}
+    first = {**level, "lat": 43.3336, "lon": -8.4115, "lat_int": 433336000, "lon_int": -84115000}
+    link.subscriptions["SIM_STATE"](first, 10.01)
+    assert source.pose(10.02).position_ned == (-2.5, 0.0, -0.3)  # the anchor
+    yawed = math.radians(30)
+    north = {**first, "lat_int": 433336000 + 90, "alt": 1.3, "q1": math.cos(yawed / 2),
+             "q4": math.sin(yawed / 2)}  # fmt: skip
+    link.subscriptions["SIM_STATE"](north, 10.03)
+    pose = source.pose(10.04)
+    assert pose.source == "hil"
+    # 90e-7 deg of latitude = 1.0007 m on EARTH_RADIUS_M
+    assert pose.position_ned == pytest.approx((-2.5 + 1.0007, 0.0, -1.3), abs=1e-4)
+    assert pose.attitude_rpy == pytest.approx((0.0, 0.0, yawed))
+    floats = {**level, "lat": 43.3336, "lon": -8.4115, "lat_int": 0, "lon_int": 0}  # older
+    link.subscriptions["SIM_STATE"](floats, 10.05)
+    assert source.pose(10.06).position_ned == pytest.approx((-2.5, 0.0, -0.3), abs=1e-6)
 
 
 SCALARS = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(), st.text(max_size=3))

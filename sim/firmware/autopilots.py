@@ -11,8 +11,11 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
+from companion import ardupilot as ardupilot_modes
 from companion import px4 as px4_modes
+from companion.config import DEFAULT_CONFIG
 from sim.firmware.gcs import Gcs
+from sim.firmware.launch import Firmware
 from sim.firmware.px4_physics import HOME
 
 mav = mavutil.mavlink
@@ -22,7 +25,47 @@ MAV_LANDED_STATE_ON_GROUND = 1
 ESTIMATOR_HORIZONTAL = 2 | 8  # ESTIMATOR_VELOCITY_HORIZ | ESTIMATOR_POS_HORIZ_REL
 
 
-class Px4:
+class _Vehicle:
+    """What both firmwares report alike: armed in the heartbeat, landed state in
+    EXTENDED_SYS_STATE, arming by command."""
+
+    config = DEFAULT_CONFIG  # the companion's vehicle configuration for this firmware
+    param_passes = 1  # loads of the parameter files, a restart after the first
+    estimator_message = "ESTIMATOR_STATUS"
+
+    @staticmethod
+    def prepare(firmware: Firmware) -> None:
+        """Anything the firmware needs in its RUNDIR before it starts."""
+
+    @staticmethod
+    def armed(gcs: Gcs) -> bool:
+        hb = gcs.newest("HEARTBEAT", 3.0)
+        return hb is not None and bool(hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @staticmethod
+    def landed_state(gcs: Gcs) -> int:
+        state = gcs.newest("EXTENDED_SYS_STATE", 2.0)
+        return 0 if state is None else state.landed_state
+
+    def airborne(self, gcs: Gcs) -> bool:
+        return self.landed_state(gcs) == MAV_LANDED_STATE_IN_AIR
+
+    def arm(self, gcs: Gcs) -> int:
+        return gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+    def disarm(self, gcs: Gcs) -> int:
+        return gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+
+    @staticmethod
+    def prearm_passed(gcs: Gcs) -> bool:
+        """SYS_STATUS health bit MAV_SYS_STATUS_PREARM_CHECK (both firmwares set it)."""
+        status = gcs.newest("SYS_STATUS", 2.0)
+        return status is not None and bool(
+            status.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK
+        )
+
+
+class Px4(_Vehicle):
     """PX4 v1.16 SITL with SIH: the project's parameters, then a restart (EKF2 takes its
     aiding sources at start), take-off to MIS_TAKEOFF_ALT where it stands (NaN lat/lon)."""
 
@@ -40,17 +83,8 @@ class Px4:
         return "UNKNOWN" if hb is None else px4_modes.mode_name(hb.custom_mode)
 
     @staticmethod
-    def armed(gcs: Gcs) -> bool:
-        hb = gcs.newest("HEARTBEAT", 3.0)
-        return hb is not None and bool(hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-
-    @staticmethod
-    def landed_state(gcs: Gcs) -> int:
-        state = gcs.newest("EXTENDED_SYS_STATE", 2.0)
-        return 0 if state is None else state.landed_state
-
-    def airborne(self, gcs: Gcs) -> bool:
-        return self.landed_state(gcs) == MAV_LANDED_STATE_IN_AIR
+    def horizontal_ratio(message) -> float:
+        return message.pos_horiz_ratio
 
     @staticmethod
     def vision_fused(message) -> bool:
@@ -64,23 +98,11 @@ class Px4:
             and message.pos_horiz_ratio < 1.0
         )
 
-    @staticmethod
-    def ready(gcs: Gcs) -> bool:
+    def ready(self, gcs: Gcs) -> bool:
         """Ready to arm, as PX4 reports it: the vision fused and its pre-arm checks passed
         (SYS_STATUS health bit MAV_SYS_STATUS_PREARM_CHECK, about 1 s after the vision)."""
-        status, sys_status = gcs.newest("ESTIMATOR_STATUS", 1.0), gcs.newest("SYS_STATUS", 2.0)
-        return (
-            status is not None
-            and Px4.vision_fused(status)
-            and sys_status is not None
-            and bool(sys_status.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK)
-        )
-
-    def arm(self, gcs: Gcs) -> int:
-        return gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-
-    def disarm(self, gcs: Gcs) -> int:
-        return gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        status = gcs.newest("ESTIMATOR_STATUS", 1.0)
+        return status is not None and Px4.vision_fused(status) and self.prearm_passed(gcs)
 
     def takeoff(self, gcs: Gcs, climb_m: float, types: dict[str, int]) -> int:
         """MIS_TAKEOFF_ALT = the climb, then NAV_TAKEOFF here (NaN lat/lon: 0, 0 is a place)."""
@@ -131,6 +153,109 @@ class Px4NwpsPhysics(Px4):
         return {"modes": {"altitude": {"hover_thrust": params["MPC_THR_HOVER"][0]}}}
 
 
-AUTOPILOTS = {"px4": Px4}
+# arducopter-sitl's --home (SITL_HOME, its default): where SITL puts the vehicle, so the EKF
+# origin the companion sends (there is no GPS)
+ARDUCOPTER_SITL_HOME = (43.3336, -8.4115, 0.0)
+# EKF_STATUS_REPORT flags: horizontal velocity, relative horizontal position; constant position
+# mode = no aiding at all
+EKF_VELOCITY_HORIZ, EKF_POS_HORIZ_REL, EKF_CONST_POS_MODE = 2, 8, 128
+USING_VISION = "is using external nav data"  # EKF3's STATUSTEXT
+
+
+class ArduPilot(_Vehicle):
+    """ArduCopter 4.7.0-dev SITL (its built-in quad): the thruster script in RUNDIR/scripts;
+    the parameters in two passes (VISO_* and SCR_* exist only after VISO_TYPE / SCR_ENABLE and
+    a restart); armed in LOITER with the throttle centred (RC_OPTIONS 32), a take-off with a
+    finite altitude 2 s after arming (sim/firmware/pilot.py; NaN stops the SITL, a sooner one
+    never spools up); landing in LAND."""
+
+    name = "ardupilot"
+    bytewise_params = False
+    truth_message = "SIM_STATE"
+    config = CONFIGS / "x930_ardupilot.toml"
+    param_files = (CONFIGS / "ardupilot_nwps.parm", CONFIGS / "ardupilot_sitl.parm")
+    restart_after_params = True
+    param_passes = 2
+    estimator_message = "EKF_STATUS_REPORT"
+    streams = {
+        "EKF_STATUS_REPORT": (193, 10.0),
+        "EXTENDED_SYS_STATE": (245, 5.0),
+        "SYS_STATUS": (1, 2.0),
+        "LOCAL_POSITION_NED": (32, 10.0),
+    }
+
+    @staticmethod
+    def prepare(firmware: Firmware) -> None:
+        scripts = firmware.rundir / "scripts"
+        scripts.mkdir(parents=True, exist_ok=True)
+        for script in sorted((CONFIGS / "scripts").glob("*.lua")):
+            (scripts / script.name).write_text(script.read_text())
+
+    @staticmethod
+    def mode(gcs: Gcs) -> str:
+        hb = gcs.newest("HEARTBEAT")
+        return "UNKNOWN" if hb is None else ardupilot_modes.mode_name(hb.custom_mode)
+
+    @staticmethod
+    def horizontal_ratio(message) -> float:
+        return message.pos_horiz_variance  # the innovation test ratio, as PX4's
+
+    @staticmethod
+    def vision_fused(message) -> bool:
+        """EKF_STATUS_REPORT: a horizontal velocity and relative position, not the constant
+        position of no aiding, the position innovations within their gate."""
+        flags = message.flags
+        wanted = EKF_VELOCITY_HORIZ | EKF_POS_HORIZ_REL
+        return (
+            flags & wanted == wanted
+            and not flags & EKF_CONST_POS_MODE
+            and math.isfinite(message.pos_horiz_variance)
+            and message.pos_horiz_variance < 1.0
+        )
+
+    def ready(self, gcs: Gcs) -> bool:
+        """EKF3 has said it uses the vision, its report agrees, the pre-arm checks passed."""
+        said = any(USING_VISION in text for _, _, text in gcs.statustexts)
+        status = gcs.newest("EKF_STATUS_REPORT", 1.0)
+        return said and status is not None and self.vision_fused(status) and self.prearm_passed(gcs)
+
+    def arm(self, gcs: Gcs) -> int:
+        """In LOITER (the pilot's mode the companion hands back to), then arm."""
+        result = self.set_mode(gcs, "LOITER")
+        return result if result != mav.MAV_RESULT_ACCEPTED else super().arm(gcs)
+
+    @staticmethod
+    def set_mode(gcs: Gcs, mode: str) -> int:
+        number, _ = ardupilot_modes.COPTER_MODES[mode]
+        custom = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        return gcs.command(mav.MAV_CMD_DO_SET_MODE, custom, number)
+
+    def takeoff(self, gcs: Gcs, climb_m: float, _types: dict[str, int]) -> int:
+        """User take-off in LOITER: param7 m above home, finite."""
+        if not math.isfinite(climb_m) or climb_m <= 0:
+            raise ValueError(f"take-off altitude must be finite and positive, got {climb_m}")
+        return gcs.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, climb_m)
+
+    def takeoff_done(self, gcs: Gcs) -> bool:
+        """ArduCopter reports MAV_LANDED_STATE_TAKEOFF until its take-off has finished."""
+        return self.airborne(gcs)
+
+    def land(self, gcs: Gcs) -> int:
+        return self.set_mode(gcs, "LAND")
+
+    @staticmethod
+    def companion_link(_params: dict[str, tuple[float, int]]) -> dict:
+        return {"autopilot": "ardupilot", "ekf_origin": list(ARDUCOPTER_SITL_HOME)}
+
+    @staticmethod
+    def companion_vehicle(params: dict[str, tuple[float, int]]) -> dict:
+        """SITL's quad flies by tilting (no side thrusters), hovering at MOT_THST_HOVER."""
+        return {
+            "vehicle": {"propulsion": "tilt"},
+            "modes": {"altitude": {"hover_thrust": params["MOT_THST_HOVER"][0]}},
+        }
+
+
+AUTOPILOTS = {"px4": Px4, "ardupilot": ArduPilot}
 # --physics: the firmware's own (SIH, SITL's quad) or the project's simulator.
 PHYSICS = {"builtin": AUTOPILOTS, "nwps": {"px4": Px4NwpsPhysics}}

@@ -35,7 +35,7 @@ import numpy as np
 from pymavlink import mavutil
 
 from companion.cli import UsageError
-from companion.config import DEFAULT_CONFIG, dump_toml, load_config
+from companion.config import dump_toml, load_config
 from companion.logger import TickLog
 from sim.firmware.autopilots import AUTOPILOTS, PHYSICS
 from sim.firmware.gcs import Gcs, GcsError
@@ -72,7 +72,7 @@ class AutopilotLog:
         self.gcs, self.autopilot, self.scenario_time = gcs, autopilot, scenario_time
         self._log = TickLog(out / "autopilot.csv", AUTOPILOT_COLUMNS)
         self._texts = open(out / "statustext.log", "a", buffering=1)  # noqa: SIM115
-        gcs.listen("ESTIMATOR_STATUS", self._on_status)
+        gcs.listen(autopilot.estimator_message, self._on_status)
         gcs.listen("STATUSTEXT", self._on_text)
 
     def _on_status(self, message, t: float) -> None:
@@ -84,7 +84,7 @@ class AutopilotLog:
             "t_mono": t, "t": self.scenario_time(), "mode": ap.mode(gcs),
             "armed": ap.armed(gcs), "landed_state": ap.landed_state(gcs),
             "system_status": -1 if hb is None else hb.system_status,
-            "ekf_flags": message.flags, "pos_horiz_ratio": message.pos_horiz_ratio,
+            "ekf_flags": message.flags, "pos_horiz_ratio": ap.horizontal_ratio(message),
             "vision_fused": ap.vision_fused(message),
         })  # fmt: skip
 
@@ -115,7 +115,7 @@ def run_firmware(
     if autopilot_name not in PHYSICS[physics]:
         raise UsageError(f"--physics {physics} is for {', '.join(PHYSICS[physics])} only")
     autopilot = PHYSICS[physics][autopilot_name]()
-    config_path = Path(config_path or DEFAULT_CONFIG)
+    config_path = Path(config_path or autopilot.config)
     config = load_config(config_path)
     reference = scenario.name if isinstance(scenario, Scenario) else str(scenario)
     scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, config)
@@ -130,7 +130,7 @@ def run_firmware(
     try:
         if world is not None:
             world.start()  # PX4's start-up waits for its simulator
-        gcs, params, version = _configured(firmware, autopilot, out)
+        gcs, params, version = configure_firmware(firmware, autopilot, out)
         summary_extra["autopilot_firmware"] = version
         flown = _fly(firmware, autopilot, gcs, params, (scenario, reference), config_path, out,
                      world)  # fmt: skip
@@ -165,22 +165,26 @@ def _connect(firmware: Firmware, autopilot) -> Gcs:
     return gcs
 
 
-def _configured(firmware: Firmware, autopilot, out: Path):
-    """Start, load the parameter files, restart if they take effect at boot; returns the
-    ground station, the parameters as the firmware now has them, its version."""
+def configure_firmware(firmware: Firmware, autopilot, out: Path):
+    """Start, load the parameter files, restart if they take effect at boot, and load them
+    again where some exist only after that restart (ArduPilot's VISO_*); returns the ground
+    station, the parameters as the firmware now has them, its version."""
+    autopilot.prepare(firmware)
     firmware.start()
     gcs = _connect(firmware, autopilot)
-    reports = load_param_files(gcs, autopilot.param_files, autopilot=autopilot.name)
-    (out / "params.json").write_text(json.dumps([vars(r) for r in reports], indent=2))
-    bad = [r.problems() for r in reports if not r.ok]
-    if bad:
-        gcs.close()
-        raise RunError("parameters: " + "; ".join(bad))
-    if autopilot.restart_after_params:
-        _save_params(gcs)
-        gcs.close()
-        firmware.restart()
-        gcs = _connect(firmware, autopilot)
+    for load in range(autopilot.param_passes):
+        reports = load_param_files(gcs, autopilot.param_files, autopilot=autopilot.name)
+        last = load == autopilot.param_passes - 1
+        (out / "params.json").write_text(json.dumps([vars(r) for r in reports], indent=2))
+        bad = [r.problems() for r in reports if not r.ok]
+        if bad and last:
+            gcs.close()
+            raise RunError("parameters: " + "; ".join(bad))
+        if autopilot.restart_after_params and load == 0:
+            _save_params(gcs)
+            gcs.close()
+            firmware.restart()
+            gcs = _connect(firmware, autopilot)
     params = gcs.fetch_params()
     lost = _not_holding(params, reports)
     if lost:
@@ -250,7 +254,7 @@ def _fly(firmware, autopilot, gcs: Gcs, params, scenario_and_ref, config_path, o
         companion = subprocess.Popen(command, stdout=companion_log, stderr=subprocess.STDOUT)
         disarmed = False
         try:
-            _wait_for_vision(gcs, autopilot, companion, out)
+            _wait_for_vision(gcs, autopilot, companion, out, pilot)
             pilot.play(threading.Event())
             disarmed = pilot.land_and_disarm()
         except (GcsError, PilotError) as e:
@@ -268,14 +272,16 @@ def _fly(firmware, autopilot, gcs: Gcs, params, scenario_and_ref, config_path, o
     }
 
 
-def _wait_for_vision(gcs: Gcs, autopilot, companion: subprocess.Popen, out: Path) -> None:
+def _wait_for_vision(gcs: Gcs, autopilot, companion: subprocess.Popen, out: Path, pilot) -> None:
+    """Until the autopilot fuses the vision, the transmitter on with the sticks at the start
+    (ArduPilot checks the throttle at arming against what it has been receiving)."""
     deadline = time.monotonic() + VISION_TIMEOUT_S
     while not autopilot.ready(gcs):
         if companion.poll() is not None:
             raise GcsError(f"the companion exited ({companion.returncode}): {out}/companion.out")
         if time.monotonic() > deadline:
             raise GcsError(f"the autopilot fused no vision within {VISION_TIMEOUT_S:.0f} s")
-        time.sleep(0.2)
+        pilot.hold_sticks(0.2)
 
 
 def _companion_config(config_path: Path, firmware: Firmware, autopilot, params,
@@ -391,7 +397,10 @@ def main(argv: list[str]) -> int:
                         "project's simulator (walls, thrusters, sensor models) as PX4's "
                         "physics through simulator_mavlink")  # fmt: skip
     args = parser.parse_args(argv)
-    scenario = load_scenario(args.scenario, load_config(args.config or DEFAULT_CONFIG))
+    config = (
+        args.config or PHYSICS[args.physics].get(args.autopilot, AUTOPILOTS[args.autopilot]).config
+    )
+    scenario = load_scenario(args.scenario, load_config(config))
     scenario = dataclasses.replace(scenario, faults=tuple(map(parse_fault, args.fault)))
     try:
         summary = run_firmware(args.autopilot, scenario, args.out, sitl_dir=args.sitl_dir,

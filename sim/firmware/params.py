@@ -10,11 +10,12 @@ The value each one ends with is read back from the autopilot's PARAM_VALUE echo.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from companion.param_files import Param, load_param_file, parse_name_list
+from companion.param_files import Param, ardupilot_other_name, load_param_file, parse_name_list
 from sim.firmware.gcs import Gcs
 
 KNOWN_PARAMS = Path(__file__).resolve().parents[2] / "sitl_configs" / "known_params"
@@ -31,6 +32,7 @@ class LoadReport:
     hardware_only: list[str] = field(default_factory=list)  # absent here, listed as such
     unknown: list[str] = field(default_factory=list)  # absent here and not listed: an error
     refused: dict[str, tuple[float, float]] = field(default_factory=dict)  # wanted, holds
+    renamed: dict[str, str] = field(default_factory=dict)  # file's name: the firmware's
 
     @property
     def ok(self) -> bool:
@@ -63,6 +65,10 @@ def load_params(
     hardware = hardware_only_names(autopilot)
     report = LoadReport(source)
     for p in params:
+        other = ardupilot_other_name(p.name) if autopilot == "ardupilot" else None
+        if p.name not in have and other in have:  # a 4.6 file on 4.7, or the reverse
+            report.renamed[p.name] = other
+            p = dataclasses.replace(p, name=other)
         if p.name not in have:
             (report.hardware_only if p.name in hardware else report.unknown).append(p.name)
             continue

@@ -100,7 +100,7 @@ class FirmwarePilot:
         if action.command == "arm":
             result = self._until_accepted("arm", lambda: ap.arm(gcs), ARM_TIMEOUT_S)
             self._wait(lambda: ap.armed(gcs), ARM_TIMEOUT_S, "armed")
-            self._hold_sticks(ARMING_SETTLE_S[ap.name])
+            self.hold_sticks(ARMING_SETTLE_S[ap.name])
             return result
         if action.command == "takeoff":
             climb = action.altitude_m + self.scenario.initial_position_ned[2]  # above home
@@ -129,9 +129,9 @@ class FirmwarePilot:
         while not done():
             if self.gcs.clock() > deadline:
                 raise GcsError(f"not {what} within {timeout_s:.0f} s")
-            self._hold_sticks(RC_PERIOD_S)
+            self.hold_sticks(RC_PERIOD_S)
 
-    def _hold_sticks(self, duration_s: float) -> None:
+    def hold_sticks(self, duration_s: float) -> None:
         """The transmitter goes on sending while an action waits (the sticks as they are)."""
         end = self.gcs.clock() + duration_s
         while self.gcs.clock() < end:
@@ -150,5 +150,5 @@ class FirmwarePilot:
             ap.land(gcs)
         deadline = gcs.clock() + timeout_s
         while ap.armed(gcs) and gcs.clock() < deadline:
-            self._hold_sticks(0.2)
+            self.hold_sticks(0.2)
         return not ap.armed(gcs)

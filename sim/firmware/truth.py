@@ -58,6 +58,7 @@ def sim_state(message) -> tuple[tuple[int, int, int], tuple[float, ...], tuple[f
 
 
 TRUTH_MESSAGES = {"HIL_STATE_QUATERNION": hil_state, "SIM_STATE": sim_state}
+TRUTH_MESSAGE_IDS = {"HIL_STATE_QUATERNION": 115, "SIM_STATE": 108}
 
 
 class TruthRecorder:
@@ -93,16 +94,15 @@ class TruthRecorder:
         gcs.listen(message, self._on_message)
 
     def keep_streaming(self, rate_hz: float = 50.0, timeout_s: float = 20.0) -> None:
-        """PX4 streams HIL_STATE_QUATERNION only once asked: ask until it comes (a request
-        sent before the link is up is lost). Returns once it streams (GcsError if never)."""
-        if self.message != "HIL_STATE_QUATERNION":
-            return
+        """PX4 streams HIL_STATE_QUATERNION only once asked, ArduPilot SIM_STATE on its ground
+        station's link at its stream rates (none here): ask until it comes (a request sent
+        before the link is up is lost). Returns once it streams (GcsError if never)."""
         deadline = self.gcs.clock() + timeout_s
         while self.gcs.newest(self.message, 0.5) is None:
             if self.gcs.clock() > deadline:
                 raise GcsError(f"no {self.message} within {timeout_s:.0f} s of asking")
             with contextlib.suppress(GcsError):  # unacknowledged: ask again
-                self.gcs.request_interval(115, rate_hz)
+                self.gcs.request_interval(TRUTH_MESSAGE_IDS[self.message], rate_hz)
             time.sleep(REQUEST_EVERY_S)
 
     def _on_message(self, message, t: float) -> None:

@@ -22,7 +22,7 @@ local THRUSTERS = 4
 local TIMEOUT_MS = 200 -- 10 companion ticks at 50 Hz: a dead companion pushes no longer
 local TRIM_US, RANGE_US = 1500, 500
 local PERIOD_MS = 5
-local COMPANION_TIMEOUT_MS = 500
+local COMPANION_TIMEOUT_MS = 1500 -- beyond GUID_TIMEOUT (1 s): ArduPilot has stopped following it
 local GUIDED_NOGPS, LOITER, ALT_HOLD = 20, 5, 2
 local last_command_ms = nil -- none yet: nothing to lose
 
