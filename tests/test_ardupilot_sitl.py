@@ -13,6 +13,8 @@ load for the names that exist only after it (VISO_*).
 - RC loss without overrides: ArduPilot's radio failsafe acts, and SYS_STATUS's RC receiver bit
   (what the companion watches) drops, while RC_CHANNELS go on with the last values.
 
+The flight end to end is tests/test_ardupilot_flight.py.
+
 Skipped only when ../shared/sitl is absent. NWPS_SITL_INSTANCE moves the ports (default 0).
 """
 
