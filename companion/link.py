@@ -14,8 +14,9 @@ PX4 or ArduPilot ([link].autopilot, companion.settings.Flavour); where they diff
 - ArduPilot has no local position without GNSS until its EKF origin is set
   (SET_GPS_GLOBAL_ORIGIN, repeated until GPS_GLOBAL_ORIGIN comes back).
 - identity: PX4, MAVSDK's companion default; ArduPilot, the vehicle's own system id
-  ([link].autopilot_system_id = SYSID_THISMAV) and component MAV_COMP_ID_ONBOARD_COMPUTER (191), so that
-  the companion is never taken for the ground station (MAV_GCS_SYSID, 4.7; SYSID_MYGCS before):
+  ([link].autopilot_system_id = SYSID_THISMAV) and component MAV_COMP_ID_ONBOARD_COMPUTER
+  (191), so that the companion is never taken for the ground station (MAV_GCS_SYSID, 4.7;
+  SYSID_MYGCS before):
   ArduPilot's GCS failsafe keeps watching the real one. MavlinkDirect sends every message with
   this MAVSDK instance's id (a system_id in the message is ignored), so that is set at connect.
 
@@ -147,9 +148,7 @@ class AutopilotLink:
     async def connect(self, timeout_s: float = 10.0) -> None:
         log_subscribe(_quiet_mavsdk_log)
         if self.ardupilot:
-            config = Configuration.create_manual(
-                self.target, MAV_COMP_ID_ONBOARD_COMPUTER, True
-            )
+            config = Configuration.create_manual(self.target, MAV_COMP_ID_ONBOARD_COMPUTER, True)
         else:
             config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
         self._mavsdk = Mavsdk(config)

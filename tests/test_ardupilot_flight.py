@@ -2,37 +2,70 @@
 `nwps sitl ardupilot --scenario firmware_modes` (sim/firmware/command.py with the ArduPilot
 profile of sim/firmware/autopilots.py): the parameter files loaded in two passes, the
 companion in the virtual world (its LIDARs and UWB from SIM_STATE), a scripted pilot through
-the three modes, a hold at the wall, the hand-back and the landing. About 50 s.
+the three modes, a hold at the wall, the hand-back when the companion is stopped (SIGTERM,
+the handler of SIGINT) and the landing; and the same flight with the companion SIGKILLed
+during the hold (`--fault companion_sigkill@15`). About 55 s each.
 
-Skipped only when ../shared/sitl is absent. NWPS_SITL_INSTANCE moves the ports (default 0).
+Skipped only when ../shared/sitl is absent. NWPS_SITL_INSTANCE moves the ports (default 3).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import os
 
 import pytest
 
-from sim.firmware.command import run_firmware
-from sim.firmware.launch import sitl_available
+from companion.config import load_config
+from sim.firmware.autopilots import ArduPilot
+from sim.firmware.command import parse_fault, run_firmware
+from sim.scenario import load_scenario
+from sim.summary import read_csv
 
-pytestmark = pytest.mark.skipif(not sitl_available(), reason="no ../shared/sitl")
+pytestmark = pytest.mark.real_sitl
 
-INSTANCE = int(os.environ.get("NWPS_SITL_INSTANCE", "0"))
+INSTANCE = int(os.environ.get("NWPS_SITL_INSTANCE", "3"))
+STOP_T = 15.0  # scenario time of the fault: 7 s into the hold at 1.5 m (firmware_modes)
+
+
+def _fly(tmp_path_factory, fault: str):
+    """`nwps sitl ardupilot --scenario firmware_modes --fault FAULT@STOP_T`: summary.json and
+    the run directory."""
+    out = tmp_path_factory.mktemp(f"ardupilot_{fault}")
+    scenario = load_scenario("firmware_modes", load_config(ArduPilot.config))
+    scenario = dataclasses.replace(scenario, faults=(parse_fault(f"{fault}@{STOP_T}"),))
+    return run_firmware("ardupilot", scenario, out, instance=INSTANCE), out
 
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
-    """`nwps sitl ardupilot --scenario firmware_modes`: summary.json and the run directory."""
-    out = tmp_path_factory.mktemp("ardupilot_flight")
-    summary = run_firmware("ardupilot", "firmware_modes", out, instance=INSTANCE)
-    return summary, out
+    return _fly(tmp_path_factory, "companion_sigterm")
+
+
+@pytest.fixture(scope="module")
+def killed(tmp_path_factory):
+    return _fly(tmp_path_factory, "companion_sigkill")
+
+
+def _events(out):
+    lines = (out / "companion" / "events.jsonl").read_text().splitlines()
+    return [json.loads(line) for line in lines if line.strip()]
+
+
+PILOT_MODES = {"LOITER", "ALT_HOLD"}  # what the pilot flies on after the companion
+
+
+def _handed_back(s: dict) -> tuple[str, float]:
+    """The first mode after the fault that is not GUIDED_NOGPS, and when (s after it)."""
+    return next((m, dt) for m, dt in s["modes_after_fault"] if m != "GUIDED_NOGPS")
 
 
 def test_the_companion_flies_the_real_arducopter_end_to_end(flight):
     """EKF3 fuses the vision, arming and take-off, the three modes from the switch, the
-    hold, the hand-back to LOITER, the landing, a clean exit. Tolerance: the TFMini's +-6 cm
-    for the hold (tilt propulsion on SITL's quad, which has no side thrusters)."""
+    hold, the hand-back when the companion stops (SIGTERM: as SIGINT), the landing, a clean
+    exit. Tolerance: the TFMini's +-6 cm for the hold (tilt propulsion on SITL's quad, which
+    has no side thrusters)."""
     s, out = flight
     texts = (out / "statustext.log").read_text()
     assert "EKF3 IMU0 is using external nav data" in texts
@@ -40,10 +73,31 @@ def test_the_companion_flies_the_real_arducopter_end_to_end(flight):
     assert [a["command"] for a in s["pilot_actions"]] == ["arm", "takeoff", "land"]
     assert s["modes"][:4] == ["manual", "manual_horizontal", "auto_horizontal", "manual"]
     ap = s["autopilot_modes"]
-    assert ap[ap.index("GUIDED_NOGPS") :][:3] == ["GUIDED_NOGPS", "LOITER", "LAND"]
-    assert "GUIDED_NOGPS" not in ap[: ap.index("LOITER") + 1]  # never before the take-off
+    assert ap[:3] == ["STABILIZE", "LOITER", "GUIDED_NOGPS"]  # never before the take-off
+    assert set(ap[3:-1]) <= PILOT_MODES and ap[-1] == "LAND"
     assert {f["reason"] for f in s["failsafes"]} <= {"deadline_missed"}
     assert s["hold_distance_error_m"]["samples"] > 100
     assert s["hold_distance_error_m"]["rms"] <= 0.06
     assert s["min_tool_clearance_m"] > 0.0
     assert s["companion_exit_code"] == 0 and s["disarmed_at_end"]
+    mode, after_s = _handed_back(s)
+    assert mode in PILOT_MODES and after_s <= 1.0 + 0.1  # the next heartbeat, 50 Hz truth
+    events = _events(out)
+    assert any(e["kind"] == "signal" and e["name"] == "SIGTERM" for e in events)
+
+
+def test_a_killed_companion_leaves_arducopter_in_loiter_not_drifting_to_the_wall(killed):
+    """SIGKILL during the hold: the thruster script hands GUIDED_NOGPS to LOITER within its
+    1.5 s (plus a heartbeat, 1 s, and 0.1 s of slack); the vehicle then holds on its EKF's
+    dead reckoning (the vision died with the companion) until the pilot lands it, drifting
+    far less than GUIDED_NOGPS left alone did (0.25 m/s: 9.7 m in 39 s, issue 13); the tool
+    never reaches the wall."""
+    s, out = killed
+    assert s["fault"] == "companion_sigkill" and s["disarmed_at_end"]
+    assert _handed_back(s) == ("LOITER", pytest.approx(1.5, abs=1.0 + 0.1))
+    assert "nwps: companion lost, LOITER" in (out / "statustext.log").read_text()
+    truth = read_csv(out / "truth.csv")
+    after = truth["t"] >= s["fault_t"]
+    flown_s = truth["t"][after & (truth["d"] < truth["d"][0] - 0.2)][-1] - s["fault_t"]
+    assert s["drift_after_fault_m"] < 0.25 * flown_s
+    assert s["min_tool_clearance_after_fault_m"] > 0.0

@@ -15,7 +15,7 @@ load for the names that exist only after it (VISO_*).
 
 The flight end to end is tests/test_ardupilot_flight.py.
 
-Skipped only when ../shared/sitl is absent. NWPS_SITL_INSTANCE moves the ports (default 0).
+Skipped only when ../shared/sitl is absent. NWPS_SITL_INSTANCE moves the ports (default 2).
 """
 
 from __future__ import annotations
@@ -34,13 +34,13 @@ from companion.param_files import load_param_file
 from sim.firmware.autopilots import ArduPilot
 from sim.firmware.command import configure_firmware
 from sim.firmware.gcs import Gcs, mav
-from sim.firmware.launch import Firmware, default_sitl_dir, sitl_available
+from sim.firmware.launch import Firmware, default_sitl_dir
 
-pytestmark = pytest.mark.skipif(not sitl_available(), reason="no ../shared/sitl")
+pytestmark = pytest.mark.real_sitl
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "sitl_configs" / "x930_ardupilot.toml"
-INSTANCE = int(os.environ.get("NWPS_SITL_INSTANCE", "0"))
+INSTANCE = int(os.environ.get("NWPS_SITL_INSTANCE", "2"))
 GUIDED_NOGPS, LOITER, STABILIZE = 20, 5, 0
 SCRIPT_TIMEOUT_S = 0.2  # nwps_thrusters.lua TIMEOUT_MS
 COMPANION_TIMEOUT_S = 1.5  # nwps_thrusters.lua COMPANION_TIMEOUT_MS
