@@ -140,6 +140,7 @@ class AutopilotLink:
         self.state = LinkState()
         self._next_origin_t = -math.inf
         self._next_imu_request_t = -math.inf
+        self._rc_health_before: bool | None = None  # the previous SYS_STATUS's RC bit
         self._mavsdk: Mavsdk | None = None
         self._system = None
         self._direct_sync: MavlinkDirect | None = None  # set once connected
@@ -203,7 +204,9 @@ class AutopilotLink:
 
         def on_sys_status(message, _):
             if message.system_id == self.target and message.component_id == 1:
-                s.rc_receiver_ok = rc_receiver_health(json.loads(message.fields_json))
+                health = rc_receiver_health(json.loads(message.fields_json))
+                s.rc_receiver_ok = receiver_verdict(health, self._rc_health_before)
+                self._rc_health_before = health
 
         def on_origin(message, _):
             if message.system_id == self.target and message.component_id == 1:
@@ -478,6 +481,15 @@ def rc_receiver_health(fields: dict) -> bool | None:
     if not present & enabled & bit:
         return None
     return bool(int(fields.get("onboard_control_sensors_health", 0)) & bit)
+
+
+def receiver_verdict(health: bool | None, before: bool | None) -> bool | None:
+    """Lost (False) only on two unhealthy SYS_STATUS in a row (0.2 s at 5 Hz): ArduCopter 4.7
+    reported one as the ground station's overrides took over from SITL's receiver, with no
+    radio failsafe (measured); a real loss stays unhealthy. One alone: not known (None)."""
+    if health is False:
+        return False if before is False else None
+    return health
 
 
 def accel_frd(fields: dict, to_mps2: float) -> tuple[float, float, float] | None:

@@ -28,7 +28,7 @@ from test_sitl import FAULT_T, SLACK_S, fly
 from companion import ardupilot, px4
 from companion.config import ConfigError, load_config
 from companion.core import CompanionCore
-from companion.link import AutopilotLink, LinkError, rc_receiver_health
+from companion.link import AutopilotLink, LinkError, rc_receiver_health, receiver_verdict
 from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output, px4_actuator_command
 from sim.mock_ardupilot import (
@@ -503,3 +503,7 @@ def test_rc_receiver_health_is_read_from_sys_status_only_when_reported():
     assert rc_receiver_health(fields(gyro, gyro, gyro)) is None  # no receiver reported
     assert rc_receiver_health(fields(rc, 0, 0)) is None  # present, not enabled
     assert rc_receiver_health({}) is None
+    # lost only when two reports in a row say so (4.7 flickered once on the ground)
+    assert receiver_verdict(False, True) is None and receiver_verdict(False, None) is None
+    assert receiver_verdict(False, False) is False
+    assert receiver_verdict(True, False) is True and receiver_verdict(None, False) is None

@@ -31,6 +31,7 @@ class _Vehicle:
 
     config = DEFAULT_CONFIG  # the companion's vehicle configuration for this firmware
     param_passes = 1  # loads of the parameter files, a restart after the first
+    save_params_command = True  # MAV_CMD_PREFLIGHT_STORAGE before the restart
     estimator_message = "ESTIMATOR_STATUS"
 
     @staticmethod
@@ -176,6 +177,9 @@ class ArduPilot(_Vehicle):
     param_files = (CONFIGS / "ardupilot_nwps.parm", CONFIGS / "ardupilot_sitl.parm")
     restart_after_params = True
     param_passes = 2
+    # ArduPilot stores each PARAM_SET as it takes it, and refuses PREFLIGHT_STORAGE's write
+    # (MAV_RESULT_DENIED, measured); the runner checks the values after the restart anyway.
+    save_params_command = False
     estimator_message = "EKF_STATUS_REPORT"
     streams = {
         "EKF_STATUS_REPORT": (193, 10.0),

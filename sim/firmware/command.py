@@ -181,7 +181,8 @@ def configure_firmware(firmware: Firmware, autopilot, out: Path):
             gcs.close()
             raise RunError("parameters: " + "; ".join(bad))
         if autopilot.restart_after_params and load == 0:
-            _save_params(gcs)
+            if autopilot.save_params_command:
+                _save_params(gcs)
             gcs.close()
             firmware.restart()
             gcs = _connect(firmware, autopilot)

@@ -116,7 +116,7 @@ class FirmwarePilot:
         position is valid): asked again every ARM_RETRY_S until accepted."""
         deadline = self.gcs.clock() + timeout_s
         while (result := send()) != 0 and self.gcs.clock() < deadline:
-            self._hold_sticks(ARM_RETRY_S)
+            self.hold_sticks(ARM_RETRY_S)
         return self._accepted(what, result)
 
     def _accepted(self, what: str, result: int) -> int:
