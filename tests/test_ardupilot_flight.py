@@ -86,16 +86,17 @@ def test_the_companion_flies_the_real_arducopter_end_to_end(flight):
     assert any(e["kind"] == "signal" and e["name"] == "SIGTERM" for e in events)
 
 
-def test_a_killed_companion_leaves_arducopter_in_loiter_not_drifting_to_the_wall(killed):
-    """SIGKILL during the hold: the thruster script hands GUIDED_NOGPS to LOITER within its
-    1.5 s (plus a heartbeat, 1 s, and 0.1 s of slack); the vehicle then holds on its EKF's
-    dead reckoning (the vision died with the companion) until the pilot lands it, drifting
-    far less than GUIDED_NOGPS left alone did (0.25 m/s: 9.7 m in 39 s, issue 13); the tool
-    never reaches the wall."""
+def test_a_killed_companion_leaves_arducopter_in_alt_hold_not_drifting_to_the_wall(killed):
+    """SIGKILL during the hold: the thruster script hands GUIDED_NOGPS to ALT_HOLD within its
+    1.5 s (plus a heartbeat, 1 s, and 0.1 s of slack); the vehicle, levelled and still, then
+    drifts far less than GUIDED_NOGPS left alone did (0.25 m/s: 9.7 m in 39 s, issue 13)
+    until the pilot lands it; the tool never reaches the wall."""
     s, out = killed
     assert s["fault"] == "companion_sigkill" and s["disarmed_at_end"]
-    assert _handed_back(s) == ("LOITER", pytest.approx(1.5, abs=1.0 + 0.1))
-    assert "nwps: companion lost, LOITER" in (out / "statustext.log").read_text()
+    assert s["modes"][:3] == ["manual", "manual_horizontal", "auto_horizontal"]
+    assert s["modes"].index("auto_horizontal") == len(s["modes"]) - 1  # until the kill
+    assert _handed_back(s) == ("ALT_HOLD", pytest.approx(1.5, abs=1.0 + 0.1))
+    assert "nwps: companion lost, ALT_HOLD" in (out / "statustext.log").read_text()
     truth = read_csv(out / "truth.csv")
     after = truth["t"] >= s["fault_t"]
     flown_s = truth["t"][after & (truth["d"] < truth["d"][0] - 0.2)][-1] - s["fault_t"]
