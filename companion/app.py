@@ -175,7 +175,7 @@ class Companion:
             stopping=stopping,
         )
         result = self.core.tick(inputs)
-        self._apply(result, now)
+        self._apply(result, now, stopping=stopping)
         if s.last_send_error != self._last_send_error:  # log the first of each new kind
             self._last_send_error = s.last_send_error
             self.events.write(now, "send_error", message=s.last_send_error, counts=s.send_errors)
@@ -185,7 +185,7 @@ class Companion:
         self.ticks.write({**result.log_row, "loop_latency_ms": latency_ms})
         return result
 
-    def _apply(self, result: TickResult, now: float) -> None:
+    def _apply(self, result: TickResult, now: float, *, stopping: bool = False) -> None:
         link = self.link
         link.keep_ekf_origin(now)
         link.keep_imu_stream(now)
@@ -204,7 +204,8 @@ class Companion:
             self.events.write(now, "failsafe", reason=failsafe)
         self._telemetry(result, now)
         idle = self._request_task is None or self._request_task.done()
-        if result.request is not None and idle and now >= self._next_request_t:
+        # The last tick's hand-back is _safe_stop's: one mode change, the exit's own choice
+        if result.request is not None and idle and now >= self._next_request_t and not stopping:
             self._next_request_t = now + REQUEST_RETRY_S
             self._request_task = asyncio.ensure_future(self._request(*result.request))
 
@@ -278,10 +279,12 @@ class Companion:
         """The mode to leave the autopilot in as we exit ("" = leave it alone): the pilot's
         if we hold it in OFFBOARD; but without GNSS ([link].ekf_origin) our vision is its only
         position and ends with us, so a flying vehicle in a position mode goes to the
-        fallback (PX4 ALTCTL, ArduCopter ALT_HOLD) now, not to a failsafe descent later."""
+        fallback (PX4 ALTCTL) now, not to a failsafe descent later. Not where that failsafe
+        is the fallback itself (ArduCopter: Flavour.position_loss_descends)."""
         mode, state = self.link.state.flight_mode, self.link.state
-        vision_only = self.settings.ekf_origin is not None
-        if vision_only and state.armed and mode in self.settings.flavour.position_modes:
+        flavour = self.settings.flavour
+        vision_only = self.settings.ekf_origin is not None and flavour.position_loss_descends
+        if vision_only and state.armed and mode in flavour.position_modes:
             return self.fallback_mode
         return self.core.restore_mode_if_offboard(mode)
 

@@ -28,6 +28,12 @@ class Flavour:
     pilot_mode: str  # assumed to be the pilot's until the autopilot reports one
     fallback_mode: str  # handed back to when the pilot's mode is refused (it needs a position)
     position_modes: frozenset[str]  # modes that fly on a position estimate (ours, without GNSS)
+    # Its failsafe when that estimate goes is a descent (PX4), so a companion that exits
+    # hands the fallback over at once; ArduCopter's (FS_EKF_ACTION 2, ardupilot_nwps.parm) is
+    # ALT_HOLD itself, and GUIDED_NOGPS -> ALT_HOLD from an active companion pitched a real
+    # ArduCopter 4.7 10 degrees and drifted it 3.5 m, where GUIDED_NOGPS -> LOITER moved it
+    # 0.06 m (SITL, measured): there the pilot's mode is handed back.
+    position_loss_descends: bool
     imu_message: str  # the accelerometer's message: xacc, yacc, zacc in body FRD
     imu_message_id: int
     accel_to_mps2: float  # its unit in m/s^2
@@ -42,6 +48,7 @@ FLAVOURS: dict[str, Flavour] = {
         "POSCTL",
         "ALTCTL",
         position_modes=frozenset({"POSCTL", "HOLD", "OFFBOARD", "TAKEOFF"}),
+        position_loss_descends=True,
         imu_message="HIGHRES_IMU",  # float m/s^2, minus the EKF's bias estimate
         imu_message_id=105,
         accel_to_mps2=1.0,
@@ -54,6 +61,7 @@ FLAVOURS: dict[str, Flavour] = {
         "LOITER",
         "ALT_HOLD",
         position_modes=frozenset({"LOITER", "POSHOLD", "GUIDED", "GUIDED_NOGPS", "BRAKE"}),
+        position_loss_descends=False,
         imu_message="SCALED_IMU",  # int16 mG (HIGHRES_IMU only on boards with > 1 MB flash)
         imu_message_id=26,
         accel_to_mps2=GRAVITY_MPS2 / 1000,  # mG; ArduPilot's GRAVITY_MSS is the same

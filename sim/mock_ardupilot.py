@@ -28,7 +28,7 @@ sitl_configs/ardupilot_nwps.parm):
   sitl_configs/scripts/nwps_thrusters.lua (SCR_ENABLE 1, SERVOn_FUNCTION Script 1..4 = 94..97):
   it takes MAV_CMD_DO_SET_ACTUATOR params 1-4 (blocked from ArduPilot: no COMMAND_ACK) and holds
   each output for 200 ms (SRV_Channels:set_output_pwm_chan_timeout); then trim (stopped). In
-  GUIDED_NOGPS 1.5 s after the last command it switches to ALT_HOLD.
+  GUIDED_NOGPS 1.5 s after the last command it switches to LOITER (ALT_HOLD without position).
   Measured on ArduCopter 4.7.0-dev SITL (tests/test_ardupilot_sitl.py).
 - The accelerometer: SCALED_IMU (IMU 0), AP_InertialSensor's low-passed get_accel() in mG
   (accel * 1000 / GRAVITY_MSS, cast to int16), gyro in mrad/s, time_boot_ms
@@ -263,14 +263,14 @@ class MockArduPilot(MockPx4):
         self._hold = self._takeoff_target.copy()
 
     # --- GUIDED_NOGPS -------------------------------------------------------------------------
-    def _supervise_offboard(self, t: float, _has_position: bool) -> None:
+    def _supervise_offboard(self, t: float, has_position: bool) -> None:
         """ArduCopter never leaves GUIDED_NOGPS by itself: a lost stream levels (_offboard).
         The thruster script does, THRUSTER_SCRIPT_COMPANION_S after the companion's last
-        command: ALT_HOLD."""
+        command: LOITER, or ALT_HOLD without a position."""
         if self._script is None or t - self._script[1] <= THRUSTER_SCRIPT_COMPANION_S:
             return
         self._script = None  # once per loss, as the script
-        self._set_mode(t, Px4Mode.ALTCTL, "companion lost")
+        self._set_mode(t, Px4Mode.POSCTL if has_position else Px4Mode.ALTCTL, "companion lost")
 
     def _offboard(self, t: float) -> RotorCommand:
         sp = self._offboard_sp

@@ -312,7 +312,7 @@ def test_the_thruster_script_drives_the_outputs_and_stops_them_200_ms_after(rig)
     assert sim.mock.thruster_commands == [0.0] * 4
 
 
-def test_the_thruster_script_hands_guided_nogps_to_alt_hold_when_the_companion_goes(rig):
+def test_the_thruster_script_hands_guided_nogps_to_loiter_when_the_companion_goes(rig):
     sim, vehicle, rng = rig
     c = sim.client
     feed = vision_feed(c, lambda: vehicle.state, rng)
@@ -336,7 +336,7 @@ def test_the_thruster_script_hands_guided_nogps_to_alt_hold_when_the_companion_g
     sim.run(1.4, companion)
     assert sim.mock.mode_name == "GUIDED_NOGPS"
     sim.run(0.2, companion)  # 1.5 s after the last command
-    assert sim.mock.mode_name == "ALT_HOLD"
+    assert sim.mock.mode_name == "LOITER"
 
 
 def test_without_the_script_the_outputs_stay_at_trim(vehicle):

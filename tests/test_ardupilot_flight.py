@@ -15,6 +15,7 @@ import dataclasses
 import json
 import os
 
+import numpy as np
 import pytest
 
 from companion.config import load_config
@@ -56,6 +57,18 @@ def _events(out):
 PILOT_MODES = {"LOITER", "ALT_HOLD"}  # what the pilot flies on after the companion
 
 
+GUIDED_NOGPS_DRIFT_MPS = 0.25  # the companion gone, GUIDED_NOGPS left alone: 9.7 m in 39 s
+
+
+def _loiter_drift(out, fault_t: float) -> tuple[float, float]:
+    """After the fault, in LOITER: the largest horizontal move from where it entered (m),
+    and how long it was there (s), from the SITL's truth."""
+    truth = read_csv(out / "truth.csv")
+    loiter = (truth["t"] >= fault_t) & (np.array(truth["mode"]) == "LOITER")
+    n, e, t = truth["n"][loiter], truth["e"][loiter], truth["t"][loiter]
+    return float(np.max(np.hypot(n - n[0], e - e[0]))), float(t[-1] - t[0])
+
+
 def _handed_back(s: dict) -> tuple[str, float]:
     """The first mode after the fault that is not GUIDED_NOGPS, and when (s after it)."""
     return next((m, dt) for m, dt in s["modes_after_fault"] if m != "GUIDED_NOGPS")
@@ -80,25 +93,27 @@ def test_the_companion_flies_the_real_arducopter_end_to_end(flight):
     assert s["hold_distance_error_m"]["rms"] <= 0.06
     assert s["min_tool_clearance_m"] > 0.0
     assert s["companion_exit_code"] == 0 and s["disarmed_at_end"]
-    mode, after_s = _handed_back(s)
-    assert mode in PILOT_MODES and after_s <= 1.0 + 0.1  # the next heartbeat, 50 Hz truth
+    # the pilot's LOITER, in one switch (GUIDED_NOGPS -> ALT_HOLD from an active companion
+    # pitched it 10 degrees and drifted it 3.5 m: companion.settings.Flavour)
+    assert _handed_back(s)[0] == "LOITER" and _handed_back(s)[1] <= 1.0 + 0.1  # a heartbeat
+    drift, loiter_s = _loiter_drift(out, s["fault_t"])
+    assert drift < GUIDED_NOGPS_DRIFT_MPS * loiter_s
     events = _events(out)
     assert any(e["kind"] == "signal" and e["name"] == "SIGTERM" for e in events)
 
 
-def test_a_killed_companion_leaves_arducopter_in_alt_hold_not_drifting_to_the_wall(killed):
-    """SIGKILL during the hold: the thruster script hands GUIDED_NOGPS to ALT_HOLD within its
-    1.5 s (plus a heartbeat, 1 s, and 0.1 s of slack); the vehicle, levelled and still, then
-    drifts far less than GUIDED_NOGPS left alone did (0.25 m/s: 9.7 m in 39 s, issue 13)
-    until the pilot lands it; the tool never reaches the wall."""
+def test_a_killed_companion_leaves_arducopter_in_loiter_not_drifting_to_the_wall(killed):
+    """SIGKILL during the hold: the thruster script hands GUIDED_NOGPS to LOITER within its
+    1.5 s (plus a heartbeat, 1 s, and 0.1 s of slack); the vehicle then holds on its EKF's
+    dead reckoning (the vision died with the companion) until the pilot lands it, drifting
+    far less than GUIDED_NOGPS left alone did (0.25 m/s: 9.7 m in 39 s, issue 13); the tool
+    never reaches the wall."""
     s, out = killed
     assert s["fault"] == "companion_sigkill" and s["disarmed_at_end"]
     assert s["modes"][:3] == ["manual", "manual_horizontal", "auto_horizontal"]
     assert s["modes"].index("auto_horizontal") == len(s["modes"]) - 1  # until the kill
-    assert _handed_back(s) == ("ALT_HOLD", pytest.approx(1.5, abs=1.0 + 0.1))
-    assert "nwps: companion lost, ALT_HOLD" in (out / "statustext.log").read_text()
-    truth = read_csv(out / "truth.csv")
-    after = truth["t"] >= s["fault_t"]
-    flown_s = truth["t"][after & (truth["d"] < truth["d"][0] - 0.2)][-1] - s["fault_t"]
-    assert s["drift_after_fault_m"] < 0.25 * flown_s
+    assert _handed_back(s) == ("LOITER", pytest.approx(1.5, abs=1.0 + 0.1))
+    assert "nwps: companion lost, LOITER" in (out / "statustext.log").read_text()
+    drift, loiter_s = _loiter_drift(out, s["fault_t"])
+    assert drift < GUIDED_NOGPS_DRIFT_MPS * loiter_s
     assert s["min_tool_clearance_after_fault_m"] > 0.0

@@ -9,7 +9,8 @@ load for the names that exist only after it (VISO_*).
 - the thruster script: the companion's own link and backend (a subprocess, as component 191 of
   the vehicle's system) drive SERVO9-12; after its SIGKILL the outputs are back at 1500 us
   within the script's 200 ms plus a SERVO_OUTPUT_RAW period and scheduling slack, and the
-  script hands GUIDED_NOGPS to the pilot (ALT_HOLD);
+  script hands GUIDED_NOGPS to the pilot (LOITER: disarmed, ArduCopter skips its position
+  check; in flight it needs the EKF's position, else the script takes ALT_HOLD);
 - RC loss without overrides: ArduPilot's radio failsafe acts, and SYS_STATUS's RC receiver bit
   (what the companion watches) drops, while RC_CHANNELS go on with the last values.
 
@@ -41,7 +42,7 @@ pytestmark = pytest.mark.real_sitl
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "sitl_configs" / "x930_ardupilot.toml"
 INSTANCE = int(os.environ.get("NWPS_SITL_INSTANCE", "2"))
-GUIDED_NOGPS, ALT_HOLD, STABILIZE = 20, 2, 0
+GUIDED_NOGPS, LOITER, STABILIZE = 20, 5, 0
 SCRIPT_TIMEOUT_S = 0.2  # nwps_thrusters.lua TIMEOUT_MS
 COMPANION_TIMEOUT_S = 1.5  # nwps_thrusters.lua COMPANION_TIMEOUT_MS
 SLACK_S = 0.1  # scheduling on a loaded 2-core machine
@@ -138,9 +139,9 @@ def test_a_killed_companion_stops_the_thrusters_and_hands_back_to_the_pilot(sitl
     stopped = next(t for t, s in samples if t > killed and s == [1500] * 4)
     assert stopped - killed <= SCRIPT_TIMEOUT_S + period + SLACK_S
     assert all(s == [1500] * 4 for t, s in samples if t >= stopped)
-    assert _mode(gcs) == ALT_HOLD
+    assert _mode(gcs) == LOITER
     assert handed_back - killed <= COMPANION_TIMEOUT_S + 1.0 + SLACK_S  # 1 Hz heartbeat
-    assert any("companion lost, ALT_HOLD" in text for _, _, text in gcs.statustexts)
+    assert any("companion lost, LOITER" in text for _, _, text in gcs.statustexts)
     assert gcs.command(mav.MAV_CMD_DO_SET_MODE, 1, STABILIZE) == mav.MAV_RESULT_ACCEPTED
 
 

@@ -9,10 +9,10 @@
 -- stops, the outputs fall back to their own function, Script 1..4 (SERVOn_FUNCTION 94..97),
 -- held here at 0, which is SERVOn_TRIM (1500 us = stopped), within TIMEOUT_MS.
 -- The same stream tells it that the companion lives: in GUIDED_NOGPS (the companion's mode)
--- without a command for COMPANION_TIMEOUT_MS, it hands the vehicle to the pilot in ALT_HOLD
--- rather than leave it holding attitude only (ArduCopter's GUID_TIMEOUT levels it and lets it
--- drift: 9.7 m in 39 s measured). ALT_HOLD, not LOITER: without GNSS the companion's vision
--- was the EKF's only position and has gone with it (as the companion's own exit, app.py).
+-- without a command for COMPANION_TIMEOUT_MS, it hands the vehicle to the pilot in LOITER (or
+-- ALT_HOLD if LOITER is refused: no position) rather than leave it holding attitude only
+-- (ArduCopter's GUID_TIMEOUT levels it and lets it drift: 9.7 m in 39 s measured). Without
+-- GNSS the vision went with the companion: FS_EKF_ACTION then takes ALT_HOLD.
 -- Install: copy to the autopilot's APM/scripts/ (SITL: RUNDIR/scripts/), SCR_ENABLE 1, reboot.
 
 local COMMAND_LONG = 76
@@ -24,7 +24,7 @@ local TIMEOUT_MS = 200 -- 10 companion ticks at 50 Hz: a dead companion pushes n
 local TRIM_US, RANGE_US = 1500, 500
 local PERIOD_MS = 5
 local COMPANION_TIMEOUT_MS = 1500 -- beyond GUID_TIMEOUT (1 s): ArduPilot has stopped following it
-local GUIDED_NOGPS, ALT_HOLD = 20, 2
+local GUIDED_NOGPS, LOITER, ALT_HOLD = 20, 5, 2
 local last_command_ms = nil -- none yet: nothing to lose
 
 for index = 1, THRUSTERS do
@@ -69,8 +69,8 @@ local function update()
   end
   local silent = last_command_ms and (millis() - last_command_ms) > COMPANION_TIMEOUT_MS
   if silent and vehicle:get_mode() == GUIDED_NOGPS then
-    local done = vehicle:set_mode(ALT_HOLD)
-    gcs:send_text(2, "nwps: companion lost, " .. (done and "ALT_HOLD" or "ALT_HOLD refused"))
+    local mode = vehicle:set_mode(LOITER) and "LOITER" or (vehicle:set_mode(ALT_HOLD) and "ALT_HOLD")
+    gcs:send_text(2, "nwps: companion lost, " .. (mode or "no mode change"))
     last_command_ms = nil
   end
   return update, PERIOD_MS
