@@ -335,7 +335,7 @@ def fly_mock_px4(program, config_path=None, hover_height_m: float = 2.5) -> Reco
                 if t >= next_sample - 1e-9:
                     s = mock.truth
                     rec.truth.append((t, *s.attitude_rpy, -s.position_ned[2]))
-                    rec.attitude.append((t, *s.attitude_rpy))
+                    rec.attitude.append((t, *mock.attitude_estimate))
                     rec.local.append((t, *s.position_ned, *s.velocity_ned))
                     next_sample += sample_every
     finally:
@@ -369,6 +369,8 @@ def identify(rec: Recording, program) -> dict:
     out: dict = {"hover_thrust": rec.hover_thrust, "axes": {}, "axes_estimate": {}}
     windows = _windows(program, rec.start_t)
     for axis, col in AXES.items():
+        if axis not in windows:
+            continue
         t0, t1 = windows[axis]
         fit = _fit_window(sp[:, 0], sp[:, col], truth[:, 0], truth[:, col], t0, t1, axis == "yaw")
         out["axes"][axis] = fit.figures()
@@ -377,34 +379,33 @@ def identify(rec: Recording, program) -> dict:
         out["axes_estimate"][axis] = fit.figures()
     out["estimate_error"] = _estimate_error(truth, estimate, rec.start_t)
     out["lateral_accel_check"] = _lateral_check(truth, estimate, rec.arrays("local"), rec.start_t)
-    t0, t1 = windows["thrust"]
-    climb_fit = _fit_climb(sp, rec.arrays("local"), t0, t1)
-    out["thrust_to_climb"] = climb_fit.figures() | {
-        "accel_per_thrust_mps2": climb_fit.gain,
-        "accel_per_thrust_over_hover_g": climb_fit.gain * rec.hover_thrust / 9.80665,
-    }
-    out["yaw_hold"] = _yaw_hold(sp, truth, rec.start_t, windows["yaw"][0])
+    if "thrust" in windows:
+        climb_fit = _fit_climb(sp, rec.arrays("local"), *windows["thrust"])
+        out["thrust_to_climb"] = climb_fit.figures() | {
+            "accel_per_thrust_mps2": climb_fit.gain,
+            "accel_per_thrust_over_hover_g": climb_fit.gain * rec.hover_thrust / 9.80665,
+        }
+    if "yaw" in windows:
+        out["yaw_hold"] = _yaw_hold(sp, truth, rec.start_t, windows["yaw"][0])
     out["tilt_tracking"] = _tilt_tracking(sp, truth, windows)
-    if rec.target:
+    if rec.target and "roll" in windows:
         out["px4_setpoint_delay_s"] = _target_delay(sp, rec.arrays("target"), windows["roll"])
     return out
 
 
 def _windows(program, start_t: float) -> dict:
-    """(start, end) on the recording's clock of each test: roll, pitch, yaw, thrust; each
-    window starts 0.5 s before the test's first segment (settled on the level setpoint)."""
-    t, spans = start_t, {}
+    """(start, end) on the recording's clock of each test in the program: roll, pitch, yaw,
+    thrust. A test runs from its first segment to the next test's (level segments belong to
+    the test before them), and starts 0.5 s early (settled on the level setpoint before)."""
+    t, spans, current = start_t, {}, None
     for segment in program:
         kind = ("thrust" if segment.thrust is not None else "yaw" if segment.yaw_deg else
                 "roll" if segment.roll_deg else "pitch" if segment.pitch_deg else None)  # fmt: skip
-        if kind:
-            first, _ = spans.get(kind, (t, t))
-            spans[kind] = (first, t + segment.duration_s)
+        current = kind or current
+        if current:
+            first, _ = spans.get(current, (t, t))
+            spans[current] = (first, t + segment.duration_s)
         t += segment.duration_s
-    spans["yaw"] = (spans["yaw"][0], spans["yaw"][1] + 2.5)  # and back: the level after it
-    spans["thrust"] = (spans["thrust"][0], spans["thrust"][1] + 0.5)
-    spans["roll"] = (spans["roll"][0], spans["roll"][1] + 0.8)
-    spans["pitch"] = (spans["pitch"][0], spans["pitch"][1] + 0.8)
     return {k: (a - 0.5, b) for k, (a, b) in spans.items()}
 
 

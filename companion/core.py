@@ -36,6 +36,7 @@ from flight_modes.modes import (
     StatusText,
     estimate_fields,
     step_modes,
+    wrap_angle,
 )
 from flight_modes.rc import (
     RcFrame,
@@ -93,7 +94,8 @@ class TickResult:
     mode: Mode
     thruster_forces_n: tuple[float, ...]
     thruster_commands: tuple[float, ...]  # -1..1 per thruster, configuration order
-    attitude_setpoint: tuple[float, float, float, float]  # roll, pitch, yaw (rad, NED), thrust
+    # roll, pitch, yaw (rad, NED; the yaw on the autopilot's own heading estimate), thrust
+    attitude_setpoint: tuple[float, float, float, float]
     request: tuple[str, str] | None  # ("enter_offboard" | "leave_offboard", mode to restore)
     statustexts: tuple[StatusText, ...]
     failsafes: tuple[str, ...]
@@ -114,9 +116,13 @@ class CompanionCore:
         self.flight = parse_flight_modes(config)
         self.output = parse_thruster_output(config)
         self.estimator = Estimator(config, estimator_settings)
-        self.mpc = ThrusterMpc.from_config(config, load_mpc_settings(config))
-        self.anchors = anchors_ned(config.uwb)
         self.tilt = config.vehicle.propulsion == "tilt"
+        self.mpc = ThrusterMpc.from_config(
+            _tilt_actuated(config, self.flight.tilt_time_constant_s) if self.tilt else config,
+            load_mpc_settings(config),
+        )
+        self._tilt_lag = ForceLag(self.flight.tilt_time_constant_s, len(config.vehicle.thrusters))
+        self.anchors = anchors_ned(config.uwb)
         self.modes = ModeState()
         self.switch = debouncer(self.flight.rc)
         self.altitude = None
@@ -211,11 +217,14 @@ class CompanionCore:
     def _horizontal_force(self, out, estimate: NwpsEstimate, local):
         """The MPC's thruster forces for the mode's reference, and their total in body FRD (N)."""
         if not out.thrusters_enabled or out.reference is None:
+            self._tilt_lag.reset()
             return (0.0, 0.0), None
         state = self._mpc_state(estimate, local)
         command = self.mpc.step(state, _mpc_reference(out.reference))
         self._deadline_ok = not command.status.startswith("fallback: deadline")
         self._forces = command.forces_n
+        if self.tilt:
+            self._tilt_lag.command(command.forces_n)
         return tuple(self.mpc.model.allocation @ np.array(command.forces_n)), command
 
     def _mpc_state(self, e: NwpsEstimate, local) -> MpcState:
@@ -237,7 +246,7 @@ class CompanionCore:
             distance_rate_mps=-float(normal @ v),
             along_rate_mps=float(right @ v),
             relative_yaw_rad=-e.wall_yaw_rad if seen else 0.0,
-            thruster_forces_n=self._forces,
+            thruster_forces_n=self._tilt_lag.advance(e.t) if self.tilt else self._forces,
         )
 
     def _attitude_setpoint(self, t, out, estimate, local, throttle, force_body):
@@ -253,6 +262,11 @@ class CompanionCore:
             self.flight.altitude, self.altitude, t, height, climb, throttle
         )
         yaw = out.yaw_target_rad if out.yaw_target_rad is not None else estimate.yaw_rad
+        # The modes' yaw is in the estimate's frame (the autopilot's heading corrected by the
+        # LIDAR wall fit); the autopilot holds a yaw setpoint on its own heading estimate. Sent
+        # unconverted, the vehicle settles off square by the autopilot's heading error (the
+        # real PX4 SIH: 8-12 deg; docs/px4_sih.md).
+        yaw = wrap_angle(yaw - self.estimator.heading_offset_rad)
         roll = pitch = 0.0
         if self.tilt and out.thrusters_enabled:
             roll, pitch = force_to_attitude(
@@ -264,6 +278,46 @@ class CompanionCore:
     def restore_mode_if_offboard(self, flight_mode: str) -> str:
         """At shutdown: the mode to hand back if we hold the autopilot in OFFBOARD, else ""."""
         return self.pilot_mode if flight_mode == self.offboard_mode else ""
+
+
+def _tilt_actuated(config: Config, time_constant_s: float) -> Config:
+    """propulsion = "tilt": the MPC's force actuators are the autopilot's attitude loop, not
+    the thrusters: the same layout, each force lagging its command by time_constant_s."""
+    thrusters = tuple(
+        dataclasses.replace(t, time_constant_s=time_constant_s) for t in config.vehicle.thrusters
+    )
+    return dataclasses.replace(
+        config, vehicle=dataclasses.replace(config.vehicle, thrusters=thrusters)
+    )
+
+
+class ForceLag:
+    """propulsion = "tilt": the horizontal force the vehicle has (N per virtual thruster), as
+    the MPC's model has it: its commands through a first-order lag of time_constant_s (the
+    attitude takes that long to follow). The MPC's state, where the thrusters' is the last
+    command."""
+
+    def __init__(self, time_constant_s: float, n: int):
+        self.tau, self.n = time_constant_s, n
+        self.reset()
+
+    def reset(self) -> None:
+        self.forces: tuple[float, ...] = (0.0,) * self.n
+        self._command = self.forces
+        self._t: float | None = None
+
+    def advance(self, t: float) -> tuple[float, ...]:
+        """The forces at t (s), the last command applied since the previous advance."""
+        if self._t is not None and t > self._t:
+            gain = 1.0 - math.exp(-(t - self._t) / self.tau)
+            self.forces = tuple(
+                f + gain * (c - f) for f, c in zip(self.forces, self._command, strict=True)
+            )
+        self._t = t if self._t is None else max(self._t, t)
+        return self.forces
+
+    def command(self, forces) -> None:
+        self._command = tuple(float(f) for f in forces)
 
 
 class VelocityBlend:

@@ -25,6 +25,9 @@ class FlightModesConfig:
     rc: RcConfig
     altitude: AltitudeConfig
     max_tilt_rad: float  # propulsion = "tilt": attitude limit for the horizontal force
+    # propulsion = "tilt": the autopilot's attitude response as one first-order lag (s): its
+    # dead time plus 2 zeta / wn (the real PX4 SIH: 0.045 + 2 * 0.57 / 11.2 = 0.15 s)
+    tilt_time_constant_s: float
     estimate_max_age_s: float  # an estimate older than this is stale (unhealthy)
 
 
@@ -136,6 +139,7 @@ def parse_flight_modes(config: Config) -> FlightModesConfig:
         rc=rc,
         altitude=altitude,
         max_tilt_rad=math.radians(s.number("max_tilt_deg", 10.0, positive=True, max=30.0)),
+        tilt_time_constant_s=s.number("tilt_time_constant_s", 0.15, positive=True, max=2.0),
         estimate_max_age_s=s.number("estimate_max_age_s", 0.2, positive=True),
     )
     s.finish()

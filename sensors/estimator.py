@@ -620,6 +620,13 @@ class Estimator:
         self._wall_t = t
 
     @property
+    def heading_offset_rad(self) -> float:
+        """The estimate's heading minus the autopilot's (rad): what the LIDAR wall fit has
+        learnt of the autopilot's heading error. A yaw in the estimate's frame minus this is
+        the same heading in the autopilot's frame, the one its yaw setpoint is held in."""
+        return self._heading_offset
+
+    @property
     def wall_estimate(self) -> WallEstimate | None:
         """The wall from the latest LIDAR cycle, built when asked for (a cycle needs none)."""
         wall = self._wall

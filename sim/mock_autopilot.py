@@ -304,6 +304,52 @@ def _setpoint(
 
 
 @dataclass(frozen=True)
+class AttitudeErrorParams:
+    """The EKF's attitude error (estimate - truth) per axis roll, pitch, yaw: mean_rad plus a
+    first-order Gauss-Markov process of standard deviation sigma_rad, correlation time tau_s."""
+
+    mean_rad: tuple[float, float, float]
+    sigma_rad: tuple[float, float, float]
+    tau_s: tuple[float, float, float]
+
+
+# Measured on the real PX4 v1.16 SIH in offboard attitude steps of up to 8 deg (bench/
+# px4_attitude_steps.py, docs/px4_sih.md; two flights): ATTITUDE - HIL_STATE_QUATERNION over
+# 30 s had a std of 0.9-1.0 deg in roll, 0.55 in pitch (each wandering over seconds), and in
+# yaw a mean of +7 to +8 deg (std 2, max 11-12). PX4 holds a setpoint on its estimate, so the
+# true attitude is off by this error: the yaw by 8 deg, as the issue's hold flight drifted.
+PX4_SIH_ATTITUDE_ERROR = AttitudeErrorParams(
+    mean_rad=(0.0, 0.0, math.radians(7.5)),
+    sigma_rad=(math.radians(0.9), math.radians(0.55), math.radians(2.0)),
+    tau_s=(3.0, 3.0, 10.0),
+)
+NO_ATTITUDE_ERROR = AttitudeErrorParams((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+
+
+class AttitudeError:
+    """The current attitude-estimate error (rad, roll, pitch, yaw), from its own generator;
+    it starts at a draw from its stationary distribution."""
+
+    def __init__(self, p: AttitudeErrorParams, rng: np.random.Generator):
+        self.mean, self.sigma = np.array(p.mean_rad), np.array(p.sigma_rad)
+        self.tau, self.rng = np.array(p.tau_s), rng
+        self._wander = self.sigma * rng.standard_normal(3)
+        self.value = self.mean + self._wander
+
+    def step(self, dt: float) -> None:
+        if not self.sigma.any():
+            return
+        decay = np.exp(-dt / self.tau)
+        noise = self.sigma * np.sqrt(1.0 - decay**2) * self.rng.standard_normal(3)
+        self._wander = decay * self._wander + noise
+        self.value = self.mean + self._wander
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
 class AttitudeSetpoint:
     """An OFFBOARD SET_ATTITUDE_TARGET: attitude (rad, FRD w.r.t. NED), thrust 0..1."""
 
@@ -348,6 +394,8 @@ class MockPx4:
     ``rest_height_m`` is the height of the body origin above the floor (down = 0) when standing
     on the gear: the rangefinder and the land detector measure from there.
     ``for_vehicle(vehicle_sim, ...)`` takes mass, thruster count, dt and rest height from it.
+    ``attitude_error``: how far its attitude estimate wanders from the truth (AttitudeErrorParams;
+    default the class's ATTITUDE_ERROR: PX4_SIH_ATTITUDE_ERROR, measured on the real PX4 SIH).
 
     Records for tests: ``received`` (message counts by type), ``dropped`` (reasons), ``stalls``,
     ``actuator_commands`` (last DO_SET_ACTUATOR params 1-4), ``thruster_commands``,
@@ -363,6 +411,7 @@ class MockPx4:
     DEFAULT_RATES_HZ: Mapping[str, float] = DEFAULT_RATES_HZ  # 0: only on request
     ACCEL_NOISE_MPS2 = HIGHRES_IMU_NOISE_MPS2  # white noise of the streamed accelerometer
     AUTOPILOT = mavlink.MAV_AUTOPILOT_PX4
+    ATTITUDE_ERROR = PX4_SIH_ATTITUDE_ERROR
     CAPABILITIES = CAPABILITIES
     FLIGHT_SW_VERSION = FLIGHT_SW_VERSION
 
@@ -379,6 +428,7 @@ class MockPx4:
         seed: int = 0,
         initial_mode: Px4Mode = Px4Mode.POSCTL,
         rest_height_m: float = X930.rest_height_m,
+        attitude_error: AttitudeErrorParams | None = None,
     ):
         self.params: dict[str, int | float] = dict(self.DEFAULT_PARAMS)
         for name, value in (params or {}).items():
@@ -394,6 +444,9 @@ class MockPx4:
         self._imu_bias = self._rng.normal(0.0, IMU_BIAS_MPS2, 3)
         # Its own stream: whether the companion asks for the IMU leaves the flight unchanged.
         self._accel_message_rng = rng_for(seed, "accelerometer message")
+        self._attitude_error = AttitudeError(
+            attitude_error or self.ATTITUDE_ERROR, rng_for(seed, "attitude estimate")
+        )
 
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(("127.0.0.1", listen_port))
@@ -546,7 +599,7 @@ class MockPx4:
         self.mode = mode
         self.mode_history.append((t, mode))
         self._hold[:] = math.nan
-        self._yaw_sp = self.truth.attitude_rpy[2]
+        self._yaw_sp = self.attitude_estimate[2]
         if mode == Px4Mode.AUTO_TAKEOFF:
             self._takeoff_target = self.estimator.position.copy()
             self._takeoff_target[2] -= float(self._param("MIS_TAKEOFF_ALT"))
@@ -560,7 +613,7 @@ class MockPx4:
         self.armed = armed
         self._vel_integral[:] = 0.0
         self._hold[:] = math.nan
-        self._yaw_sp = self.truth.attitude_rpy[2]
+        self._yaw_sp = self.attitude_estimate[2]
         if armed:
             self.home_ned = self.estimator.position.copy()
         self._statustext(t, f"{'Armed' if armed else 'Disarmed'} {why}".strip())
@@ -852,7 +905,7 @@ class MockPx4:
             return
         pos, vel, acc = vectors
         if msg.coordinate_frame == FRAME_BODY_NED:  # relative to the vehicle, heading-aligned
-            yaw = self.truth.attitude_rpy[2]
+            yaw = self.attitude_estimate[2]
             pos[:2] = _heading_to_ned(pos[0], pos[1], yaw)
             pos = pos + self.estimator.position
             vel[:2] = _heading_to_ned(vel[0], vel[1], yaw)
@@ -923,14 +976,34 @@ class MockPx4:
         thrusters = self._thruster_outputs(t)
         before = np.array(self.truth.velocity_ned)
         if self._vehicle_step is not None:
-            self.truth = self._vehicle_step(self.rotor_command, thrusters)
+            self.truth = self._vehicle_step(self._held_on_estimate(self.rotor_command), thrusters)
         self._accel = (np.array(self.truth.velocity_ned) - before) / self.dt
         self.estimator.predict(self._accel + self._imu_error(), self.dt)
         if t >= self._next_height_t:
             self._next_height_t = t + HEIGHT_SENSOR_PERIOD_S
             self._fuse_height(t)
         self._detect_landing(t)
+        self._attitude_error.step(self.dt)
         self.t = t
+
+    @property
+    def attitude_estimate(self) -> tuple[float, float, float]:
+        """The attitude as the mock's EKF has it (rad): the truth plus its error. What it
+        reports (ATTITUDE) and what it holds a setpoint on."""
+        error = self._attitude_error.value
+        roll, pitch, yaw = self.truth.attitude_rpy
+        return roll + error[0], pitch + error[1], _wrap(yaw + error[2])
+
+    def _held_on_estimate(self, command: RotorCommand) -> RotorCommand:
+        """The true attitude that puts the estimate at the command's: each angle less the
+        estimate's error (the vehicle's attitude loop closes on the truth)."""
+        e = self._attitude_error.value
+        return RotorCommand(
+            command.roll_rad - e[0],
+            command.pitch_rad - e[1],
+            _wrap(command.yaw_rad - e[2]),
+            command.thrust_n,
+        )
 
     def _thruster_outputs(self, _t: float) -> list[float]:
         """Flavour hook: what the thrusters get this step (-1..1); zero while disarmed."""
@@ -1051,7 +1124,7 @@ class MockPx4:
 
     def _control(self, t: float) -> RotorCommand:
         if not self.armed:
-            return RotorCommand(0.0, 0.0, self.truth.attitude_rpy[2], 0.0)
+            return RotorCommand(0.0, 0.0, self.attitude_estimate[2], 0.0)
         if self.mode == Px4Mode.OFFBOARD:
             return self._offboard(t)
         roll_s, pitch_s, yaw_s, throttle = self._sticks(t)
@@ -1192,11 +1265,11 @@ class MockPx4:
         )
 
     def _send_attitude(self, now: float) -> None:
-        roll, pitch, yaw = self.truth.attitude_rpy
+        roll, pitch, yaw = self.attitude_estimate
         self._mav.attitude_send(int(now * 1e3), roll, pitch, yaw, *self.truth.rates_frd)
 
     def _send_attitude_quaternion(self, now: float) -> None:
-        q = _euler_to_quat(*self.truth.attitude_rpy)
+        q = _euler_to_quat(*self.attitude_estimate)
         self._mav.attitude_quaternion_send(int(now * 1e3), *q, *self.truth.rates_frd)
 
     def _send_local_position_ned(self, now: float) -> None:

@@ -6,10 +6,11 @@ velocities), 500 Hz by default.
 
 - Main rotors, two ways in:
   ``step(RotorCommand, ...)``: collective thrust along body -z with a first-order motor lag,
-  scaled by the ground effect; the autopilot's attitude controller is folded in: a P attitude
-  loop with a ~0.1 s time constant and PX4's rate limits, driving a PI rate loop that
-  produces torque (saturated), so external moments (thruster yaw, wall effect, contact)
-  disturb it (the mock autopilots fly this way).
+  scaled by the ground effect; the autopilot's attitude controller is folded in: a delay, a
+  P attitude loop with PX4's rate limits, driving a PI rate loop that produces torque
+  (saturated), so external moments (thruster yaw, wall effect, contact) disturb it; their
+  figures are those identified on the real PX4 SIH (Airframe; the mock autopilots fly this
+  way).
   ``step_motors(outputs, ...)``: a real autopilot's own mixer outputs (0..1 per rotor of a
   ``RotorLayout``): each rotor's thrust is linear in its output (PX4's THR_MDL_FAC = 0) with
   the same lag, its torque the lever arm and the drag moment; no controller folded in.
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import math
 import zlib
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -78,14 +80,24 @@ class Airframe:
     inertia_kg_m2: tuple[float, float, float] = (0.12, 0.12, 0.23)
     max_thrust_n: float = 90.0  # 8 x 12" on 3S: about twice the hover thrust
     rotor_time_constant_s: float = 0.05
-    attitude_time_constant_s: float = 0.1
+    # The autopilot's attitude loop as the real PX4 v1.16 SIH responds to the companion's
+    # SET_ATTITUDE_TARGET (bench/px4_attitude_steps.py, docs/px4_sih.md): roll and pitch a dead
+    # time of 45 ms then a second order of wn 11.2 rad/s, damping 0.57 (63 % at 0.19 s, 10-13 %
+    # overshoot); yaw 0.18 s then wn 3.4 rad/s, damping 0.45 (63 % at 0.63 s). Roll, pitch: a P
+    # attitude loop (gain Ka) drives a PI rate loop (Kr) on the inertia, wn^2 = Ka Kr and
+    # 2 zeta wn = Kr, after a delay line. Yaw: PX4 weights the yaw error down (MC_YAW_WEIGHT)
+    # in its attitude loop, not its rate loop, so a yaw moment meets a stiff loop: the slow
+    # tracking is a second-order filter on the (delayed) yaw setpoint before a fast loop.
+    attitude_delay_s: tuple[float, float, float] = (0.045, 0.045, 0.14)
+    attitude_gain_per_s: tuple[float, float, float] = (9.3, 9.3, 10.0)
+    yaw_setpoint_filter: tuple[float, float] = (3.8, 0.5)  # wn (rad/s), damping
     max_rates_rad_s: tuple[float, float, float] = (
         math.radians(220),  # PX4 MC_ROLLRATE_MAX
         math.radians(220),  # MC_PITCHRATE_MAX
         math.radians(200),  # MC_YAWRATE_MAX
     )
-    rate_gain_per_s: float = 50.0  # PI rate loop: 1 / 20 ms
-    rate_integral_per_s2: float = 200.0
+    rate_gain_per_s: tuple[float, float, float] = (13.5, 13.5, 50.0)
+    rate_integral_per_s2: tuple[float, float, float] = (10.0, 10.0, 200.0)
     max_torque_n_m: tuple[float, float, float] = (6.0, 6.0, 1.5)  # yaw: rotor drag torque only
     drag_z: tuple[float, float] = (1.0, 0.6)  # linear, quadratic along body z (N s/m, N s2/m2)
     thrust_curve_exponent: float = 1.5  # static thrust ~ rpm^2, rpm ~ throttle^0.75
@@ -247,6 +259,9 @@ class VehicleSim:
         self.rotor_thrusts_n: np.ndarray | None = None  # step_motors only: each rotor's (N)
         self.specific_force_frd = self.rot.T @ np.array([0.0, 0.0, -GRAVITY])  # what an
         # accelerometer reads (m/s^2, body FRD): at rest on the gear or hovering, -g along z
+        self._setpoints: deque[tuple[float, float, float]] = deque()  # the attitude delay line
+        self._yaw_filter: list[float] | None = None  # filtered yaw setpoint, its rate
+        self._delay_steps = [round(d / dt) for d in airframe.attitude_delay_s]
         self.thruster_forces = np.zeros(len(vehicle.thrusters))
         self.contacts: tuple[Contact, ...] = ()
         self._contact_speed = 0.0
@@ -369,15 +384,34 @@ class VehicleSim:
         quad = np.array([*self.vehicle.drag_quadratic_n_s2_per_m2, self.airframe.drag_z[1]])
         return -(lin * v + quad * v * np.abs(v))
 
+    def _delayed_setpoint(self, rotor: RotorCommand) -> tuple[float, float, float]:
+        """Roll, pitch, yaw setpoints as the attitude loop sees them, each its delay late."""
+        line = self._setpoints
+        line.append((rotor.roll_rad, rotor.pitch_rad, rotor.yaw_rad))
+        while len(line) > max(self._delay_steps) + 1:
+            line.popleft()
+        return tuple(line[max(len(line) - 1 - d, 0)][i] for i, d in enumerate(self._delay_steps))
+
+    def _filtered_yaw(self, yaw_sp: float, yaw: float) -> float:
+        """The yaw setpoint through the second-order yaw_setpoint_filter (rad); it starts at
+        the vehicle's yaw."""
+        wn, zeta = self.airframe.yaw_setpoint_filter
+        if self._yaw_filter is None:
+            self._yaw_filter = [yaw, 0.0]
+        angle, rate = self._yaw_filter
+        rate += (wn * wn * wrap_angle(yaw_sp - angle) - 2 * zeta * wn * rate) * self.dt
+        self._yaw_filter = [wrap_angle(angle + rate * self.dt), rate]
+        return self._yaw_filter[0]
+
     def _control_torque(self, rotor: RotorCommand) -> np.ndarray:
         """The autopilot's attitude (P) and rate (PI) loops; body FRD torque (N m)."""
         af = self.airframe
         roll, pitch, yaw = rpy_from_rotation(self.rot)
-        error = np.array(
-            [rotor.roll_rad - roll, rotor.pitch_rad - pitch, wrap_angle(rotor.yaw_rad - yaw)]
-        )
+        roll_sp, pitch_sp, yaw_sp = self._delayed_setpoint(rotor)
+        yaw_sp = self._filtered_yaw(yaw_sp, yaw)
+        error = np.array([roll_sp - roll, pitch_sp - pitch, wrap_angle(yaw_sp - yaw)])
         limits = np.array(af.max_rates_rad_s)
-        euler_rates = np.clip(error / af.attitude_time_constant_s, -limits, limits)
+        euler_rates = np.clip(error * np.array(af.attitude_gain_per_s), -limits, limits)
         cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
         rate_sp = np.array(
             [
@@ -389,9 +423,11 @@ class VehicleSim:
         rate_error = rate_sp - self.w
         limit = np.array(af.max_torque_n_m) / self._inertia  # anti-windup: full authority
         self.rate_integral = np.clip(
-            self.rate_integral + af.rate_integral_per_s2 * rate_error * self.dt, -limit, limit
+            self.rate_integral + np.array(af.rate_integral_per_s2) * rate_error * self.dt,
+            -limit,
+            limit,
         )
-        torque = self._inertia * (af.rate_gain_per_s * rate_error + self.rate_integral)
+        torque = self._inertia * (np.array(af.rate_gain_per_s) * rate_error + self.rate_integral)
         return np.clip(torque, -np.array(af.max_torque_n_m), np.array(af.max_torque_n_m))
 
     # --- contacts ---------------------------------------------------------------------

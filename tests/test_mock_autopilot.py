@@ -408,9 +408,11 @@ def test_posctl_holds_position_by_tilting_and_follows_the_sticks(rig):
     # a steady push from the x thrusters: POSCTL must lean against it with the rotors
     c.command(mavlink.MAV_CMD_DO_SET_ACTUATOR, 0.6, 0.6, 0.0, 0.0)
     pitch, drift = [], []
-    sim.run(8.0, lambda t: (feed(t), pitch.append(vehicle.state.attitude_rpy[1]))[0])
+    sim.run(16.0, lambda t: (feed(t), pitch.append(vehicle.state.attitude_rpy[1]))[0])
     drift = np.array(vehicle.state.position_ned) - hold
-    # the PI velocity loop removes the steady error; vision noise (2 cm) sets the floor
+    # the PI velocity loop removes the steady error; vision noise (2 cm) sets the floor. The
+    # estimate's heading error (PX4_SIH_ATTITUDE_ERROR, ~7.5 deg) turns the lean by as much, so
+    # the push leaks into the other axis for a while: 16 s, not 8, to settle (8 s: 16 cm)
     assert np.linalg.norm(drift) < 0.10
     assert np.mean(pitch[-100:]) > math.radians(1.0)  # nose up: thrust tilted backwards
     assert max(abs(p) for p in pitch) <= math.radians(20.5)  # MPC_TILTMAX_AIR + overshoot

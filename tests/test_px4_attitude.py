@@ -1,0 +1,42 @@
+"""The mock PX4's attitude response against the real PX4 v1.16 SIH's (../shared/sitl).
+
+One short flight of bench/px4_attitude_steps.py (5 deg roll and pitch doublets, sent through
+the companion's own link as MAVSDK's SET_ATTITUDE_TARGET) on the real firmware, the same
+program on the mock PX4, both fitted with a dead time + second order. The fits are on the
+attitude each autopilot controls (ATTITUDE: its estimate), which the estimate's own wander
+(measured separately, sim.mock_autopilot.PX4_SIH_ATTITUDE_ERROR) does not blur.
+
+Tolerances: the spread of the real firmware's own figures over four flights of the full
+bench program on this 2-core machine (dead time 40-48 ms, wn 10.6-11.7 rad/s, damping
+0.53-0.59, 63 % at 186-201 ms), doubled for one short flight under load.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from bench.px4_attitude_steps import Segment, fly_mock_px4, fly_real_px4, identify
+from sim.firmware.launch import default_sitl_dir, sitl_available
+
+pytestmark = pytest.mark.skipif(
+    not sitl_available(), reason=f"no real SITL in {default_sitl_dir()} (../shared/sitl)"
+)
+INSTANCE = 4
+PROGRAM = [Segment(1.0)] + [
+    Segment(0.8, **{axis: value})
+    for axis in ("roll_deg", "pitch_deg")
+    for value in (5.0, 0.0, -5.0, 0.0)
+]
+
+
+def test_the_mock_px4_responds_to_attitude_setpoints_as_the_real_one(tmp_path):
+    real = identify(fly_real_px4(PROGRAM, tmp_path, INSTANCE, None, print), PROGRAM)
+    mock = identify(fly_mock_px4(PROGRAM), PROGRAM)
+    for axis in ("roll", "pitch"):
+        r, m = real["axes_estimate"][axis], mock["axes_estimate"][axis]
+        assert m["delay_s"] == pytest.approx(r["delay_s"], abs=0.016), axis
+        assert m["wn_rad_s"] == pytest.approx(r["wn_rad_s"], rel=0.2), axis
+        assert m["zeta"] == pytest.approx(r["zeta"], abs=0.12), axis
+        assert m["t63_s"] == pytest.approx(r["t63_s"], abs=0.03), axis
+        assert m["gain"] == pytest.approx(r["gain"], abs=0.05), axis
+        assert r["rms_residual"] < 0.01  # rad: the model fits the firmware (0.1-0.2 deg seen)
