@@ -242,7 +242,7 @@ async def _arm_and_take_off(gcs, log) -> None:
         if time.monotonic() > deadline:
             raise RuntimeError(f"take-off never ended in Loiter (height {_height(gcs):.2f} m)")
         await asyncio.sleep(0.2)
-    await asyncio.sleep(2.0)  # Loiter settles; its thrust over this is the hover thrust
+    await asyncio.sleep(1.2)  # Loiter settles; its thrust over the last second is the hover's
 
 
 def _hover_thrust(rec: Recording) -> float:
@@ -267,7 +267,7 @@ async def _fly_program(program, rec: Recording, link, gcs, local, log) -> None:
         )
         if not entered and now >= offboard_t:
             await link.start_offboard()
-            entered, rec.start_t = True, time.monotonic() + 1.0  # a second to settle in it
+            entered, rec.start_t = True, time.monotonic() + 0.5  # settled in it
             log("OFFBOARD")
         segment = Segment(1.0) if not entered or now < rec.start_t else None
         if segment is None:
@@ -509,25 +509,30 @@ def _target_delay(sp, target, window) -> float:
     return float(np.median(delays)) if delays else math.nan
 
 
-def model_residual(fit_figures: dict, rec: Recording, axis: str, window) -> float:
-    """RMS (rad) of a fitted model flown on another recording's setpoints, against its truth."""
-    sp, truth = rec.arrays("setpoints"), rec.arrays("truth")
+def model_residual(fit_figures: dict, rec: Recording, program, axis: str,
+                   series: str = "attitude") -> float:  # fmt: skip
+    """RMS (rad) of a fitted model flown on another recording's setpoints, against that
+    recording's ``series`` ("attitude": the autopilot's estimate, or "truth"), over the axis's
+    test window; its mean (a trim, not dynamics) taken out."""
+    sp, measured = rec.arrays("setpoints"), rec.arrays(series)
     col = AXES[axis]
-    t0, t1 = window
+    t0, t1 = _windows(program, rec.start_t)[axis]
     s = (sp[:, 0] >= t0) & (sp[:, 0] <= t1)
-    m = (truth[:, 0] >= t0 + 0.1) & (truth[:, 0] <= t1)
-    fit = ResponseFit(
-        **{k: fit_figures[k] for k in ("model", "delay_s", "gain", "wn_rad_s", "zeta", "offset")}
-    )
-    y = simulate(fit, sp[s, 0], sp[s, col], truth[m, 0])
-    return float(np.sqrt(np.mean((y - truth[m, col]) ** 2)))
+    m = (measured[:, 0] >= t0 + 0.1) & (measured[:, 0] <= t1)
+    keys = ("model", "delay_s", "gain", "wn_rad_s", "zeta", "offset")
+    y = simulate(ResponseFit(**{k: fit_figures[k] for k in keys}), sp[s, 0], sp[s, col],
+                 measured[m, 0])  # fmt: skip
+    residual = y - measured[m, col]
+    return float(np.sqrt(np.mean((residual - residual.mean()) ** 2)))
 
 
 # --- report -------------------------------------------------------------------------------
 
 
 def table(results: dict) -> str:
-    """README-ready markdown: one row per figure, a column per autopilot."""
+    """README-ready markdown: one row per figure, a column per autopilot. The responses are
+    fitted on the attitude each autopilot controls (ATTITUDE, its estimate); how far that
+    estimate is from the truth is given beside them."""
     names = [n for n in ("real_px4", "mock_px4") if n in results]
     head = "| | " + " | ".join({"real_px4": "real PX4 v1.16 SIH", "mock_px4": "mock PX4"}[n]
                                  for n in names) + " |"  # fmt: skip
@@ -543,7 +548,7 @@ def table(results: dict) -> str:
         rows.append(f"| {label} | " + " | ".join(cells) + " |")
 
     for axis in ("roll", "pitch", "yaw"):
-        a = lambda r, axis=axis: r["axes"][axis]  # noqa: E731
+        a = lambda r, axis=axis: r["axes_estimate"][axis]  # noqa: E731
         row(f"{axis}: dead time (ms)", lambda r, a=a: a(r)["delay_s"] * 1e3, "{:.0f}")
         row(f"{axis}: natural frequency (rad/s)", lambda r, a=a: a(r)["wn_rad_s"], "{:.1f}")
         row(f"{axis}: damping", lambda r, a=a: a(r)["zeta"], "{:.2f}")
@@ -552,16 +557,19 @@ def table(results: dict) -> str:
         row(f"{axis}: overshoot (%)", lambda r, a=a: a(r)["overshoot_pct"], "{:.1f}")
         row(f"{axis}: fit RMS residual (deg)",
             lambda r, a=a: math.degrees(a(r)["rms_residual"]), "{:.2f}")  # fmt: skip
+    for axis in ("roll", "pitch", "yaw"):
+        e = lambda r, axis=axis: r["estimate_error"][axis]  # noqa: E731
+        row(f"{axis} estimate - truth: mean (deg)", lambda r, e=e: e(r)["mean_deg"], "{:+.1f}")
+        row(f"{axis} estimate - truth: std (deg)", lambda r, e=e: e(r)["std_deg"], "{:.1f}")
     c = lambda r: r["thrust_to_climb"]  # noqa: E731
     row("hover thrust", lambda r: r["hover_thrust"], "{:.3f}")
-    row("thrust -> climb: dead time (ms)", lambda r: c(r)["delay_s"] * 1e3, "{:.0f}")
+    row("thrust -> climb: accel per thrust x hover / g",
+        lambda r: c(r)["accel_per_thrust_over_hover_g"], "{:.2f}")  # fmt: skip
     row("thrust -> climb: lag (ms)", lambda r: c(r)["lag_s"] * 1e3, "{:.0f}")
-    row("thrust -> climb: accel per thrust (m/s² per unit)",
-        lambda r: c(r)["accel_per_thrust_mps2"], "{:.1f}")  # fmt: skip
-    row("thrust -> climb: same x hover / g", lambda r: c(r)["accel_per_thrust_over_hover_g"],
-        "{:.2f}")  # fmt: skip
-    row("yaw held: mean error (deg)", lambda r: r["yaw_hold"]["yaw_error_mean_deg"], "{:.2f}")
-    row("yaw held: max error (deg)", lambda r: r["yaw_hold"]["yaw_error_max_abs_deg"], "{:.2f}")
+    row("true yaw - yaw setpoint: mean (deg)", lambda r: r["yaw_hold"]["yaw_error_mean_deg"],
+        "{:+.1f}")  # fmt: skip
+    row("true yaw - yaw setpoint: max (deg)",
+        lambda r: r["yaw_hold"]["yaw_error_max_abs_deg"], "{:.1f}")  # fmt: skip
     return "\n".join(rows)
 
 
@@ -621,12 +629,9 @@ def main(argv: list[str] | None = None) -> int:
         rec.write_csv(args.out, name)
         results[name] = identify(rec, program)
     if "real_px4" in results:
-        real = results["real_px4"]
-        windows = _windows(program, recordings["mock_px4"].start_t)
-        results["real_model_on_mock_rms_deg"] = {
-            axis: math.degrees(
-                model_residual(real["axes"][axis], recordings["mock_px4"], axis, windows[axis])
-            )  # fmt: skip
+        mock, real = results["mock_px4"], recordings["real_px4"]
+        results["mock_model_on_real_rms_deg"] = {  # the mock's response flown on the real's
+            axis: math.degrees(model_residual(mock["axes_estimate"][axis], real, program, axis))
             for axis in AXES
         }
     results["program"] = [s.__dict__ for s in program]

@@ -327,21 +327,27 @@ NO_ATTITUDE_ERROR = AttitudeErrorParams((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 
 
 
 class AttitudeError:
-    """The current attitude-estimate error (rad, roll, pitch, yaw), from its own generator;
-    it starts at a draw from its stationary distribution."""
+    """The current attitude-estimate error (rad, roll, pitch, yaw), from its own generator.
+
+    The wander is smooth, as an EKF's error is (it comes from slowly estimated biases, not
+    from white noise): a Gauss-Markov process of correlation time tau filtered once more by
+    a first-order lag of the same tau, scaled so that its standard deviation is sigma (the
+    cascade halves the variance). It starts at a draw from its stationary distribution."""
 
     def __init__(self, p: AttitudeErrorParams, rng: np.random.Generator):
         self.mean, self.sigma = np.array(p.mean_rad), np.array(p.sigma_rad)
         self.tau, self.rng = np.array(p.tau_s), rng
-        self._wander = self.sigma * rng.standard_normal(3)
+        self._drive = math.sqrt(2.0) * self.sigma * rng.standard_normal(3)
+        self._wander = self._drive.copy()
         self.value = self.mean + self._wander
 
     def step(self, dt: float) -> None:
         if not self.sigma.any():
             return
         decay = np.exp(-dt / self.tau)
-        noise = self.sigma * np.sqrt(1.0 - decay**2) * self.rng.standard_normal(3)
-        self._wander = decay * self._wander + noise
+        noise = math.sqrt(2.0) * self.sigma * np.sqrt(1.0 - decay**2)
+        self._drive = decay * self._drive + noise * self.rng.standard_normal(3)
+        self._wander = decay * self._wander + (1.0 - decay) * self._drive
         self.value = self.mean + self._wander
 
 

@@ -19,6 +19,7 @@ Frames: world NED, body FRD, SI units. Returns per-tick rows: truth and the comp
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import socket
 from dataclasses import dataclass, field
@@ -39,6 +40,7 @@ from sim.vehicle import VehicleSim, rng_for, rotation_from_rpy
 mav = mavlink2
 LIDAR_PERIOD_S, TICK_S, ATTITUDE_PERIOD_S = 0.01, 0.02, 0.02
 COMPANION_COMPONENT = 195  # MAVSDK's companion component id
+UNLIMITED_DEADLINE_S = 10.0
 
 
 @dataclass
@@ -49,7 +51,11 @@ class SimTimeRun:
 
 
 def run_simtime(scenario: Scenario, config: Config) -> SimTimeRun:
-    """Fly the scenario (its pilot and actions) to its end; see the module docstring."""
+    """Fly the scenario (its pilot and actions) to its end; see the module docstring. The
+    MPC's deadline (a wall-clock guard) is lifted: simulated time waits for every solve, so
+    the host's speed and load never change the flight (it is measured in bench/mpc.py)."""
+    mpc = {**config.extra.get("mpc", {}), "deadline_s": UNLIMITED_DEADLINE_S}
+    config = dataclasses.replace(config, extra={**config.extra, "mpc": mpc})
     vehicle = VehicleSim(
         config.vehicle, scenario.world, seed=scenario.seed,
         initial_position_ned=scenario.initial_position_ned,

@@ -7,22 +7,24 @@ attitude each autopilot controls (ATTITUDE: its estimate), which the estimate's 
 (measured separately, sim.mock_autopilot.PX4_SIH_ATTITUDE_ERROR) does not blur.
 
 Tolerances: the spread of the real firmware's own figures over four flights of the full
-bench program on this 2-core machine (dead time 40-48 ms, wn 10.6-11.7 rad/s, damping
-0.53-0.59, 63 % at 186-201 ms), doubled for one short flight under load.
+bench program on this 2-core machine (63 % at 186-201 ms, overshoot 10-14 %), doubled for
+one short flight under load.
 """
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
-from bench.px4_attitude_steps import Segment, fly_mock_px4, fly_real_px4, identify
+from bench.px4_attitude_steps import Segment, fly_mock_px4, fly_real_px4, identify, model_residual
 from sim.firmware.launch import default_sitl_dir, sitl_available
 
 pytestmark = pytest.mark.skipif(
     not sitl_available(), reason=f"no real SITL in {default_sitl_dir()} (../shared/sitl)"
 )
 INSTANCE = 4
-PROGRAM = [Segment(1.0)] + [
+PROGRAM = [Segment(0.6)] + [
     Segment(0.8, **{axis: value})
     for axis in ("roll_deg", "pitch_deg")
     for value in (5.0, 0.0, -5.0, 0.0)
@@ -30,13 +32,17 @@ PROGRAM = [Segment(1.0)] + [
 
 
 def test_the_mock_px4_responds_to_attitude_setpoints_as_the_real_one(tmp_path):
-    real = identify(fly_real_px4(PROGRAM, tmp_path, INSTANCE, None, print), PROGRAM)
+    recording = fly_real_px4(PROGRAM, tmp_path, INSTANCE, None, print)
+    real = identify(recording, PROGRAM)
     mock = identify(fly_mock_px4(PROGRAM), PROGRAM)
     for axis in ("roll", "pitch"):
         r, m = real["axes_estimate"][axis], mock["axes_estimate"][axis]
-        assert m["delay_s"] == pytest.approx(r["delay_s"], abs=0.016), axis
-        assert m["wn_rad_s"] == pytest.approx(r["wn_rad_s"], rel=0.2), axis
-        assert m["zeta"] == pytest.approx(r["zeta"], abs=0.12), axis
+        assert r["rms_residual"] < math.radians(0.5), axis  # the model fits the firmware
+        # The mock's response, flown on the real flight's setpoints, predicts the real
+        # attitude within 0.5 deg RMS (10 % of the 5 deg steps; the real fit's own: 0.1-0.2).
+        assert model_residual(m, recording, PROGRAM, axis) < math.radians(0.5), axis
+        # One doublet trades dead time against frequency, so the figures of the step are
+        # compared, not the parameters: 63 % time and overshoot.
         assert m["t63_s"] == pytest.approx(r["t63_s"], abs=0.03), axis
+        assert m["overshoot_pct"] == pytest.approx(r["overshoot_pct"], abs=8.0), axis
         assert m["gain"] == pytest.approx(r["gain"], abs=0.05), axis
-        assert r["rms_residual"] < 0.01  # rad: the model fits the firmware (0.1-0.2 deg seen)

@@ -1,0 +1,49 @@
+"""The yaw the companion sends is on the autopilot's own heading estimate.
+
+The modes work in the estimate's heading: the autopilot's, corrected by what the LIDAR wall
+fit has learnt of its error (Estimator.heading_offset_rad). The autopilot holds a yaw
+setpoint on its own estimate, so the setpoint must be converted back; on the real PX4 SIH
+the autopilot's heading was 7-12 deg off the truth (docs/px4_sih.md), and an unconverted
+setpoint left the vehicle off square by as much.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from companion.config import load_config
+from companion.core import CompanionCore, ForceLag, LinkInputs
+from sensors.readings import AttitudeSample
+
+
+def _inputs(t: float) -> LinkInputs:
+    return LinkInputs(
+        t=t, flight_mode="POSCTL", armed=True, heartbeat_t=t, rc_channels=(1500,) * 8,
+        rc_t=t, lidar_t=t,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("autopilot_yaw", [0.3, -2.9, math.pi - 0.01])
+def test_the_yaw_setpoint_is_the_autopilots_heading_whatever_the_estimates_frame(autopilot_yaw):
+    core = CompanionCore(load_config())
+    core.on_attitude(AttitudeSample(0.0, 0.0, 0.0, autopilot_yaw))
+    result = core.tick(_inputs(0.02))
+    # Before any wall fit the estimate keeps its own heading (0), offset from the autopilot's
+    # by -autopilot_yaw; the setpoint streamed before OFFBOARD must not turn the vehicle.
+    assert result.estimate.yaw_rad == pytest.approx(0.0, abs=1e-9)
+    assert core.estimator.heading_offset_rad == pytest.approx(-autopilot_yaw, abs=1e-9)
+    sent = result.attitude_setpoint[2]
+    assert math.remainder(sent - autopilot_yaw, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_force_lag_follows_its_command_with_its_time_constant():
+    lag = ForceLag(0.15, 2)
+    lag.advance(0.0)
+    lag.command((1.0, -2.0))
+    f = lag.advance(0.15)
+    assert f == pytest.approx((1 - math.exp(-1), -2 * (1 - math.exp(-1))))
+    assert lag.advance(0.15) == f  # no time, no change
+    lag.reset()
+    assert lag.advance(1.0) == (0.0, 0.0)
