@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import csv
+import dataclasses
 import json
 import math
 import sys
@@ -150,7 +151,7 @@ def fly_real_px4(program, rundir: Path, instance: int, sitl_dir: Path | None, lo
 
 
 async def _fly_real(program, firmware, log) -> Recording:
-    from companion.link import AutopilotLink
+    from companion.link import PX4_DEFAULT, AutopilotLink
     from sim.firmware.gcs import Gcs
 
     rec = Recording()
@@ -176,7 +177,8 @@ async def _fly_real(program, firmware, log) -> Recording:
     gcs.listen("ATTITUDE", on_att)
     gcs.listen("ATTITUDE_TARGET", on_target)
     gcs.listen("LOCAL_POSITION_NED", on_local)
-    link = AutopilotLink(firmware.companion_url)
+    settings = dataclasses.replace(PX4_DEFAULT, autopilot_system_id=firmware.instance + 1)
+    link = AutopilotLink(firmware.companion_url, settings=settings)
     try:
         gcs.wait_for(lambda: gcs.newest("HEARTBEAT") is not None, 20, "PX4 heartbeat")
         _request_streams(gcs)
@@ -294,6 +296,7 @@ def fly_mock_px4(program, config_path=None, hover_height_m: float = 2.5) -> Reco
     from companion.config import load_config
     from sim.mock_autopilot import for_vehicle
     from sim.px4_modes import Px4Mode
+    from sim.simtime import quaternion
     from sim.vehicle import VehicleSim
     from sim.world import World
 
@@ -319,7 +322,7 @@ def fly_mock_px4(program, config_path=None, hover_height_m: float = 2.5) -> Reco
                 break
             roll, pitch, yaw, thrust, open_loop = setpoint_for(segment, 0.0, rec.hover_thrust,
                                                                thrust)  # fmt: skip
-            q = _quaternion(roll, pitch, yaw)
+            q = quaternion(roll, pitch, yaw)
             sender.mav.set_attitude_target_send(int(t * 1e3), 1, 1, 7, q, 0, 0, 0, thrust)
             rec.setpoints.append((t, roll, pitch, yaw, thrust, float(open_loop)))
             if not mock.armed:  # Stabilized, sticks centred: it hovers until OFFBOARD
@@ -342,18 +345,6 @@ def fly_mock_px4(program, config_path=None, hover_height_m: float = 2.5) -> Reco
         sender.close()
         mock.close()
     return rec
-
-
-def _quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
 
 
 # --- analysis -----------------------------------------------------------------------------

@@ -66,6 +66,7 @@ def hold_figures(run, scenario, max_tilt_rad: float) -> dict:
         "tilt_p95_deg": float(np.percentile(tilt, 95)),
         "tilt_max_deg": float(np.max(tilt)),
         "tilt_setpoint_at_limit_fraction": float(np.mean(sp_tilt >= max_tilt_rad - 1e-3)),
+        "tilt_setpoint_max_deg": float(np.degrees(np.max(sp_tilt))),
         "yaw_off_square_max_deg": float(np.max(np.abs(yaw_error))),
         "yaw_off_square_mean_deg": float(np.mean(yaw_error)),
         "along_wall_drift_m": float(np.max(along) - np.min(along)),

@@ -175,7 +175,9 @@ def _send_action(gcs, action) -> None:
         gcs.mav.command_long_send(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
     elif action.command == "takeoff":  # param7 AMSL: the mock's local down 0 is REF_ALT_M
         altitude = REF_ALT_M + action.altitude_m
-        gcs.mav.command_long_send(1, 1, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, nan, 0, 0, altitude)
+        gcs.mav.command_long_send(
+            1, 1, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, nan, nan, nan, altitude
+        )
     elif action.command == "land":
         gcs.mav.command_long_send(1, 1, mav.MAV_CMD_NAV_LAND, 0, 0, 0, 0, nan, 0, 0, 0)
 
@@ -183,7 +185,7 @@ def _send_action(gcs, action) -> None:
 def _apply(link, result, core: CompanionCore) -> None:
     """What companion/app.py's _apply sends, as the messages MAVSDK would put on the wire."""
     roll, pitch, yaw, thrust = result.attitude_setpoint
-    q = _quaternion(roll, pitch, yaw)
+    q = quaternion(roll, pitch, yaw)
     link.mav.set_attitude_target_send(0, 1, 1, 7, q, 0.0, 0.0, 0.0, float(thrust))
     e = result.estimate
     if result.vision_ok:
@@ -215,7 +217,8 @@ def _row(result, vehicle: VehicleSim, mock, t: float) -> dict:
     }
 
 
-def _quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
+def quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
+    """ZYX Euler angles (rad, body FRD w.r.t. NED) -> [w, x, y, z], as MAVSDK sends them."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)

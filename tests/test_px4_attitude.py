@@ -18,11 +18,8 @@ import math
 import pytest
 
 from bench.px4_attitude_steps import Segment, fly_mock_px4, fly_real_px4, identify, model_residual
-from sim.firmware.launch import default_sitl_dir, sitl_available
 
-pytestmark = pytest.mark.skipif(
-    not sitl_available(), reason=f"no real SITL in {default_sitl_dir()} (../shared/sitl)"
-)
+pytestmark = pytest.mark.real_sitl
 INSTANCE = 4
 PROGRAM = [Segment(0.6)] + [
     Segment(0.8, **{axis: value})
