@@ -117,9 +117,16 @@ class CompanionCore:
         self.output = parse_thruster_output(config)
         self.estimator = Estimator(config, estimator_settings)
         self.tilt = config.vehicle.propulsion == "tilt"
+        mpc_settings = load_mpc_settings(config)
+        if self.tilt:
+            mpc_settings = dataclasses.replace(
+                mpc_settings, observer_gain=self.flight.tilt_observer_gain
+            )
         self.mpc = ThrusterMpc.from_config(
-            _tilt_actuated(config, self.flight.tilt_time_constant_s) if self.tilt else config,
-            load_mpc_settings(config),
+            _tilt_actuated(config, self.flight.tilt_time_constant_s, self.flight.max_tilt_rad)
+            if self.tilt
+            else config,
+            mpc_settings,
         )
         self._tilt_lag = ForceLag(self.flight.tilt_time_constant_s, len(config.vehicle.thrusters))
         self.anchors = anchors_ned(config.uwb)
@@ -280,14 +287,28 @@ class CompanionCore:
         return self.pilot_mode if flight_mode == self.offboard_mode else ""
 
 
-def _tilt_actuated(config: Config, time_constant_s: float) -> Config:
+def _tilt_actuated(config: Config, time_constant_s: float, max_tilt_rad: float) -> Config:
     """propulsion = "tilt": the MPC's force actuators are the autopilot's attitude loop, not
-    the thrusters: the same layout, each force lagging its command by time_constant_s."""
-    thrusters = tuple(
-        dataclasses.replace(t, time_constant_s=time_constant_s) for t in config.vehicle.thrusters
+    the thrusters: the same layout, each force lagging its command by time_constant_s, and
+    the forces the tilt limit gives, both ways (m g tan(max_tilt) / sqrt 2 per axis, so
+    that the two axes together stay within it, shared by the axis's thrusters). With the
+    thrusters' own limits the MPC planned forces a light vehicle cannot tilt for (the real
+    PX4 SIH's 1 kg: 5 N asked, 1.7 N at 10 deg) and the setpoint rode its limit."""
+    per_axis = config.vehicle.mass_kg * 9.80665 * math.tan(max_tilt_rad) / math.sqrt(2.0)
+    thrusters = config.vehicle.thrusters
+    along_x = sum(abs(t.axis[0]) >= abs(t.axis[1]) for t in thrusters)
+    counts = {True: along_x, False: len(thrusters) - along_x}
+    tilted = tuple(
+        dataclasses.replace(
+            t,
+            time_constant_s=time_constant_s,
+            max_forward_n=per_axis / counts[abs(t.axis[0]) >= abs(t.axis[1])],
+            max_reverse_n=per_axis / counts[abs(t.axis[0]) >= abs(t.axis[1])],
+        )
+        for t in thrusters
     )
     return dataclasses.replace(
-        config, vehicle=dataclasses.replace(config.vehicle, thrusters=thrusters)
+        config, vehicle=dataclasses.replace(config.vehicle, thrusters=tilted)
     )
 
 

@@ -28,6 +28,10 @@ class FlightModesConfig:
     # propulsion = "tilt": the autopilot's attitude response as one first-order lag (s): its
     # dead time plus 2 zeta / wn (the real PX4 SIH: 0.045 + 2 * 0.57 / 11.2 = 0.15 s)
     tilt_time_constant_s: float
+    # propulsion = "tilt": the MPC's disturbance observer gain per tick ([mpc].observer_gain
+    # is the thrusters'): slower, as the model lacks the attitude's dead time and a fast
+    # observer turns the mismatch into a pitch limit cycle (docs/px4_sih.md)
+    tilt_observer_gain: float
     estimate_max_age_s: float  # an estimate older than this is stale (unhealthy)
 
 
@@ -140,6 +144,7 @@ def parse_flight_modes(config: Config) -> FlightModesConfig:
         altitude=altitude,
         max_tilt_rad=math.radians(s.number("max_tilt_deg", 10.0, positive=True, max=30.0)),
         tilt_time_constant_s=s.number("tilt_time_constant_s", 0.15, positive=True, max=2.0),
+        tilt_observer_gain=s.number("tilt_observer_gain", 0.02, min=0.0, max=1.0),
         estimate_max_age_s=s.number("estimate_max_age_s", 0.2, positive=True),
     )
     s.finish()
