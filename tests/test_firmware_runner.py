@@ -5,6 +5,7 @@ option, the hold figures of the summary."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -170,3 +171,29 @@ def test_hold_figures_of_no_hold_are_nan():
     assert math.isnan(empty["along_wall_error_m"]["rms"]) and math.isnan(
         empty["hold_tilt_deg"]["p95"]
     )
+
+
+def test_an_exited_companion_is_seen_and_left_for_wait4_to_reap():
+    import os
+    import subprocess
+    import time
+
+    from sim.firmware.command import _exited
+
+    process = subprocess.Popen(["sleep", "0.2"])
+    assert not _exited(process)
+    deadline = time.monotonic() + 5.0
+    while not _exited(process) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert _exited(process)
+    pid, status, _usage = os.wait4(process.pid, 0)  # still there to reap, with its usage
+    assert pid == process.pid and os.waitstatus_to_exitcode(status) == 0
+
+
+def test_the_companion_finds_the_scenario_by_name_or_by_file(tmp_path):
+    from sim.firmware.command import _reference
+
+    assert _reference(load_scenario("wall_hold")) == "wall_hold"
+    own = tmp_path / "my_hold.toml"
+    own.write_text(Path(load_scenario("wall_hold").source).read_text())
+    assert _reference(load_scenario(str(own))) == str(own)

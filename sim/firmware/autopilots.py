@@ -76,7 +76,11 @@ class Px4(_Vehicle):
     param_files = (CONFIGS / "px4_nwps.params", CONFIGS / "px4_sih.params")
     restart_after_params = True
     # Streams the runner reads, at the rates it wants them (Hz).
-    streams = {"ESTIMATOR_STATUS": (230, 10.0), "EXTENDED_SYS_STATE": (245, 5.0)}
+    streams = {
+        "ESTIMATOR_STATUS": (230, 10.0),
+        "EXTENDED_SYS_STATE": (245, 5.0),
+        "LOCAL_POSITION_NED": (32, 10.0),
+    }
 
     @staticmethod
     def mode(gcs: Gcs) -> str:

@@ -23,6 +23,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -56,7 +57,7 @@ HEARTBEAT_TIMEOUT_S = 30.0
 VISION_TIMEOUT_S = 45.0
 AUTOPILOT_COLUMNS = [
     "t_mono", "t", "mode", "armed", "landed_state", "system_status", "ekf_flags",
-    "pos_horiz_ratio", "vision_fused",
+    "pos_horiz_ratio", "vision_fused", "local_d",
 ]  # fmt: skip
 
 
@@ -64,9 +65,15 @@ class RunError(Exception):
     """The run could not go on; the message says where, and what the autopilot said."""
 
 
+def _local_down(gcs: Gcs) -> float:
+    local = gcs.newest("LOCAL_POSITION_NED", 0.5)
+    return math.nan if local is None else local.z
+
+
 class AutopilotLog:
-    """autopilot.csv: one row per ESTIMATOR_STATUS (10 Hz asked), with the newest mode,
-    armed, landed state; and statustext.log, every STATUSTEXT as it comes."""
+    """autopilot.csv: one row per estimator report (10 Hz asked), with the newest mode,
+    armed, landed state, local height (the EKF's down, m: the companion's altitude hold flies
+    on it); and statustext.log, every STATUSTEXT as it comes."""
 
     def __init__(self, gcs: Gcs, autopilot, out: Path, scenario_time):
         self.gcs, self.autopilot, self.scenario_time = gcs, autopilot, scenario_time
@@ -85,7 +92,7 @@ class AutopilotLog:
             "armed": ap.armed(gcs), "landed_state": ap.landed_state(gcs),
             "system_status": -1 if hb is None else hb.system_status,
             "ekf_flags": message.flags, "pos_horiz_ratio": ap.horizontal_ratio(message),
-            "vision_fused": ap.vision_fused(message),
+            "vision_fused": ap.vision_fused(message), "local_d": _local_down(gcs),
         })  # fmt: skip
 
     def _on_text(self, message, t: float) -> None:
@@ -117,7 +124,7 @@ def run_firmware(
     autopilot = PHYSICS[physics][autopilot_name]()
     config_path = Path(config_path or autopilot.config)
     config = load_config(config_path)
-    reference = scenario.name if isinstance(scenario, Scenario) else str(scenario)
+    reference = _reference(scenario) if isinstance(scenario, Scenario) else str(scenario)
     scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, config)
     if scenario.pilot is None:
         raise UsageError(f"{scenario.name} is a conveyor run: it has no flight to fly")
@@ -278,11 +285,24 @@ def _wait_for_vision(gcs: Gcs, autopilot, companion: subprocess.Popen, out: Path
     (ArduPilot checks the throttle at arming against what it has been receiving)."""
     deadline = time.monotonic() + VISION_TIMEOUT_S
     while not autopilot.ready(gcs):
-        if companion.poll() is not None:
-            raise GcsError(f"the companion exited ({companion.returncode}): {out}/companion.out")
+        if _exited(companion):
+            raise GcsError(f"the companion exited: see {out}/companion.out")
         if time.monotonic() > deadline:
             raise GcsError(f"the autopilot fused no vision within {VISION_TIMEOUT_S:.0f} s")
         pilot.hold_sticks(0.2)
+
+
+def _exited(process: subprocess.Popen) -> bool:
+    """Whether it has exited, leaving it unreaped (Popen.poll would reap it, and the CPU time
+    _stop_companion reads with os.wait4 would be lost)."""
+    info = os.waitid(os.P_PID, process.pid, os.WEXITED | os.WNOHANG | os.WNOWAIT)
+    return info is not None
+
+
+def _reference(scenario: Scenario) -> str:
+    """How the companion's --virtual-world finds the scenario: its name if it is one of
+    sim/scenarios, else its file."""
+    return scenario.name if scenario.name in scenario_names() else scenario.source
 
 
 def _companion_config(config_path: Path, firmware: Firmware, autopilot, params,
