@@ -197,3 +197,21 @@ def test_the_companion_finds_the_scenario_by_name_or_by_file(tmp_path):
     own = tmp_path / "my_hold.toml"
     own.write_text(Path(load_scenario("wall_hold").source).read_text())
     assert _reference(load_scenario(str(own))) == str(own)
+
+
+def test_only_companion_faults_go_to_the_runner_and_rc_lost_silences_the_transmitter():
+    import dataclasses
+    import time
+
+    from sim.scenario import Fault
+
+    faults = (Fault(1.0, "rc_lost", 1.0), Fault(2.5, "companion_sigkill"))
+    scenario = dataclasses.replace(short_flight(), actions=(), faults=faults)
+    gcs, told = RcGcs(time.monotonic), []
+    pilot = FirmwarePilot(scenario, gcs, FakeAutopilot(time.monotonic), {}, on_fault=told.append)
+    start = time.monotonic()
+    pilot.play()
+    assert told == ["companion_sigkill"]
+    sent = [t - start for t, _ in gcs.rc]
+    assert not [t for t in sent if 1.05 < t < 1.95]  # the transmitter fell silent
+    assert [t for t in sent if t < 1.0] and [t for t in sent if t > 2.05]

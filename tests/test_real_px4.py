@@ -9,16 +9,21 @@ Each test module starts its own PX4 in a temporary RUNDIR, on its own INSTANCE.
 
 from __future__ import annotations
 
+import dataclasses
+import json
+
 import pytest
 
 from companion.param_files import load_param_file, parse_name_list
 from sim.firmware.autopilots import Px4
+from sim.firmware.command import parse_fault, run_firmware
 from sim.firmware.gcs import Gcs
 from sim.firmware.launch import default_sitl_dir, px4
 from sim.firmware.params import KNOWN_PARAMS, hardware_only_names
+from sim.scenario import load_scenario
 
 pytestmark = pytest.mark.real_sitl
-PARAMS_INSTANCE = 1
+PARAMS_INSTANCE, FLIGHT_INSTANCE = 1, 2
 
 
 @pytest.fixture(scope="module")
@@ -68,3 +73,71 @@ def test_the_known_names_list_is_the_firmwares(firmware_params):
         if kind and name in firmware_params and types[kind] != firmware_params[name][1]
     }
     assert not wrong, f"known_params/px4.txt types differ from the firmware's: {wrong}"
+
+
+# --- the documented procedure, flown (`nwps sitl px4`, scenario wall_hold, ~110 s) -----------
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    out = tmp_path_factory.mktemp("px4_flight")
+    return run_firmware("px4", "wall_hold", out, instance=FLIGHT_INSTANCE), out
+
+
+def test_the_parameters_were_loaded_over_mavlink_and_kept_across_the_restart(flight):
+    _, out = flight
+    reports = json.loads((out / "params.json").read_text())
+    assert [r["source"] for r in reports] == [p.name for p in Px4.param_files]
+    assert all(not r["unknown"] and not r["refused"] for r in reports)
+    changed = {name for r in reports for name in r["changed"]}
+    assert {"EKF2_GPS_CTRL", "COM_OBL_RC_ACT", "COM_FAIL_ACT_T", "RC_MAP_THROTTLE"} <= changed
+
+
+def test_px4_arms_takes_off_and_fuses_the_vision_without_gnss(flight):
+    summary, _ = flight
+    assert summary["autopilot_firmware"] == "px4 1.16.0"
+    assert [a["command"] for a in summary["pilot_actions"]] == ["arm", "takeoff", "land"]
+    assert all(a["result"] == 0 for a in summary["pilot_actions"])
+    assert summary["airborne_s"] > 60.0  # the hold alone is 65 s
+    # EKF2's own report (ESTIMATOR_STATUS): horizontal position from the vision, in its gate.
+    assert summary["ekf_vision_fused_fraction"] >= 0.95
+
+
+def test_the_rc_switch_flies_the_modes_and_it_lands_and_disarms(flight):
+    summary, _ = flight
+    assert summary["modes"] == ["manual", "auto_horizontal", "manual"]
+    entered = summary["autopilot_modes"]
+    assert entered.index("TAKEOFF") < entered.index("OFFBOARD") < entered.index("LAND")
+    assert summary["disarmed_at_end"] and summary["companion_exit_code"] == 0
+
+
+def test_the_nwps_estimate_follows_sihs_truth_and_the_tool_stays_clear(flight):
+    summary, _ = flight
+    # Four TFMinis (sigma 2.5 cm each, whole-cm steps) fused: issue 2's 3 cm at p95.
+    assert summary["wall_distance_error_nwps_m"]["p95"] <= 0.03
+    assert summary["hold_distance_error_m"]["samples"] > 2000  # a 60 s hold was flown
+    assert summary["min_tool_clearance_m"] > 0.0  # never through the virtual wall
+    assert summary["hold_yaw_error_deg"]["max"] <= 5.0  # square to the wall (PX4's heading)
+
+
+def test_no_px4_failsafe_without_a_fault(flight):
+    _, out = flight
+    said = (out / "statustext.log").read_text()
+    assert "Failsafe" not in said and "failsafe" not in said
+
+
+# --- a killed companion (`--fault companion_sigkill@14`) ------------------------------------
+
+
+def test_a_killed_companion_leaves_px4_in_altitude_mode_within_1_5_s(tmp_path):
+    scenario = dataclasses.replace(
+        load_scenario("firmware_fault"), faults=(parse_fault("companion_sigkill@14"),)
+    )
+    summary = run_firmware("px4", scenario, tmp_path, instance=FLIGHT_INSTANCE)
+    modes = summary["modes_after_fault"]
+    assert modes[0][0] == "OFFBOARD"  # it was holding at the wall when killed
+    altitude = [after for mode, after in modes if mode == "ALTCTL"]
+    # COM_OF_LOSS_T 0.5 s, COM_OBL_RC_ACT Altitude, COM_FAIL_ACT_T 0: no blind descent
+    assert altitude and altitude[0] <= 1.5
+    assert "LAND" not in [mode for mode, after in modes if after < altitude[0] + 5.0]
+    assert summary["min_tool_clearance_after_fault_m"] > 0.15  # [mpc].clearance_m

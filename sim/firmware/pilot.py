@@ -77,7 +77,8 @@ class FirmwarePilot:
         for fault in self.scenario.faults:
             if fault.active(t) and fault not in self._started:
                 self._started.add(fault)
-                self.on_fault(fault.kind)
+                if fault.kind.startswith("companion_"):  # rc_lost is the pilot's own
+                    self.on_fault(fault.kind)
 
     def _send_rc(self, t: float) -> None:
         rc_lost = any(f.kind == "rc_lost" and f.active(t) for f in self.scenario.faults)
