@@ -294,7 +294,7 @@ def fly_mock_px4(program, config_path=None, hover_height_m: float = 2.5) -> Reco
     armed in Stabilized at hover_height_m (hovering), OFFBOARD after a second of setpoints, each
     SET_ATTITUDE_TARGET (type_mask 7, as MAVSDK sends it) read by the mock's tick."""
     from companion.config import load_config
-    from sim.mock_autopilot import for_vehicle
+    from sim.mock_autopilot import PX4_SIH_ATTITUDE_ERROR, for_vehicle
     from sim.px4_modes import Px4Mode
     from sim.simtime import quaternion
     from sim.vehicle import VehicleSim
@@ -303,7 +303,8 @@ def fly_mock_px4(program, config_path=None, hover_height_m: float = 2.5) -> Reco
     config = load_config(config_path)
     vehicle = VehicleSim(config.vehicle, World(()), seed=0,
                          initial_position_ned=(0.0, 0.0, -hover_height_m))  # fmt: skip
-    mock = for_vehicle(vehicle, listen_port=0, initial_mode=Px4Mode.STABILIZED)
+    mock = for_vehicle(vehicle, listen_port=0, initial_mode=Px4Mode.STABILIZED,
+                       attitude_error=PX4_SIH_ATTITUDE_ERROR)  # fmt: skip
     sender = mavutil.mavlink_connection(f"udpout:127.0.0.1:{mock.port}", source_system=1,
                                         source_component=195)  # fmt: skip
     rec = Recording(hover_thrust=float(mock.params["MPC_THR_HOVER"]))

@@ -56,7 +56,6 @@ from sim.mock_autopilot import (
     ACCEPTED,
     IMU_NOISE_MPS2,
     IMU_SAMPLE_S,
-    NO_ATTITUDE_ERROR,
     SYSID,
     AttitudeSetpoint,
     G,
@@ -184,7 +183,6 @@ class MockArduPilot(MockPx4):
     DEFAULT_RATES_HZ = ARDUPILOT_RATES_HZ
     ACCEL_NOISE_MPS2 = SCALED_IMU_NOISE_MPS2
     AUTOPILOT = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-    ATTITUDE_ERROR = NO_ATTITUDE_ERROR  # not measured on ArduCopter's SITL yet: none
     CAPABILITIES = CAPABILITIES
     FLIGHT_SW_VERSION = FLIGHT_SW_VERSION
 

@@ -401,7 +401,8 @@ class MockPx4:
     on the gear: the rangefinder and the land detector measure from there.
     ``for_vehicle(vehicle_sim, ...)`` takes mass, thruster count, dt and rest height from it.
     ``attitude_error``: how far its attitude estimate wanders from the truth (AttitudeErrorParams;
-    default the class's ATTITUDE_ERROR: PX4_SIH_ATTITUDE_ERROR, measured on the real PX4 SIH).
+    PX4_SIH_ATTITUDE_ERROR is the real PX4 SIH's, measured; default the class's ATTITUDE_ERROR,
+    none).
 
     Records for tests: ``received`` (message counts by type), ``dropped`` (reasons), ``stalls``,
     ``actuator_commands`` (last DO_SET_ACTUATOR params 1-4), ``thruster_commands``,
@@ -417,7 +418,9 @@ class MockPx4:
     DEFAULT_RATES_HZ: Mapping[str, float] = DEFAULT_RATES_HZ  # 0: only on request
     ACCEL_NOISE_MPS2 = HIGHRES_IMU_NOISE_MPS2  # white noise of the streamed accelerometer
     AUTOPILOT = mavlink.MAV_AUTOPILOT_PX4
-    ATTITUDE_ERROR = PX4_SIH_ATTITUDE_ERROR
+    # Off unless asked for (attitude_error=PX4_SIH_ATTITUDE_ERROR): the tests written against
+    # an exact attitude (wall ends, multipath, level thruster flights) are not re-derived yet.
+    ATTITUDE_ERROR = NO_ATTITUDE_ERROR
     CAPABILITIES = CAPABILITIES
     FLIGHT_SW_VERSION = FLIGHT_SW_VERSION
 

@@ -9,6 +9,7 @@ actions, on one simulated clock, as fast as the host allows:
 - the sensors as the companion's drivers deliver them: TFMini frames (sim.sensor_models ->
   sensors.tfmini's parser) at 100 Hz, the Pozyx solution at [uwb].rate_hz, the autopilot's
   ATTITUDE and accelerometer at 50 Hz (the mock's estimate, with its error);
+- the mock with the real PX4 SIH's attitude-estimate error (PX4_SIH_ATTITUDE_ERROR);
 - the companion's sends as MAVLink to the mock's socket: SET_ATTITUDE_TARGET as MAVSDK's
   set_attitude (type_mask 7), VISION_POSITION_ESTIMATE, DO_SET_MODE; the scenario's
   arm / take-off as a ground station's COMMAND_LONG. Each datagram is read by the mock's next
@@ -31,7 +32,7 @@ from companion.config import Config
 from companion.core import CompanionCore, LinkInputs
 from sensors.readings import AccelSample, AttitudeSample, UwbFix
 from sensors.tfmini import TfminiParser, encode_frame
-from sim.mock_autopilot import REF_ALT_M, for_vehicle
+from sim.mock_autopilot import PX4_SIH_ATTITUDE_ERROR, REF_ALT_M, for_vehicle
 from sim.px4_modes import Px4Mode
 from sim.scenario import Scenario
 from sim.sensor_models import TfminiModel, UwbModel
@@ -61,7 +62,9 @@ def run_simtime(scenario: Scenario, config: Config) -> SimTimeRun:
         initial_position_ned=scenario.initial_position_ned,
         initial_yaw=scenario.initial_yaw_rad, wind=scenario.wind,
     )  # fmt: skip
-    mock = for_vehicle(vehicle, listen_port=0, seed=scenario.seed)
+    mock = for_vehicle(
+        vehicle, listen_port=0, seed=scenario.seed, attitude_error=PX4_SIH_ATTITUDE_ERROR
+    )
     link = _Sender(mock.port, 1, COMPANION_COMPONENT)
     gcs = _Sender(mock.port, 255, 190)
     sensors = _Sensors(config, scenario)

@@ -432,7 +432,9 @@ def test_posctl_holds_position_by_tilting_and_follows_the_sticks(rig):
     assert vehicle.state.position_ned[1] > start[1] + 1.0  # less the ~0.5 s to reach speed
     assert len(c.of("RC_CHANNELS")) >= 35  # 20 Hz while the transmitter delivers
     sticks[0] = 1500
-    sim.run(3.0, pilot)
+    # 5 s to settle: with the attitude response identified on the real PX4 (45 ms, then 63 %
+    # at 0.19 s) the braking overshoots for longer than with the old 0.1 s loop (3 s: 14 cm)
+    sim.run(5.0, pilot)
     stop = np.array(vehicle.state.position_ned)
     sim.run(2.0, pilot)
     assert np.linalg.norm(np.array(vehicle.state.position_ned) - stop) < 0.10
