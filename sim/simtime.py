@@ -165,8 +165,9 @@ def _inputs(mock, t: float, channels) -> LinkInputs:
     if mock.estimator.xy_valid:
         local = (*map(float, mock.estimator.position), *map(float, mock.estimator.velocity))
     return LinkInputs(
-        t=t, flight_mode=mock.mode_name, armed=mock.armed, heartbeat_t=t,
-        rc_channels=tuple(channels), rc_t=t, lidar_t=t, local_ned=local, local_t=t,
+        t=t, flight_mode=mock.mode_name, armed=mock.armed, in_air=not mock.landed,
+        heartbeat_t=t, rc_channels=tuple(channels), rc_t=t, rc_receiver_ok=True, lidar_t=t,
+        local_ned=local, local_t=t,
     )  # fmt: skip
 
 

@@ -20,8 +20,8 @@ from sensors.readings import AttitudeSample
 
 def _inputs(t: float) -> LinkInputs:
     return LinkInputs(
-        t=t, flight_mode="POSCTL", armed=True, heartbeat_t=t, rc_channels=(1500,) * 8,
-        rc_t=t, lidar_t=t,
+        t=t, flight_mode="POSCTL", armed=True, in_air=True, heartbeat_t=t,
+        rc_channels=(1500,) * 8, rc_t=t, rc_receiver_ok=True, lidar_t=t,
     )  # fmt: skip
 
 
