@@ -294,9 +294,8 @@ def fly_mock_px4(program, config_path=None, hover_height_m: float = 2.5) -> Reco
     armed in Stabilized at hover_height_m (hovering), OFFBOARD after a second of setpoints, each
     SET_ATTITUDE_TARGET (type_mask 7, as MAVSDK sends it) read by the mock's tick."""
     from companion.config import load_config
-    from sim.mock_autopilot import PX4_SIH_ATTITUDE_ERROR, for_vehicle
+    from sim.mock_autopilot import PX4_SIH_ATTITUDE_ERROR, euler_to_quaternion, for_vehicle
     from sim.px4_modes import Px4Mode
-    from sim.simtime import quaternion
     from sim.vehicle import VehicleSim
     from sim.world import World
 
@@ -323,7 +322,7 @@ def fly_mock_px4(program, config_path=None, hover_height_m: float = 2.5) -> Reco
                 break
             roll, pitch, yaw, thrust, open_loop = setpoint_for(segment, 0.0, rec.hover_thrust,
                                                                thrust)  # fmt: skip
-            q = quaternion(roll, pitch, yaw)
+            q = euler_to_quaternion(roll, pitch, yaw)
             sender.mav.set_attitude_target_send(int(t * 1e3), 1, 1, 7, q, 0, 0, 0, thrust)
             rec.setpoints.append((t, roll, pitch, yaw, thrust, float(open_loop)))
             if not mock.armed:  # Stabilized, sticks centred: it hovers until OFFBOARD

@@ -134,7 +134,7 @@ ODOMETRY_FRAMES = (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_FRD)
 COV_DIAGONAL = (0, 6, 11)  # x, y, z variances in a 21-element upper-triangular covariance
 
 
-def _euler_to_quat(roll: float, pitch: float, yaw: float) -> list[float]:
+def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
     """ZYX Euler angles (rad, body FRD w.r.t. NED) -> quaternion [w, x, y, z]."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
@@ -1280,7 +1280,7 @@ class MockPx4:
         self._mav.attitude_send(int(now * 1e3), roll, pitch, yaw, *self.truth.rates_frd)
 
     def _send_attitude_quaternion(self, now: float) -> None:
-        q = _euler_to_quat(*self.attitude_estimate)
+        q = euler_to_quaternion(*self.attitude_estimate)
         self._mav.attitude_quaternion_send(int(now * 1e3), *q, *self.truth.rates_frd)
 
     def _send_local_position_ned(self, now: float) -> None:
@@ -1344,7 +1344,7 @@ class MockPx4:
         vel_cm = [int(max(-32767, min(32767, v * 100))) for v in truth.velocity_ned]
         self._mav.hil_state_quaternion_send(
             int(now * 1e6),
-            _euler_to_quat(*truth.attitude_rpy),
+            euler_to_quaternion(*truth.attitude_rpy),
             *truth.rates_frd,
             int(lat * 1e7),
             int(lon * 1e7),

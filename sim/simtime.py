@@ -32,7 +32,7 @@ from companion.config import Config
 from companion.core import CompanionCore, LinkInputs
 from sensors.readings import AccelSample, AttitudeSample, UwbFix
 from sensors.tfmini import TfminiParser, encode_frame
-from sim.mock_autopilot import PX4_SIH_ATTITUDE_ERROR, REF_ALT_M, for_vehicle
+from sim.mock_autopilot import PX4_SIH_ATTITUDE_ERROR, REF_ALT_M, euler_to_quaternion, for_vehicle
 from sim.px4_modes import Px4Mode
 from sim.scenario import Scenario
 from sim.sensor_models import TfminiModel, UwbModel
@@ -189,7 +189,7 @@ def _send_action(gcs, action) -> None:
 def _apply(link, result, core: CompanionCore) -> None:
     """What companion/app.py's _apply sends, as the messages MAVSDK would put on the wire."""
     roll, pitch, yaw, thrust = result.attitude_setpoint
-    q = quaternion(roll, pitch, yaw)
+    q = euler_to_quaternion(roll, pitch, yaw)
     link.mav.set_attitude_target_send(0, 1, 1, 7, q, 0.0, 0.0, 0.0, float(thrust))
     e = result.estimate
     if result.vision_ok:
@@ -219,16 +219,3 @@ def _row(result, vehicle: VehicleSim, mock, t: float) -> dict:
         "estimate_distance_m": result.estimate.wall_distance_m,
         **{k: result.log_row.get(k) for k in ("ref_distance_m", "mpc_status", "ref_kind")},
     }
-
-
-def quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
-    """ZYX Euler angles (rad, body FRD w.r.t. NED) -> [w, x, y, z], as MAVSDK sends them."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
