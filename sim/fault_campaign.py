@@ -367,7 +367,7 @@ def _stood_still(times: np.ndarray | None, a: float, b: float) -> float:
     without a row beyond its period (0 without its times)."""
     if times is None or len(times) < 2:
         return 0.0
-    i, j = max(np.searchsorted(times, a) - 1, 0), np.searchsorted(times, b) + 1
+    i, j = max(np.searchsorted(times, a) - 1, 0), min(np.searchsorted(times, b) + 1, len(times))
     starts, ends = times[i : j - 1] + BYSTANDER_PERIOD_S, times[i + 1 : j]
     overlap = np.minimum(ends, b) - np.maximum(starts, a)
     return float(np.sum(overlap[overlap > 0]))

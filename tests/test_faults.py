@@ -372,3 +372,13 @@ def _skip_invalid(results: list[dict]) -> None:
     invalid = [f"{r['case']} ({r['simulator_max_gap_s']:.2f} s)" for r in results if not r["valid"]]
     if invalid:
         pytest.skip(f"simulator not real-time in {', '.join(invalid)}: rerun on an idle machine")
+
+
+def test_standing_still_is_measured_up_to_the_last_row_whatever_the_window():
+    from sim.fault_campaign import BYSTANDER_PERIOD_S, _stood_still
+
+    rows = np.array([0.0, 0.02, 0.04, 0.54, 0.56])  # one 0.5 s gap
+    gap = 0.5 - BYSTANDER_PERIOD_S
+    assert _stood_still(rows, 0.0, 0.6) == pytest.approx(gap)
+    assert _stood_still(rows, 0.0, 9.0) == pytest.approx(gap)  # a window past the last row
+    assert _stood_still(rows, 0.3, 9.0) == pytest.approx(0.54 - 0.3)
