@@ -181,7 +181,7 @@ class CompanionCore:
             self._rc_t = inputs.rc_t
             self.switch = self.switch.update(t, channel_us(frame, self.flight.rc.mode_channel))
         if inputs.flight_mode not in (self.offboard_mode, "UNKNOWN"):
-            self.pilot_mode = inputs.flight_mode  # restored when we hand back
+            self.pilot_mode = self._hand_back_mode(inputs.flight_mode)
         rc_ok = inputs.rc_receiver_ok and not rc_lost(self.flight.rc, frame, t)
         sticks = decode_sticks(self.flight.rc, frame)
         mode_inputs = ModeInputs(
@@ -286,6 +286,14 @@ class CompanionCore:
             )
             thrust = thrust_for_tilt(thrust, roll, pitch)
         return (roll, pitch, yaw if math.isfinite(yaw) else 0.0, thrust)
+
+    def _hand_back_mode(self, pilot_mode: str) -> str:
+        """The mode to restore when we hand back: the pilot's, but without GNSS
+        ([link].ekf_origin) not an automatic position mode (Flavour.auto_position_modes)."""
+        flavour = self.link.flavour
+        if self.link.ekf_origin is not None and pilot_mode in flavour.auto_position_modes:
+            return flavour.pilot_mode
+        return pilot_mode
 
     def restore_mode_if_offboard(self, flight_mode: str) -> str:
         """At shutdown: the mode to hand back if we hold the autopilot in OFFBOARD, else ""."""

@@ -34,6 +34,10 @@ class Flavour:
     # ArduCopter 4.7 10 degrees and drifted it 3.5 m, where GUIDED_NOGPS -> LOITER moved it
     # 0.06 m (SITL, measured): there the pilot's mode is handed back.
     position_loss_descends: bool
+    # The autopilot's automatic modes that hold a position (PX4's Hold after an auto take-off):
+    # without GNSS they are handed back as pilot_mode, the pilot's own position mode, which
+    # falls to Altitude when our vision stops (COM_POSCTL_NAVL 0) where Hold descends blind.
+    auto_position_modes: frozenset[str]
     imu_message: str  # the accelerometer's message: xacc, yacc, zacc in body FRD
     imu_message_id: int
     accel_to_mps2: float  # its unit in m/s^2
@@ -49,6 +53,7 @@ FLAVOURS: dict[str, Flavour] = {
         "ALTCTL",
         position_modes=frozenset({"POSCTL", "HOLD", "OFFBOARD", "TAKEOFF"}),
         position_loss_descends=True,
+        auto_position_modes=frozenset({"HOLD", "TAKEOFF"}),
         imu_message="HIGHRES_IMU",  # float m/s^2, minus the EKF's bias estimate
         imu_message_id=105,
         accel_to_mps2=1.0,
@@ -62,6 +67,7 @@ FLAVOURS: dict[str, Flavour] = {
         "ALT_HOLD",
         position_modes=frozenset({"LOITER", "POSHOLD", "GUIDED", "GUIDED_NOGPS", "BRAKE"}),
         position_loss_descends=False,
+        auto_position_modes=frozenset(),  # LOITER is the pilot's; FS_EKF_ACTION is ALT_HOLD
         imu_message="SCALED_IMU",  # int16 mG (HIGHRES_IMU only on boards with > 1 MB flash)
         imu_message_id=26,
         accel_to_mps2=GRAVITY_MPS2 / 1000,  # mG; ArduPilot's GRAVITY_MSS is the same

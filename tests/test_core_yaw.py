@@ -9,6 +9,7 @@ setpoint left the vehicle off square by as much.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -47,3 +48,23 @@ def test_force_lag_follows_its_command_with_its_time_constant():
     assert lag.advance(0.15) == f  # no time, no change
     lag.reset()
     assert lag.advance(1.0) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize(
+    "ekf_origin, after_takeoff, handed_back",
+    [
+        (None, "HOLD", "HOLD"),  # with GNSS: the pilot's mode as it was
+        ([43.33, -8.41, 10.0], "HOLD", "POSCTL"),  # without: never PX4's Hold (blind descent)
+        ([43.33, -8.41, 10.0], "ALTCTL", "ALTCTL"),
+    ],
+)
+def test_without_gnss_an_auto_hold_is_handed_back_as_position_mode(
+    ekf_origin, after_takeoff, handed_back
+):
+    config = load_config()
+    if ekf_origin is not None:
+        link = {**config.extra.get("link", {}), "ekf_origin": ekf_origin}
+        config = dataclasses.replace(config, extra={**config.extra, "link": link})
+    core = CompanionCore(config)
+    core.tick(dataclasses.replace(_inputs(0.02), flight_mode=after_takeoff))
+    assert core.restore_mode_if_offboard("OFFBOARD") == handed_back
