@@ -194,6 +194,10 @@ class ModeState:
 
 
 PLACE_LEAD_M = 0.2  # how far the stick may move the place ahead of the vehicle
+# The place hold's fastest correction: it takes back a slow drift (0.1 m/s seen on the real
+# PX4), and must not chase a UWB multipath burst (every fix 0.4 m along the wall for 0.3 s),
+# which at the full place gain flew the vehicle along the wall at 0.3 m/s and more.
+PLACE_SPEED_MPS = 0.1
 
 REASON_TEXT = {
     "switch": "",
@@ -410,7 +414,8 @@ def _sideways(config: ModesConfig, s: ModeState, i: ModeInputs) -> float:
     speed = _stick(i.sticks.roll) * limit
     along, (lo, hi) = i.along_wall_m, i.along_limits_m
     if math.isfinite(along) and math.isfinite(s.place_along_m):  # hold the place, not 0 m/s
-        speed += config.place_gain_per_s * (s.place_along_m - along)
+        back = config.place_gain_per_s * (s.place_along_m - along)
+        speed += min(max(back, -PLACE_SPEED_MPS), PLACE_SPEED_MPS)
     if math.isfinite(along):
         speed = max(min(speed, _stop_speed(config, hi - along)), -_stop_speed(config, along - lo))
         speed = min(max(speed, -limit), limit)

@@ -14,6 +14,7 @@ from companion.config import ConfigError, load_config
 from flight_modes.modes import (
     HORIZONTAL,
     PLACE_LEAD_M,
+    PLACE_SPEED_MPS,
     Mode,
     ModeInputs,
     ModesConfig,
@@ -554,8 +555,10 @@ def test_estimate_fields_carry_the_wall_edges():
 
 def test_auto_horizontal_with_the_roll_stick_centred_holds_its_place_along_the_wall():
     f = auto_flight()  # entered at along_wall_m = 0
-    out = f.tick(along_wall_m=0.1)  # slid 0.1 m right with the stick centred: come back
-    assert out.reference.velocity_mps[1] == pytest.approx(-CFG.place_gain_per_s * 0.1)
+    out = f.tick(along_wall_m=0.05)  # slid 5 cm right with the stick centred: come back
+    assert out.reference.velocity_mps[1] == pytest.approx(-CFG.place_gain_per_s * 0.05)
+    out = f.tick(along_wall_m=0.4)  # a UWB burst says 0.4 m: no faster than PLACE_SPEED_MPS
+    assert out.reference.velocity_mps[1] == pytest.approx(-PLACE_SPEED_MPS)
     for _ in range(50):  # 1 s of full stick right: the place moves with it, at its speed ...
         out = f.tick(sticks=Sticks(roll=1.0), along_wall_m=0.1)
     lead = ModesConfig().max_sideways_speed_mps * 1.0

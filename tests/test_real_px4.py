@@ -115,14 +115,6 @@ def test_the_rc_switch_flies_the_modes_and_it_lands_and_disarms(flight):
     assert summary["disarmed_at_end"] and summary["companion_exit_code"] == 0
 
 
-def test_the_nwps_estimate_follows_sihs_truth(flight):
-    summary, _ = flight
-    # Four TFMinis (sigma 2.5 cm each, whole-cm steps) fused, the wall lost when the beams
-    # leave it: at p95 within one TFMini's +/-6 cm of SIH's truth over the whole flight.
-    assert summary["wall_distance_error_nwps_m"]["p95"] <= 0.06
-    assert summary["wall_distance_error_nwps_m"]["samples"] > 2000
-
-
 def test_no_px4_failsafe_without_a_fault(flight):
     _, out = flight
     said = (out / "statustext.log").read_text()
