@@ -183,21 +183,13 @@ class ModeState:
     offboard_since: float = 0.0
     restore_mode: str = ""
     hold_distance_m: float = math.nan
-    # The place along the wall (m, wall frame y) Auto-horizontal and Brake hold: Brake where
-    # the wall was lost, Auto-horizontal where the roll stick leaves it (it moves with the stick).
-    place_along_m: float = math.nan
+    place_along_m: float = math.nan  # the place along the wall Brake holds (m, wall frame y)
     yaw_target_rad: float = math.nan
     rc_lost: bool = False
     link_lost: bool = False
     deadline_missed: bool = False
     deadline_misses: int = 0  # ticks, since start
 
-
-PLACE_LEAD_M = 0.2  # how far the stick may move the place ahead of the vehicle
-# The place hold's fastest correction: it takes back a slow drift (0.1 m/s seen on the real
-# PX4), and must not chase a UWB multipath burst (every fix 0.4 m along the wall for 0.3 s),
-# which at the full place gain flew the vehicle along the wall at 0.3 m/s and more.
-PLACE_SPEED_MPS = 0.1
 
 REASON_TEXT = {
     "switch": "",
@@ -344,7 +336,7 @@ def _change(
         )
     if mode == Mode.AUTO_HORIZONTAL:
         hold = min(max(i.wall_distance_m, config.min_hold_m), config.hold_max_m)
-        s = replace(s, hold_distance_m=hold, place_along_m=i.along_wall_m)
+        s = replace(s, hold_distance_m=hold)
     if mode == Mode.BRAKE:
         hold = s.hold_distance_m if s.mode == Mode.AUTO_HORIZONTAL else math.nan
         s = replace(s, place_along_m=i.along_wall_m, hold_distance_m=hold)
@@ -374,24 +366,8 @@ def _targets(config: ModesConfig, s: ModeState, i: ModeInputs, dt: float) -> Mod
             s,
             yaw_target_rad=wrap_angle(i.yaw_rad + i.wall_yaw_rad),
             hold_distance_m=min(max(hold, config.min_hold_m), config.hold_max_m),
-            place_along_m=_moved_place(config, s.place_along_m, i, dt),
         )
     return s
-
-
-def _moved_place(config: ModesConfig, place: float, i: ModeInputs, dt: float) -> float:
-    """Auto-horizontal's place along the wall, moved by the roll stick at its speed; never more
-    than PLACE_LEAD_M ahead of the vehicle (no wind-up while it cannot follow), nor past the
-    surveyed wall's limits. NaN while the estimate gives no along-wall position."""
-    along = i.along_wall_m
-    if not math.isfinite(along):
-        return math.nan
-    if not math.isfinite(place):
-        place = along
-    place += _stick(i.sticks.roll) * config.max_sideways_speed_mps * dt
-    place = min(max(place, along - PLACE_LEAD_M), along + PLACE_LEAD_M)
-    lo, hi = i.along_limits_m
-    return min(max(place, lo), hi)
 
 
 def _stop_speed(config: ModesConfig, room_m: float) -> float:
@@ -405,17 +381,12 @@ def _stop_speed(config: ModesConfig, room_m: float) -> float:
     return math.copysign(speed, room_m)
 
 
-def _sideways(config: ModesConfig, s: ModeState, i: ModeInputs) -> float:
-    """Auto-horizontal's speed along the wall (m/s, + right): the roll stick's, plus what
-    brings the vehicle back to its place (the UWB + IMU position drifts, a zero speed alone
-    would let it slide), slowed to stop before the beams leave the surveyed wall, never
-    towards a side where beams left it."""
+def _sideways(config: ModesConfig, i: ModeInputs) -> float:
+    """Auto-horizontal's speed along the wall (m/s, + right): the roll stick's, slowed to stop
+    before the beams leave the surveyed wall, never towards a side where beams left it."""
     limit = config.max_sideways_speed_mps
     speed = _stick(i.sticks.roll) * limit
     along, (lo, hi) = i.along_wall_m, i.along_limits_m
-    if math.isfinite(along) and math.isfinite(s.place_along_m):  # hold the place, not 0 m/s
-        back = config.place_gain_per_s * (s.place_along_m - along)
-        speed += min(max(back, -PLACE_SPEED_MPS), PLACE_SPEED_MPS)
     if math.isfinite(along):
         speed = max(min(speed, _stop_speed(config, hi - along)), -_stop_speed(config, along - lo))
         speed = min(max(speed, -limit), limit)
@@ -447,7 +418,7 @@ def _reference(config: ModesConfig, s: ModeState, i: ModeInputs) -> Reference:
         return Reference("velocity", config.velocity_frame, velocity)
     if s.mode == Mode.AUTO_HORIZONTAL:
         distance = config.tool_reach_m if i.contact else s.hold_distance_m
-        return Reference("hold", "wall", (0.0, _sideways(config, s, i)), distance, i.contact)
+        return Reference("hold", "wall", (0.0, _sideways(config, i)), distance, i.contact)
     return _brake(config, s, i)
 
 
