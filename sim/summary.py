@@ -96,7 +96,7 @@ def summarise(
         "max_tilt_deg": float(tilt[truth_horizontal].max()) if truth_horizontal.any() else math.nan,
         "thruster_force_n": _thruster_usage(truth, truth_horizontal),
         "min_tool_clearance_m": float(np.nanmin(truth["tool_clearance_m"])),
-        "max_contact_speed_mps": float(np.nanmax(truth["contact_speed_mps"])),
+        "max_contact_speed_mps": _nanmax(truth["contact_speed_mps"]),
         "mpc_solve_ms": _percentiles(solve),
         "loop_latency_ms": _percentiles(latency),
         "vision_rate_hz": extra.get("vision_rate_hz", math.nan),
@@ -135,6 +135,13 @@ def _thruster_usage(truth: dict, horizontal: np.ndarray) -> dict[str, float]:
     |F| over the four (NaN where a run has none: tilt propulsion, a firmware's own physics)."""
     forces = np.stack([truth[f"f{i}"] for i in range(1, 5) if f"f{i}" in truth], axis=-1)
     return _rms_max(forces[horizontal][np.isfinite(forces[horizontal])])
+
+
+def _nanmax(values: np.ndarray) -> float:
+    """The largest finite value, NaN when there is none (a firmware's physics has no wall
+    contact: its column is empty), without numpy's all-NaN warning."""
+    finite = values[np.isfinite(values)]
+    return float(finite.max()) if finite.size else math.nan
 
 
 def _rms_max(errors: np.ndarray) -> dict[str, float]:

@@ -215,3 +215,14 @@ def test_only_companion_faults_go_to_the_runner_and_rc_lost_silences_the_transmi
     sent = [t - start for t, _ in gcs.rc]
     assert not [t for t in sent if 1.05 < t < 1.95]  # the transmitter fell silent
     assert [t for t in sent if t < 1.0] and [t for t in sent if t > 2.05]
+
+
+def test_a_physics_without_wall_contact_summarises_as_nan_quietly():
+    import warnings
+
+    from sim.summary import _nanmax
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert math.isnan(_nanmax(np.array([math.nan, math.nan])))
+        assert _nanmax(np.array([math.nan, 0.2, 0.1])) == 0.2
