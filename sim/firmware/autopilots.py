@@ -38,6 +38,11 @@ class _Vehicle:
     def prepare(firmware: Firmware) -> None:
         """Anything the firmware needs in its RUNDIR before it starts."""
 
+    def mode(self, gcs: Gcs) -> str:
+        """The mode in the newest heartbeat, by this firmware's table (mode_name)."""
+        hb = gcs.newest("HEARTBEAT")
+        return "UNKNOWN" if hb is None else self.mode_name(hb.custom_mode)
+
     @staticmethod
     def armed(gcs: Gcs) -> bool:
         hb = gcs.newest("HEARTBEAT", 3.0)
@@ -82,10 +87,7 @@ class Px4(_Vehicle):
         "LOCAL_POSITION_NED": (32, 10.0),
     }
 
-    @staticmethod
-    def mode(gcs: Gcs) -> str:
-        hb = gcs.newest("HEARTBEAT")
-        return "UNKNOWN" if hb is None else px4_modes.mode_name(hb.custom_mode)
+    mode_name = staticmethod(px4_modes.mode_name)
 
     @staticmethod
     def horizontal_ratio(message) -> float:
@@ -199,10 +201,7 @@ class ArduPilot(_Vehicle):
         for script in sorted((CONFIGS / "scripts").glob("*.lua")):
             (scripts / script.name).write_text(script.read_text())
 
-    @staticmethod
-    def mode(gcs: Gcs) -> str:
-        hb = gcs.newest("HEARTBEAT")
-        return "UNKNOWN" if hb is None else ardupilot_modes.mode_name(hb.custom_mode)
+    mode_name = staticmethod(ardupilot_modes.mode_name)
 
     @staticmethod
     def horizontal_ratio(message) -> float:
