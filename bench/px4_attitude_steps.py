@@ -35,14 +35,16 @@ import numpy as np
 from pymavlink import mavutil
 
 from flight_modes.altitude import AltitudeConfig, start_altitude, step_altitude
+from sensors.geometry import GRAVITY_MPS2, wrap_angle
 from sim.attitude_response import ResponseFit, fit_integrating, fit_second_order, simulate
 
 mav = mavutil.mavlink
 TICK_S = 0.02  # the companion's 50 Hz control tick
 INSTANCE = 5
 HIL_STATE_QUATERNION, ATTITUDE, ATTITUDE_TARGET, LOCAL_POSITION_NED = 115, 30, 83, 32
+HIGHRES_IMU = 105  # the companion's accelerometer (companion/link.py), at its 50 Hz
 STREAM_RATES_HZ = {HIL_STATE_QUATERNION: 100.0, ATTITUDE: 100.0, ATTITUDE_TARGET: 50.0,
-                   LOCAL_POSITION_NED: 50.0}  # fmt: skip
+                   LOCAL_POSITION_NED: 50.0, HIGHRES_IMU: 50.0}  # fmt: skip
 AUTO_LOITER = (4, 3)
 TAKEOFF_DONE_M = 2.0  # PX4's MIS_TAKEOFF_ALT is 2.5 m: Loiter above this is the take-off done
 
@@ -88,6 +90,7 @@ HEADERS = {
     "attitude": "t,roll,pitch,yaw",
     "target": "t,roll,pitch,yaw,thrust",
     "local": "t,x,y,z,vx,vy,vz",
+    "imu": "t,xacc,yacc,zacc",
 }
 
 
@@ -101,6 +104,7 @@ class Recording:
     local: list[tuple] = field(default_factory=list)  # t, x, y, z, vx, vy, vz: the EKF's NED
     attitude: list[tuple] = field(default_factory=list)  # t, roll, pitch, yaw
     target: list[tuple] = field(default_factory=list)  # t, roll, pitch, yaw, thrust
+    imu: list[tuple] = field(default_factory=list)  # t, specific force body FRD (m/s^2)
     hover_thrust: float = math.nan
     start_t: float = math.nan  # the program's start
     notes: list[str] = field(default_factory=list)
@@ -177,6 +181,7 @@ async def _fly_real(program, firmware, log) -> Recording:
     gcs.listen("ATTITUDE", on_att)
     gcs.listen("ATTITUDE_TARGET", on_target)
     gcs.listen("LOCAL_POSITION_NED", on_local)
+    gcs.listen("HIGHRES_IMU", lambda m, t: rec.imu.append((t, m.xacc, m.yacc, m.zacc)))
     settings = dataclasses.replace(PX4_DEFAULT, autopilot_system_id=firmware.instance + 1)
     link = AutopilotLink(firmware.companion_url, settings=settings)
     try:
@@ -374,14 +379,26 @@ def identify(rec: Recording, program) -> dict:
         climb_fit = _fit_climb(sp, rec.arrays("local"), *windows["thrust"])
         out["thrust_to_climb"] = climb_fit.figures() | {
             "accel_per_thrust_mps2": climb_fit.gain,
-            "accel_per_thrust_over_hover_g": climb_fit.gain * rec.hover_thrust / 9.80665,
+            "accel_per_thrust_over_hover_g": climb_fit.gain * rec.hover_thrust / GRAVITY_MPS2,
         }
     if "yaw" in windows:
         out["yaw_hold"] = _yaw_hold(sp, truth, rec.start_t, windows["yaw"][0])
     out["tilt_tracking"] = _tilt_tracking(sp, truth, windows)
+    if rec.imu:
+        out["accelerometer_noise_mps2"] = _accel_noise(rec.arrays("imu"), rec.start_t)
     if rec.target and "roll" in windows:
         out["px4_setpoint_delay_s"] = _target_delay(sp, rec.arrays("target"), windows["roll"])
     return out
+
+
+def _accel_noise(imu: np.ndarray, start_t: float) -> dict:
+    """The white noise of the companion's accelerometer stream per body axis (m/s^2, 1
+    sigma per message): the spread of differences between consecutive messages / sqrt 2,
+    over the program (the flight's own accelerations change little in 20 ms)."""
+    flown = imu[imu[:, 0] >= start_t, 1:4]
+    sigma = np.std(np.diff(flown, axis=0), axis=0) / math.sqrt(2.0)
+    return {"x": float(sigma[0]), "y": float(sigma[1]), "z": float(sigma[2]),
+            "period_s": float(np.median(np.diff(imu[:, 0])))}  # fmt: skip
 
 
 def _windows(program, start_t: float) -> dict:
@@ -418,10 +435,6 @@ def _fit_climb(sp, local, t0, t1) -> ResponseFit:
     return fit_integrating(sp[s, 0], vertical, local[m, 0], -local[m, 6])
 
 
-def _wrap(a):
-    return np.angle(np.exp(1j * np.asarray(a)))
-
-
 def _estimate_error(truth, estimate, start_t) -> dict:
     """The autopilot's attitude (ATTITUDE: its EKF, what it controls) minus the truth, deg,
     over the program: what a setpoint held on the estimate leaves as a true attitude error."""
@@ -429,7 +442,7 @@ def _estimate_error(truth, estimate, start_t) -> dict:
     out = {}
     for axis, col in AXES.items():
         est = np.interp(truth[m, 0], estimate[:, 0], np.unwrap(estimate[:, col]))
-        error = np.degrees(_wrap(est - truth[m, col]))
+        error = np.degrees(wrap_angle(est - truth[m, col]))
         out[axis] = {"mean_deg": float(np.mean(error)), "std_deg": float(np.std(error)),
                      "max_abs_deg": float(np.max(np.abs(error)))}  # fmt: skip
     return out
@@ -450,7 +463,7 @@ def _lateral_check(truth, estimate, local, start_t) -> dict:
         yaw = np.interp(grid, att[:, 0], np.unwrap(att[:, 3]))
         forward = an * np.cos(yaw) + ae * np.sin(yaw)
         right = -an * np.sin(yaw) + ae * np.cos(yaw)
-        g = 9.80665
+        g = GRAVITY_MPS2
         residual = np.hypot(forward + g * np.tan(pitch), right - g * np.tan(roll) / np.cos(pitch))
         out[f"rms_residual_{name}_mps2"] = float(np.sqrt(np.mean(residual**2)))
     return out

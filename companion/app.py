@@ -31,6 +31,7 @@ from companion.core import CompanionCore, LinkInputs, TickResult
 from companion.link import AutopilotLink, LinkError
 from companion.logger import EventLog, TickLog
 from companion.outputs import make_thruster_output
+from flight_modes.modes import Request
 from sensors.readings import AccelSample, AttitudeSample
 from sensors.serial_readers import PozyxReader, TfminiReader
 
@@ -169,7 +170,6 @@ class Companion:
             rc_channels=s.rc_channels,
             rc_t=s.rc_t,
             rc_receiver_ok=s.rc_receiver_ok is not False,
-            lidar_t=self._newest_lidar_t,
             local_ned=s.local_ned,
             local_t=s.local_t,
             stopping=stopping,
@@ -226,9 +226,9 @@ class Companion:
             if math.isfinite(value):
                 self.link.send_named_float(name, value, boot_ms)
 
-    async def _request(self, kind: str, restore_mode: str) -> None:
+    async def _request(self, kind: Request, restore_mode: str) -> None:
         try:
-            if kind == "enter_offboard":
+            if kind == Request.ENTER_OFFBOARD:
                 await self.link.start_offboard()
             else:  # a position mode is refused without a position estimate: fall back
                 await self._set_first_accepted(self._hand_back_modes(restore_mode))

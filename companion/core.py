@@ -36,7 +36,6 @@ from flight_modes.modes import (
     StatusText,
     estimate_fields,
     step_modes,
-    wrap_angle,
 )
 from flight_modes.rc import (
     RcFrame,
@@ -49,26 +48,29 @@ from flight_modes.rc import (
 from flight_modes.settings import parse_flight_modes
 from flight_modes.tilt import force_to_attitude, thrust_for_tilt
 from mpc.controller import MpcReference, MpcState, ThrusterMpc
+from mpc.delay import PREDICTION_STEPS, LaggedForces, predict
 from mpc.settings import load_settings as load_mpc_settings
 from sensors.estimate import NwpsEstimate
 from sensors.estimator import Estimator, parse_estimator_settings
+from sensors.geometry import GRAVITY_MPS2, wrap_angle
 from sensors.multilateration import multilaterate
 from sensors.pozyx import anchors_ned
 from sensors.readings import AccelSample, AttitudeSample, LidarSample, UwbFix, UwbRanges
 
 AUTOPILOT_STATE_MAX_AGE_S = 0.2
-VISION_MAX_AGE_S = 0.2
 VISION_MAX_VARIANCE_M2 = 0.5**2  # worse than 0.5 m (1 sigma): no external vision at all
 NO_WALL_DISTANCE_M = 50.0  # manual-horizontal with no wall in sight: far beyond any clearance
 
 LOG_COLUMNS = [
-    "t", "mode", "px4_mode", "armed", "healthy", "wall_distance_m", "wall_yaw_rad", "sigma_m",
-    "pos_n", "pos_e", "pos_d", "vel_n", "vel_e", "vel_d", "yaw_rad", "lidars_used",
+    "t", "mode", "px4_mode", "armed", "healthy", "vision", "wall_distance_m", "wall_yaw_rad",
+    "sigma_m", "pos_n", "pos_e", "pos_d", "vel_n", "vel_e", "vel_d", "yaw_rad", "lidars_used",
     "uwb_n", "uwb_e", "uwb_d", "lidar1_m", "lidar2_m", "lidar3_m", "lidar4_m",
     "ref_kind", "ref_distance_m", "ref_vx", "ref_vy",
     "f1", "f2", "f3", "f4", "u1", "u2", "u3", "u4",
     "sp_roll", "sp_pitch", "sp_yaw", "sp_thrust",
     "mpc_status", "mpc_solve_ms", "mpc_fallback", "loop_latency_ms",
+    # the state the MPC acted on (wall frame; with propulsion = "tilt", over the dead time)
+    "mpc_d_m", "mpc_y_m", "mpc_d_rate_mps", "mpc_y_rate_mps",
 ]  # fmt: skip
 
 
@@ -86,7 +88,6 @@ class LinkInputs:
     # the autopilot's own word on its receiver (SYS_STATUS): ArduPilot keeps sending the last
     # RC_CHANNELS when the receiver is lost, so their timing does not show it
     rc_receiver_ok: bool
-    lidar_t: float  # arrival of the newest LIDAR frame
     local_ned: tuple[float, ...] | None = None  # autopilot's LOCAL_POSITION_NED: p, v (NED)
     local_t: float = -math.inf
     stopping: bool = False  # the companion is exiting: the last tick hands back
@@ -100,7 +101,7 @@ class TickResult:
     thruster_commands: tuple[float, ...]  # -1..1 per thruster, configuration order
     # roll, pitch, yaw (rad, NED; the yaw on the autopilot's own heading estimate), thrust
     attitude_setpoint: tuple[float, float, float, float]
-    request: tuple[str, str] | None  # ("enter_offboard" | "leave_offboard", mode to restore)
+    request: tuple[Request, str] | None  # ENTER_OFFBOARD / LEAVE_OFFBOARD, the mode to restore
     statustexts: tuple[StatusText, ...]
     failsafes: tuple[str, ...]
     lidar_ranges_m: tuple[float, ...]
@@ -132,7 +133,11 @@ class CompanionCore:
             else config,
             mpc_settings,
         )
-        self._tilt_lag = ForceLag(self.flight.tilt_time_constant_s, len(config.vehicle.thrusters))
+        self._tilt_lag = LaggedForces(
+            self.flight.tilt_time_constant_s,
+            self.flight.tilt_dead_time_s,
+            len(config.vehicle.thrusters),
+        )
         self.anchors = anchors_ned(config.uwb)
         self.modes = ModeState()
         self.switch = debouncer(self.flight.rc)
@@ -144,7 +149,9 @@ class CompanionCore:
         self._uwb = (math.nan,) * 3
         self._forces = (0.0,) * len(config.vehicle.thrusters)
         self._deadline_ok = True
-        self.velocity = VelocityBlend()
+        self._wall_frame = np.array(self.estimator.wall.to_wall_frame)  # rows: normal, right, down
+        along_s = mpc_settings.rate_blend_along_s
+        self.velocity = VelocityBlend((mpc_settings.rate_blend_normal_s, along_s, along_s))
         self.log_columns = LOG_COLUMNS
 
     # --- readings -------------------------------------------------------------------------
@@ -201,16 +208,18 @@ class CompanionCore:
         )
         self.modes, out = step_modes(self.flight.modes, self.modes, mode_inputs)
         local = inputs.local_ned if t - inputs.local_t <= AUTOPILOT_STATE_MAX_AGE_S else None
-        force_body, mpc_command = self._horizontal_force(out, estimate, local)
+        force_body, mpc_command, mpc_state = self._horizontal_force(out, estimate, local)
         setpoint = self._attitude_setpoint(t, out, estimate, local, sticks.throttle, force_body)
         if self.tilt or not out.thrusters_enabled:
             self._forces = (0.0,) * len(self.vehicle.thrusters)
         commands = forces_to_commands(self._forces, self.vehicle.thrusters, self.output)
+        vision_ok = _vision_ok(estimate)
         request = None
         if out.request == Request.ENTER_OFFBOARD:
-            request = ("enter_offboard", "")
+            request = (Request.ENTER_OFFBOARD, "")
         elif out.request == Request.LEAVE_OFFBOARD:
-            request = ("leave_offboard", out.restore_mode or self.pilot_mode)
+            restore = out.restore_mode or self.pilot_mode
+            request = (Request.LEAVE_OFFBOARD, self._restore_without_vision(restore, vision_ok))
         result = TickResult(
             estimate=estimate,
             mode=out.mode,
@@ -221,23 +230,34 @@ class CompanionCore:
             statustexts=out.statustexts,
             failsafes=out.failsafes,
             lidar_ranges_m=tuple(self._ranges),
-            vision_ok=_vision_ok(estimate, t),
+            vision_ok=vision_ok,
             log_row={},
         )
-        return _with_log(result, inputs, out, mpc_command, self._uwb)
+        return _with_log(result, inputs, out, (mpc_command, mpc_state), self._uwb)
 
     def _horizontal_force(self, out, estimate: NwpsEstimate, local):
-        """The MPC's thruster forces for the mode's reference, and their total in body FRD (N)."""
+        """The total force in body FRD (N) for the mode's reference, the MPC's command (its
+        thruster forces) and the state it was given; (0, 0), None, None when not flying it."""
         if not out.thrusters_enabled or out.reference is None:
             self._tilt_lag.reset()
-            return (0.0, 0.0), None
+            return (0.0, 0.0), None, None
         state = self._mpc_state(estimate, local)
+        if self.tilt:  # the state when the command will act (mpc/delay.py)
+            lag = self._tilt_lag
+            state = predict(
+                self.mpc.model,
+                state,
+                lag.path(PREDICTION_STEPS),
+                lag.dead_time_s,
+                self.mpc.observer.estimate,
+            )
         command = self.mpc.step(state, _mpc_reference(out.reference))
-        self._deadline_ok = not command.status.startswith("fallback: deadline")
+        self._deadline_ok = not command.deadline_missed
         self._forces = command.forces_n
         if self.tilt:
-            self._tilt_lag.command(command.forces_n)
-        return tuple(self.mpc.model.allocation @ np.array(command.forces_n)), command
+            self._tilt_lag.command(estimate.t, command.forces_n)
+        force_body = tuple(self.mpc.model.allocation @ np.array(command.forces_n))
+        return force_body, command, state
 
     def _mpc_state(self, e: NwpsEstimate, local) -> MpcState:
         """The estimate in the MPC's wall frame (mpc/model.py): d, along-wall y (right when
@@ -245,12 +265,13 @@ class CompanionCore:
         clockwise of the wall frame: the estimator's relative yaw with the opposite sign.
 
         The rates come from the velocity blend (the autopilot's IMU-smoothed velocity, its bias
-        taken out with the NWPS's), or from the NWPS alone when the autopilot's is stale."""
-        normal, right, _ = self.estimator.wall.to_wall_frame
+        taken out with the NWPS's, per wall axis), or from the NWPS alone when the autopilot's
+        is stale."""
+        frame = self._wall_frame
+        normal, right, _ = frame
         p = np.array(e.position_ned)
-        v = self.velocity.update(
-            e.t, np.array(e.velocity_ned), None if local is None else local[3:6]
-        )
+        autopilot = None if local is None else frame @ np.array(local[3:6])
+        v = frame.T @ self.velocity.update(e.t, frame @ np.array(e.velocity_ned), autopilot)
         seen = math.isfinite(e.wall_distance_m) and math.isfinite(e.wall_yaw_rad)
         return MpcState(
             distance_m=e.wall_distance_m if seen else NO_WALL_DISTANCE_M,
@@ -295,6 +316,19 @@ class CompanionCore:
             return flavour.pilot_mode
         return pilot_mode
 
+    def _restore_without_vision(self, mode: str, vision_ok: bool) -> str:
+        """The mode to hand back when our vision has stopped: without GNSS a position mode
+        would fly on the autopilot's dead reckoning alone until it gives up (on the real PX4,
+        every sensor lost: 3 s in POSCTL chasing a drifting velocity, then Altitude at the
+        speed that gave, 9 m away), so the fallback (PX4 ALTCTL) at once. Not where the
+        fallback is the autopilot's own answer to a lost position (ArduCopter:
+        Flavour.position_loss_descends)."""
+        flavour = self.link.flavour
+        blind = self.link.ekf_origin is not None and flavour.position_loss_descends
+        if blind and not vision_ok and mode in flavour.position_modes:
+            return flavour.fallback_mode
+        return mode
+
     def restore_mode_if_offboard(self, flight_mode: str) -> str:
         """At shutdown: the mode to hand back if we hold the autopilot in OFFBOARD, else ""."""
         return self.pilot_mode if flight_mode == self.offboard_mode else ""
@@ -307,7 +341,7 @@ def _tilt_actuated(config: Config, time_constant_s: float, max_tilt_rad: float) 
     that the two axes together stay within it, shared by the axis's thrusters). With the
     thrusters' own limits the MPC planned forces a light vehicle cannot tilt for (the real
     PX4 SIH's 1 kg: 5 N asked, 1.7 N at 10 deg) and the setpoint rode its limit."""
-    per_axis = config.vehicle.mass_kg * 9.80665 * math.tan(max_tilt_rad) / math.sqrt(2.0)
+    per_axis = config.vehicle.mass_kg * GRAVITY_MPS2 * math.tan(max_tilt_rad) / math.sqrt(2.0)
     thrusters = config.vehicle.thrusters
     along_x = sum(abs(t.axis[0]) >= abs(t.axis[1]) for t in thrusters)
     counts = {True: along_x, False: len(thrusters) - along_x}
@@ -325,48 +359,21 @@ def _tilt_actuated(config: Config, time_constant_s: float, max_tilt_rad: float) 
     )
 
 
-class ForceLag:
-    """propulsion = "tilt": the horizontal force the vehicle has (N per virtual thruster), as
-    the MPC's model has it: its commands through a first-order lag of time_constant_s (the
-    attitude takes that long to follow). The MPC's state, where the thrusters' is the last
-    command."""
-
-    def __init__(self, time_constant_s: float, n: int):
-        self.tau, self.n = time_constant_s, n
-        self.reset()
-
-    def reset(self) -> None:
-        self.forces: tuple[float, ...] = (0.0,) * self.n
-        self._command = self.forces
-        self._t: float | None = None
-
-    def advance(self, t: float) -> tuple[float, ...]:
-        """The forces at t (s), the last command applied since the previous advance."""
-        if self._t is not None and t > self._t:
-            gain = 1.0 - math.exp(-(t - self._t) / self.tau)
-            self.forces = tuple(
-                f + gain * (c - f) for f, c in zip(self.forces, self._command, strict=True)
-            )
-        self._t = t if self._t is None else max(self._t, t)
-        return self.forces
-
-    def command(self, forces) -> None:
-        self._command = tuple(float(f) for f in forces)
-
-
 class VelocityBlend:
-    """The velocity the MPC acts on (world NED, m/s): the autopilot's, with its slow bias
-    removed by the NWPS's.
+    """The velocity the MPC acts on (m/s, in the wall frame: normal, right, down): the
+    autopilot's, with its slow bias removed by the NWPS's.
 
     The NWPS velocity is unbiased but noisy (differentiated ranges and 25 Hz UWB); the
     autopilot's EKF velocity is smooth (its IMU) but drifts with the accelerometer bias. Their
-    difference, low-passed over bias_time_constant_s, is the drift: a complementary filter.
-    Without it the MPC chases NWPS noise; with the raw EKF velocity it holds off the target by
-    the bias (a velocity error it cannot see).
+    difference, low-passed over time_constants_s (one per axis), is the drift: a complementary
+    filter. Without it the MPC chases NWPS noise; with the raw EKF velocity it holds off the
+    target by the bias (a velocity error it cannot see). Along the wall normal the NWPS's is
+    the LIDARs' and the better of the two: a short time constant ([mpc].rate_blend_normal_s;
+    on the real PX4 SIH the hold's RMS fell from 2.4-2.9 to 1.9-2.0 cm, docs/px4_sih.md).
     """
 
-    def __init__(self, bias_time_constant_s: float = 2.0):
-        self.tau = bias_time_constant_s
+    def __init__(self, time_constants_s=(2.0, 2.0, 2.0)):
+        self.tau = np.asarray(time_constants_s, float)
         self.bias = np.zeros(3)
         self.t: float | None = None
 
@@ -375,19 +382,22 @@ class VelocityBlend:
             self.t = None
             return np.asarray(nwps_velocity, float)
         autopilot_velocity = np.asarray(autopilot_velocity, float)
-        gain = 1.0 if self.t is None else min(max(t - self.t, 0.0) / self.tau, 1.0)
+        gain = 1.0 if self.t is None else np.minimum(max(t - self.t, 0.0) / self.tau, 1.0)
         self.bias += gain * (autopilot_velocity - nwps_velocity - self.bias)
         self.t = t
         return autopilot_velocity - self.bias
 
 
-def _vision_ok(e: NwpsEstimate, t: float) -> bool:
-    """Feed the autopilot whenever the world position is known, even with the wall lost: with
-    the UWB alone (a larger covariance) its position modes, which the pilot gets back, still
-    work. Not when the position is stale or its uncertainty beyond VISION_MAX_VARIANCE_M2."""
+def _vision_ok(e: NwpsEstimate) -> bool:
+    """Feed the autopilot whenever the world position is measured, even with the wall lost:
+    with the UWB alone (a larger covariance) its position modes, which the pilot gets back,
+    still work. Not on dead reckoning alone (a UWB outage, every sensor lost): its covariance
+    grows slower than the real drift (the SIH accelerometer's 1 m/s^2 of noise), and the
+    autopilot's position modes would hold a drifting position; without vision PX4 falls to
+    Altitude. Not with the position's uncertainty beyond VISION_MAX_VARIANCE_M2 either."""
     variances = [e.covariance_ned[i][i] for i in range(3)]
     finite = all(math.isfinite(v) for v in (*e.position_ned, *variances))
-    return finite and t - e.t <= VISION_MAX_AGE_S and max(variances) <= VISION_MAX_VARIANCE_M2
+    return e.position_measured and finite and max(variances) <= VISION_MAX_VARIANCE_M2
 
 
 def _mpc_reference(ref: Reference) -> MpcReference:
@@ -400,12 +410,13 @@ def _mpc_reference(ref: Reference) -> MpcReference:
     return MpcReference("velocity", velocity_mps=velocity, frame=ref.frame, contact=ref.contact)
 
 
-def _with_log(result: TickResult, inputs: LinkInputs, out, mpc_command, uwb) -> TickResult:
+def _with_log(result: TickResult, inputs: LinkInputs, out, mpc, uwb) -> TickResult:
     e = result.estimate
+    mpc_command, mpc_state = mpc
     row = {
         "t": inputs.t, "mode": result.mode.value, "px4_mode": inputs.flight_mode,
         "armed": inputs.armed,
-        "healthy": e.healthy, "wall_distance_m": e.wall_distance_m,
+        "healthy": e.healthy, "vision": result.vision_ok, "wall_distance_m": e.wall_distance_m,
         "wall_yaw_rad": e.wall_yaw_rad, "sigma_m": e.sigma_m,
         "pos_n": e.position_ned[0], "pos_e": e.position_ned[1], "pos_d": e.position_ned[2],
         "vel_n": e.velocity_ned[0], "vel_e": e.velocity_ned[1], "vel_d": e.velocity_ned[2],
@@ -425,6 +436,13 @@ def _with_log(result: TickResult, inputs: LinkInputs, out, mpc_command, uwb) -> 
             ref_distance_m=r.distance_m,
             ref_vx=r.velocity_mps[0],
             ref_vy=r.velocity_mps[1],
+        )
+    if mpc_state is not None:
+        row.update(
+            mpc_d_m=mpc_state.distance_m,
+            mpc_y_m=mpc_state.along_m,
+            mpc_d_rate_mps=mpc_state.distance_rate_mps,
+            mpc_y_rate_mps=mpc_state.along_rate_mps,
         )
     if mpc_command is not None:
         row.update(

@@ -429,10 +429,6 @@ class AutopilotLink:
             raise LinkError(f"mode {mode} refused (MAV_RESULT {result})")
         self.state.flight_mode = mode  # acked; the next HEARTBEAT (1 Hz) confirms it
 
-    async def stop_offboard(self, restore_mode: str) -> None:
-        """Leave the offboard mode for the pilot's previous one (not MAVSDK's default HOLD)."""
-        await self.set_mode(restore_mode)
-
     async def close(self) -> None:
         if self._mavsdk is not None:
             self._mavsdk.destroy() if hasattr(self._mavsdk, "destroy") else None

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from companion import ardupilot, px4
 from companion.config import Config, ConfigError, Section
-from sensors.readings import GRAVITY_MPS2
+from sensors.geometry import GRAVITY_MPS2
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-G = 9.80665  # m/s^2
+from sensors.geometry import GRAVITY_MPS2
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,7 @@ def step_altitude(
     error = target - height_m
     demand = config.kp_per_s2 * error + config.kd_per_s * (rate - climb_mps)
     accel = _clamp(demand + state.integral_mps2, config.max_accel_mps2)
-    thrust = config.hover_thrust * (1.0 + accel / G)
+    thrust = config.hover_thrust * (1.0 + accel / GRAVITY_MPS2)
     clipped = min(max(thrust, config.min_thrust), config.max_thrust)
     integral = state.integral_mps2
     # Conditional integration: no wind-up while the output is saturated in the error's direction.

@@ -32,6 +32,7 @@ from enum import IntEnum, StrEnum
 
 from flight_modes.rc import Sticks, SwitchPosition
 from sensors.estimate import NwpsEstimate
+from sensors.geometry import wrap_angle
 
 
 class Mode(StrEnum):
@@ -85,6 +86,10 @@ class ModesConfig:
     max_dt_s: float = 0.1  # longer gaps between ticks integrate as this (no jumps)
     edge_decel_mps2: float = 0.3  # auto-horizontal slows at this to stop at the wall's end
     place_gain_per_s: float = 1.0  # along-wall place error -> speed (brake, the end's limit)
+    # Auto-horizontal's place hold: its fastest correction (m/s; 0 = no place hold). It takes
+    # back a slow drift and must not chase a UWB multipath burst (every fix 0.4 m along the
+    # wall for 0.3 s), which at the full place gain flew the vehicle at 0.3 m/s and more.
+    place_speed_mps: float = 0.05
 
     @property
     def min_hold_m(self) -> float:
@@ -166,7 +171,6 @@ class ModeOutput:
     stream_setpoints: bool  # level attitude + altitude setpoints must flow to the autopilot
     yaw_target_rad: float | None  # NED; None when no setpoints flow
     reference: Reference | None
-    fallback_allocation: bool  # the loop missed its deadline: use the fallback allocation
     statustexts: tuple[StatusText, ...]
     failsafes: tuple[str, ...]
 
@@ -183,13 +187,16 @@ class ModeState:
     offboard_since: float = 0.0
     restore_mode: str = ""
     hold_distance_m: float = math.nan
-    place_along_m: float = math.nan  # the place along the wall Brake holds (m, wall frame y)
+    # The place along the wall (m, wall frame y) Auto-horizontal and Brake hold: Brake where
+    # the wall was lost, Auto-horizontal where the roll stick leaves it (it moves with the stick).
+    place_along_m: float = math.nan
     yaw_target_rad: float = math.nan
     rc_lost: bool = False
     link_lost: bool = False
     deadline_missed: bool = False
-    deadline_misses: int = 0  # ticks, since start
 
+
+PLACE_LEAD_M = 0.2  # how far the stick may move the place ahead of the vehicle
 
 REASON_TEXT = {
     "switch": "",
@@ -228,10 +235,6 @@ def estimate_fields(est: NwpsEstimate | None, now: float, max_age_s: float) -> d
         "along_limits_m": est.along_limits_m if held else (-math.inf, math.inf),
         "edge_side": est.edge_side if held else 0,
     }
-
-
-def wrap_angle(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 def _needs_wall(config: ModesConfig, mode: Mode) -> bool:
@@ -312,7 +315,6 @@ def _edges(s: ModeState, i: ModeInputs, texts: list, failsafes: list) -> ModeSta
         rc_lost=not i.rc_ok,
         link_lost=not i.link_ok,
         deadline_missed=missed,
-        deadline_misses=s.deadline_misses + missed,
     )
 
 
@@ -336,7 +338,7 @@ def _change(
         )
     if mode == Mode.AUTO_HORIZONTAL:
         hold = min(max(i.wall_distance_m, config.min_hold_m), config.hold_max_m)
-        s = replace(s, hold_distance_m=hold)
+        s = replace(s, hold_distance_m=hold, place_along_m=i.along_wall_m)
     if mode == Mode.BRAKE:
         hold = s.hold_distance_m if s.mode == Mode.AUTO_HORIZONTAL else math.nan
         s = replace(s, place_along_m=i.along_wall_m, hold_distance_m=hold)
@@ -366,8 +368,24 @@ def _targets(config: ModesConfig, s: ModeState, i: ModeInputs, dt: float) -> Mod
             s,
             yaw_target_rad=wrap_angle(i.yaw_rad + i.wall_yaw_rad),
             hold_distance_m=min(max(hold, config.min_hold_m), config.hold_max_m),
+            place_along_m=_moved_place(config, s.place_along_m, i, dt),
         )
     return s
+
+
+def _moved_place(config: ModesConfig, place: float, i: ModeInputs, dt: float) -> float:
+    """Auto-horizontal's place along the wall, moved by the roll stick at its speed; never more
+    than PLACE_LEAD_M ahead of the vehicle (no wind-up while it cannot follow), nor past the
+    surveyed wall's limits. NaN while the estimate gives no along-wall position."""
+    along = i.along_wall_m
+    if not math.isfinite(along):
+        return math.nan
+    if not math.isfinite(place):
+        place = along
+    place += _stick(i.sticks.roll) * config.max_sideways_speed_mps * dt
+    place = min(max(place, along - PLACE_LEAD_M), along + PLACE_LEAD_M)
+    lo, hi = i.along_limits_m
+    return min(max(place, lo), hi)
 
 
 def _stop_speed(config: ModesConfig, room_m: float) -> float:
@@ -381,12 +399,17 @@ def _stop_speed(config: ModesConfig, room_m: float) -> float:
     return math.copysign(speed, room_m)
 
 
-def _sideways(config: ModesConfig, i: ModeInputs) -> float:
-    """Auto-horizontal's speed along the wall (m/s, + right): the roll stick's, slowed to stop
-    before the beams leave the surveyed wall, never towards a side where beams left it."""
+def _sideways(config: ModesConfig, s: ModeState, i: ModeInputs) -> float:
+    """Auto-horizontal's speed along the wall (m/s, + right): the roll stick's, plus what
+    brings the vehicle back to its place (the UWB + IMU position drifts, a zero speed alone
+    would let it slide), slowed to stop before the beams leave the surveyed wall, never
+    towards a side where beams left it."""
     limit = config.max_sideways_speed_mps
     speed = _stick(i.sticks.roll) * limit
     along, (lo, hi) = i.along_wall_m, i.along_limits_m
+    if math.isfinite(along) and math.isfinite(s.place_along_m):  # hold the place, not 0 m/s
+        back = config.place_gain_per_s * (s.place_along_m - along)
+        speed += min(max(back, -config.place_speed_mps), config.place_speed_mps)
     if math.isfinite(along):
         speed = max(min(speed, _stop_speed(config, hi - along)), -_stop_speed(config, along - lo))
         speed = min(max(speed, -limit), limit)
@@ -418,7 +441,7 @@ def _reference(config: ModesConfig, s: ModeState, i: ModeInputs) -> Reference:
         return Reference("velocity", config.velocity_frame, velocity)
     if s.mode == Mode.AUTO_HORIZONTAL:
         distance = config.tool_reach_m if i.contact else s.hold_distance_m
-        return Reference("hold", "wall", (0.0, _sideways(config, i)), distance, i.contact)
+        return Reference("hold", "wall", (0.0, _sideways(config, s, i)), distance, i.contact)
     return _brake(config, s, i)
 
 
@@ -449,7 +472,6 @@ def _output(
         stream_setpoints=stream,
         yaw_target_rad=yaw if stream else None,
         reference=_reference(config, s, i) if enabled else None,
-        fallback_allocation=s.deadline_missed,
         statustexts=tuple(texts),
         failsafes=tuple(failsafes),
     )

@@ -25,12 +25,13 @@ class FlightModesConfig:
     rc: RcConfig
     altitude: AltitudeConfig
     max_tilt_rad: float  # propulsion = "tilt": attitude limit for the horizontal force
-    # propulsion = "tilt": the autopilot's attitude response as one first-order lag (s): its
-    # dead time plus 2 zeta / wn (the real PX4 SIH: 0.045 + 2 * 0.57 / 11.2 = 0.15 s)
+    # propulsion = "tilt": the autopilot's attitude response as a dead time (s; the real PX4
+    # SIH's 45 ms, plus the link's and the sensors' latency) and then a first-order lag (s;
+    # 2 zeta / wn: 2 * 0.6 / 11.7 = 0.1 s): mpc/delay.py
+    tilt_dead_time_s: float
     tilt_time_constant_s: float
     # propulsion = "tilt": the MPC's disturbance observer gain per tick ([mpc].observer_gain
-    # is the thrusters'): slower, as the model lacks the attitude's dead time and a fast
-    # observer turns the mismatch into a pitch limit cycle (docs/px4_sih.md)
+    # is the thrusters'): the attitude-estimate error it learns wanders over seconds
     tilt_observer_gain: float
     estimate_max_age_s: float  # an estimate older than this is stale (unhealthy)
 
@@ -112,6 +113,7 @@ def _modes(s: Section, tool_reach_m: float, tool_clearance_m: float) -> ModesCon
         offboard_timeout_s=s.number("offboard_timeout_s", d.offboard_timeout_s, positive=True),
         edge_decel_mps2=s.number("edge_decel_mps2", d.edge_decel_mps2, positive=True),
         place_gain_per_s=s.number("place_gain_per_s", d.place_gain_per_s, positive=True),
+        place_speed_mps=s.number("place_speed_mps", d.place_speed_mps, min=0.0),
     )
     if not m.hold_max_m >= m.min_hold_m:
         s.fail(
@@ -143,8 +145,9 @@ def parse_flight_modes(config: Config) -> FlightModesConfig:
         rc=rc,
         altitude=altitude,
         max_tilt_rad=math.radians(s.number("max_tilt_deg", 10.0, positive=True, max=30.0)),
-        tilt_time_constant_s=s.number("tilt_time_constant_s", 0.15, positive=True, max=2.0),
-        tilt_observer_gain=s.number("tilt_observer_gain", 0.02, min=0.0, max=1.0),
+        tilt_dead_time_s=s.number("tilt_dead_time_s", 0.07, min=0.0, max=0.5),
+        tilt_time_constant_s=s.number("tilt_time_constant_s", 0.10, positive=True, max=2.0),
+        tilt_observer_gain=s.number("tilt_observer_gain", 0.05, min=0.0, max=1.0),
         estimate_max_age_s=s.number("estimate_max_age_s", 0.2, positive=True),
     )
     s.finish()

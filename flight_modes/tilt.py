@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 
+from sensors.geometry import GRAVITY_MPS2
+
 
 def force_to_attitude(
     force_xy_n: tuple[float, float], mass_kg: float, max_tilt_rad: float
@@ -20,7 +22,7 @@ def force_to_attitude(
     Thrust along body -z with roll r and pitch p (ZYX) gives forward -T cos r sin p, right
     T sin r and up T cos r cos p = m g, hence p = -atan(fx / mg), r = atan(fy cos p / mg).
     """
-    weight = mass_kg * 9.80665
+    weight = mass_kg * GRAVITY_MPS2
     fx, fy = force_xy_n
     magnitude = math.hypot(fx, fy)
     limit = weight * math.tan(max_tilt_rad)

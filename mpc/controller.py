@@ -89,6 +89,7 @@ class MpcCommand:
     status: str
     solve_time_s: float
     fallback_used: bool
+    deadline_missed: bool  # solved, but later than deadline_s: the fallback acted instead
     failed_thrusters: tuple[int, ...]
     reference_clipped: bool
     disturbance_n: tuple[float, float]  # estimated input disturbance, wall frame
@@ -199,7 +200,10 @@ class ThrusterMpc:
             max_step_n=self.model.max_rate_n_per_s * self.settings.tick_s,
             inverse=self.inverse,
         )
-        return self._command(pd, f"fallback: {why}", solve_time, None, clipped, disturbance)
+        late = solution is not None and solution.success
+        return self._command(
+            pd, f"fallback: {why}", solve_time, None, clipped, disturbance, deadline_missed=late
+        )
 
     def _problem(self, state, reference, rates, forces, disturbance) -> tuple[QpProblem, bool]:
         s, model, psi = self.settings, self.model, state.relative_yaw_rad
@@ -245,7 +249,9 @@ class ThrusterMpc:
         )
         return problem, clipped
 
-    def _command(self, forces, status, solve_time, solution, clipped, disturbance) -> MpcCommand:
+    def _command(
+        self, forces, status, solve_time, solution, clipped, disturbance, deadline_missed=False
+    ) -> MpcCommand:
         forces = np.where(self.failed, 0.0, forces)
         fallback = solution is None
         self.fallback_count += fallback
@@ -259,6 +265,7 @@ class ThrusterMpc:
             status=status,
             solve_time_s=solve_time,
             fallback_used=fallback,
+            deadline_missed=deadline_missed,
             failed_thrusters=tuple(int(i) for i in np.flatnonzero(self.failed)),
             reference_clipped=clipped,
             disturbance_n=(float(disturbance[0]), float(disturbance[1])),

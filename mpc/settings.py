@@ -28,6 +28,12 @@ class MpcSettings:
     weight_terminal: float = 5.0  # multiplies the tracking weights at the last stage
     weight_slack: float = 1e4  # soft state constraints: linear and quadratic penalty
     observer_gain: float = 0.05  # disturbance observer, per tick (0..1)
+    # The rates the MPC acts on are the autopilot's velocity less its slow bias, which the
+    # NWPS velocity measures over these time constants (s; companion/core.py VelocityBlend).
+    # Along the wall normal the NWPS's own (the LIDARs') is the better one: a short time.
+    # Along the wall it rests on the UWB, noisier than the autopilot's IMU-smoothed one.
+    rate_blend_normal_s: float = 0.5
+    rate_blend_along_s: float = 2.0
     solver: str = "daqp"
     deadline_s: float = 0.01  # a later solution is discarded for the PD fallback
     fallback_kp_per_s2: float = 4.0  # PD fallback, acceleration per metre of error
@@ -77,6 +83,12 @@ def read_settings(section: Section) -> MpcSettings:
         weight_terminal=section.number("weight_terminal", d.weight_terminal, min=1.0),
         weight_slack=section.number("weight_slack", d.weight_slack, positive=True),
         observer_gain=section.number("observer_gain", d.observer_gain, min=0.0, max=1.0),
+        rate_blend_normal_s=section.number(
+            "rate_blend_normal_s", d.rate_blend_normal_s, positive=True
+        ),
+        rate_blend_along_s=section.number(
+            "rate_blend_along_s", d.rate_blend_along_s, positive=True
+        ),
         solver=section.string("solver", d.solver, choices=SOLVERS),
         deadline_s=section.number("deadline_s", d.deadline_s, positive=True),
         fallback_kp_per_s2=section.number("fallback_kp_per_s2", d.fallback_kp_per_s2, min=0.0),

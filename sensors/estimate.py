@@ -52,6 +52,9 @@ class NwpsEstimate:
     along_limits_m: the along-wall range of the body origin that keeps every beam's footprint
     on the surveyed wall ((-inf, inf) without a survey); edge_side: +1 / -1 when beams on the
     right / left left the wall in the last cycle while others kept it, else 0.
+
+    position_measured: the world position rests on a fix within its stale time (the UWB's, or
+    the LIDARs' for fusion = "lidar"); false while it is dead reckoning alone.
     """
 
     t: float
@@ -71,3 +74,4 @@ class NwpsEstimate:
     along_wall_m: float = math.nan
     along_limits_m: tuple[float, float] = (-math.inf, math.inf)
     edge_side: int = 0
+    position_measured: bool = False

@@ -43,7 +43,8 @@ from companion.config import Config, Section
 from sensors import wallfit
 from sensors.estimate import NwpsEstimate, WallEstimate
 from sensors.fusion import CHI2_3DOF_999, FUSIONS, WallPose, make_fusion
-from sensors.readings import GRAVITY_MPS2, AccelSample, AttitudeSample, LidarSample, UwbFix
+from sensors.geometry import GRAVITY_MPS2, wrap_angle
+from sensors.readings import AccelSample, AttitudeSample, LidarSample, UwbFix
 
 FITS = ("levelled", "free")
 # The free fit's distance under-reads (D = d cos(tilt) with a noisy tilt: up to 9 cm in the
@@ -73,13 +74,18 @@ class EstimatorSettings:
     accel_noise: float = 0.1  # m^2/s^3: white-acceleration density of the Kalman filter
     # ... and what is left of it when the autopilot's accelerometer gives the acceleration:
     # its white noise, vibration and timing (its bias is a state of the filter; see docs).
-    imu_accel_noise: float = 0.001
+    # The real PX4 SIH's 50 Hz HIGHRES_IMU has 0.34-1.15 m/s^2 of white noise per message
+    # (sigma^2 * 0.02 s = 0.002-0.026); 0.01 also keeps the IMU's hold on a UWB multipath burst.
+    imu_accel_noise: float = 0.01
     imu_stale_s: float = 0.1  # an accelerometer sample older than this is not used
     imu_bias_sigma_mps2: float = 0.2  # the accelerometer's bias in the world frame, at a start
-    imu_bias_drift: float = 1e-4  # m^2/s^5: its random walk (attitude error changing, heat)
+    # m^2/s^5: its random walk. Mostly the autopilot's attitude error: 1 deg is g sin(1 deg) =
+    # 0.17 m/s^2 in the world frame, and the real PX4 SIH's wanders over about 3 s.
+    imu_bias_drift: float = 3e-3
     uwb_sigma_m: float = 0.10
     uwb_gate_chi2: float = CHI2_3DOF_999
     uwb_reset_after: int = 25
+    uwb_robust_k: float = 1.0  # a fix more sigma off than this counts less (0: off): multipath
     lidar_stale_s: float = 0.2
     uwb_stale_s: float = 0.5
     attitude_stale_s: float = 0.2
@@ -114,6 +120,7 @@ def parse_estimator_settings(raw: dict, problems: list[str]) -> EstimatorSetting
         uwb_sigma_m=s.number("uwb_sigma_m", d.uwb_sigma_m, positive=True),
         uwb_gate_chi2=s.number("uwb_gate_chi2", d.uwb_gate_chi2, positive=True),
         uwb_reset_after=s.integer("uwb_reset_after", d.uwb_reset_after, min=1),
+        uwb_robust_k=s.number("uwb_robust_k", d.uwb_robust_k, min=0.0),
         lidar_stale_s=s.number("lidar_stale_s", d.lidar_stale_s, positive=True),
         uwb_stale_s=s.number("uwb_stale_s", d.uwb_stale_s, positive=True),
         attitude_stale_s=s.number("attitude_stale_s", d.attitude_stale_s, positive=True),
@@ -151,13 +158,6 @@ def body_to_ned(specific_force_frd, roll: float, pitch: float, yaw: float) -> tu
     return (cy * x - sy * y, sy * x + cy * y, down + GRAVITY_MPS2)
 
 
-_TWO_PI = 2 * math.pi
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % _TWO_PI - math.pi
-
-
 class Estimator:
     """Feeds of LidarSample / UwbFix / AttitudeSample in, NwpsEstimate out (see the module).
 
@@ -183,6 +183,7 @@ class Estimator:
             uwb_sigma_m=s.uwb_sigma_m,
             uwb_gate_chi2=s.uwb_gate_chi2,
             reset_after=s.uwb_reset_after,
+            uwb_robust_k=s.uwb_robust_k,
             stale_s=max(s.lidar_stale_s, s.uwb_stale_s),
             imu_accel_noise=s.imu_accel_noise,
             imu_stale_s=s.imu_stale_s,
@@ -240,7 +241,7 @@ class Estimator:
 
     def on_attitude(self, sample: AttitudeSample) -> None:
         if self._attitude is None:  # keep the heading learnt so far (against a yaw of 0)
-            self._heading_offset = _wrap(self._heading_offset - sample.yaw_rad)
+            self._heading_offset = wrap_angle(self._heading_offset - sample.yaw_rad)
         self._attitude = sample
         self._levelled = None
 
@@ -543,14 +544,14 @@ class Estimator:
 
     def _update_yaw(self, t: float, fit_yaw: float) -> None:
         autopilot = 0.0 if self._attitude is None else self._attitude.yaw_rad
-        measured = _wrap(self._wall_heading - fit_yaw - autopilot)
+        measured = wrap_angle(self._wall_heading - fit_yaw - autopilot)
         # A first-order filter, started as a running mean: the first fit replaces the
         # autopilot's heading, the first n fits weigh 1/n each until the time constant rules.
         self._yaw_fits += 1
         dt = t - self._yaw_t if math.isfinite(self._yaw_t) else 0.0
         alpha = max(dt / (self.settings.yaw_time_constant_s + dt), 1.0 / self._yaw_fits)
-        self._heading_offset = _wrap(
-            self._heading_offset + alpha * _wrap(measured - self._heading_offset)
+        self._heading_offset = wrap_angle(
+            self._heading_offset + alpha * wrap_angle(measured - self._heading_offset)
         )
         self._yaw_t = t
 
@@ -665,6 +666,12 @@ class Estimator:
             return False
         return not self._needs_uwb or t - self._uwb_t <= s.uwb_stale_s
 
+    def position_measured(self, t: float) -> bool:
+        """The world position's fix is fresh: the UWB's (the LIDARs' without a UWB)."""
+        if self._needs_uwb:
+            return t - self._uwb_t <= self.settings.uwb_stale_s
+        return t - self._wall_t <= self.settings.lidar_stale_s
+
     def wall_status(self, t: float) -> tuple[bool, str]:
         """Whether the LIDARs hold the wall at t (s), and if not why (a WALL_* reason): lost
         after wall_lost_cycles cycles in a row without a fit, or no fit for lidar_stale_s."""
@@ -678,8 +685,8 @@ class Estimator:
         """The world heading and the relative yaw (rad), NaN before any attitude or fit."""
         if self._attitude is None and not math.isfinite(self._yaw_t):
             return math.nan, math.nan
-        heading = _wrap(self._heading())
-        return heading, _wrap(self._wall_heading - heading)
+        heading = wrap_angle(self._heading())
+        return heading, wrap_angle(self._wall_heading - heading)
 
     def estimate(self, t: float) -> NwpsEstimate:
         """The fused estimate at time t (s); NaN where nothing is known yet."""
@@ -710,6 +717,7 @@ class Estimator:
             along_wall_m=math.nan if along is None else along[0],
             along_limits_m=self.along_limits(t),
             edge_side=self._edge_side if wall_valid else 0,
+            position_measured=self.position_measured(t),
         )
 
     def replay_row(self, t: float) -> tuple:

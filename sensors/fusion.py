@@ -166,12 +166,13 @@ class KalmanFusion:
         accel_noise: float = 0.1,
         uwb_sigma_m: float = 0.10,
         uwb_gate_chi2: float = CHI2_3DOF_999,
+        uwb_robust_k: float = 1.0,
         reset_after: int = 25,
         velocity_sigma_mps: float = 1.0,
-        imu_accel_noise: float = 0.001,
+        imu_accel_noise: float = 0.01,
         imu_stale_s: float = 0.1,
         imu_bias_sigma_mps2: float = 0.2,
-        imu_bias_drift: float = 1e-4,
+        imu_bias_drift: float = 3e-3,
     ):
         self.wall = wall
         self.q = accel_noise  # white-acceleration density, m^2/s^3
@@ -182,6 +183,7 @@ class KalmanFusion:
         self._biases = [(0.0, imu_bias_sigma_mps2**2)] * 3
         self.uwb_variance = uwb_sigma_m**2
         self.gate = uwb_gate_chi2
+        self.robust_k = uwb_robust_k  # 0: every fix within the gate counts fully
         self.reset_after = reset_after
         self.velocity_variance = velocity_sigma_mps**2
         self.axes: list[_Axis | None] = [None, None, None]
@@ -245,8 +247,19 @@ class KalmanFusion:
                 self.restart()
         self._rejected_in_row = 0
         for k in range(3):
-            self._measure(k, q[k], self.uwb_variance)
+            self._measure(k, q[k], self._robust_variance(k, q[k]))
         return True
+
+    def _robust_variance(self, k: int, z: float) -> float:
+        """The UWB variance for axis k, inflated by (nu / uwb_robust_k)^2 when the fix lies
+        nu > uwb_robust_k standard deviations of its innovation away: a multipath burst (fixes
+        consistently off by 0.4 m) then moves the estimate far less, while fixes within the
+        noise count fully. The gate above still drops what is plainly wrong."""
+        axis, r = self.axes[k], self.uwb_variance
+        if axis is None or not self.robust_k:
+            return r
+        nu = abs(z - axis.p) / math.sqrt(axis.a + r)
+        return r if nu <= self.robust_k else r * (nu / self.robust_k) ** 2
 
     def restart(self) -> None:
         """Forget the motion (the next measurements start it again), keep the accelerometer's

@@ -11,8 +11,6 @@ from dataclasses import dataclass
 
 Vec3 = tuple[float, float, float]
 
-GRAVITY_MPS2 = 9.80665  # standard gravity: the accelerometer's unit g (mG on ArduPilot)
-
 
 @dataclass(frozen=True)
 class LidarSample:

@@ -18,6 +18,7 @@ import numpy as np
 
 from companion.config import Config
 from sensors.estimator import Estimator, run_rows
+from sensors.geometry import rotation_from_rpy
 from sensors.tfmini import MODELS, classify
 from sim.sensor_models import TfminiModel, UwbModel
 from sim.world import Box, Feature, World, paper_lab
@@ -110,20 +111,6 @@ def _wobble(rng: np.random.Generator, yaw: float) -> Callable[[float], np.ndarra
     return rpy
 
 
-def _rotation(rpy: np.ndarray) -> np.ndarray:
-    """v_ned = R @ v_body, ZYX Euler angles."""
-    cr, sr = math.cos(rpy[0]), math.sin(rpy[0])
-    cp, sp = math.cos(rpy[1]), math.sin(rpy[1])
-    cy, sy = math.cos(rpy[2]), math.sin(rpy[2])
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
 def record(
     name: str,
     config: Config,
@@ -167,7 +154,7 @@ def record(
         p, rpy = position(t), rpy_of(t)
         out["truth_position_ned"][k] = p
         out["truth_distance_m"][k] = wall.signed_distance(p)
-        rotation = _rotation(rpy)
+        rotation = rotation_from_rpy(*rpy)
         if kind == 0:
             for i, (s, a) in enumerate(mounts):
                 hit = world.raycast(p + rotation @ s, rotation @ a)

@@ -30,11 +30,12 @@ import numpy as np
 
 from companion.config import Config
 from flight_modes.settings import parse_flight_modes
+from sensors.geometry import GRAVITY_MPS2, wrap_angle
 from sim.aero import X930_AERO, AeroParams
 from sim.interfaces import RotorCommand, TruthState
 from sim.pilot import DEFAULT_CHANNELS, REST, ChannelMap, from_channels, to_channels
 from sim.scenario import Scenario
-from sim.vehicle import GRAVITY, X930, VehicleSim, force_to_command, wrap_angle
+from sim.vehicle import X930, VehicleSim, force_to_command
 from sim.world import World, along_wall
 
 Controller = Callable[[TruthState, tuple[int, ...], float], tuple]
@@ -282,7 +283,9 @@ class ReferenceController:
         roll, pitch, _ = truth.attitude_rpy
         tilt = max(math.cos(roll) * math.cos(pitch), 0.5)
         mass = self.vehicle.mass_kg
-        return float(np.clip(mass * (GRAVITY - accel_down) / tilt, 0.0, 2 * mass * GRAVITY))
+        return float(
+            np.clip(mass * (GRAVITY_MPS2 - accel_down) / tilt, 0.0, 2 * mass * GRAVITY_MPS2)
+        )
 
     # horizontal ---------------------------------------------------------------------------
 
@@ -352,8 +355,12 @@ class ReferenceController:
         return to_body @ accel + drag / self.vehicle.mass_kg
 
     def _tilt_command(self, accel_body: np.ndarray, thrust: float) -> RotorCommand:
-        pitch = float(np.clip(-math.atan2(accel_body[0], GRAVITY), -self.max_tilt, self.max_tilt))
-        roll = float(np.clip(math.atan2(accel_body[1], GRAVITY), -self.max_tilt, self.max_tilt))
+        pitch = float(
+            np.clip(-math.atan2(accel_body[0], GRAVITY_MPS2), -self.max_tilt, self.max_tilt)
+        )
+        roll = float(
+            np.clip(math.atan2(accel_body[1], GRAVITY_MPS2), -self.max_tilt, self.max_tilt)
+        )
         return RotorCommand(roll, pitch, self.yaw_sp, thrust)
 
     def _max_force(self) -> np.ndarray:

@@ -36,10 +36,11 @@ sitl_configs/ardupilot_nwps.parm):
   SCALED_IMU2/3: ArduCopter/GCS_Mavlink.cpp), so it comes only when SET_MESSAGE_INTERVAL asks.
   HIGHRES_IMU (boards with more than 1 MB of flash only) is not modelled.
 
-Stricter than ArduCopter, on purpose: GUIDED_NOGPS is refused disarmed, on the ground, and
-without a vision fix and the origin (ArduCopter 4.7 accepts it in all of these, measured; the
-companion must not ask). Take-off is ArduCopter's "user takeoff": NAV_TAKEOFF in LOITER, param7 m
-above home, then LOITER holds.
+GUIDED_NOGPS is accepted as ArduCopter 4.7 accepts it (measured on its SITL): disarmed, on the
+ground, without a vision fix or the origin. Disarmed or landed it only holds; that the
+companion does not ask for it on the ground is the companion's own guard (flight_modes:
+"refused, not flying"), not the autopilot's. Take-off is ArduCopter's "user takeoff":
+NAV_TAKEOFF in LOITER, param7 m above home, then LOITER holds.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ from enum import Enum
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sensors.geometry import GRAVITY_MPS2
 from sim.interfaces import RotorCommand
 from sim.mock_autopilot import (
     ACCEPTED,
@@ -58,7 +60,6 @@ from sim.mock_autopilot import (
     IMU_SAMPLE_S,
     SYSID,
     AttitudeSetpoint,
-    G,
     MockPx4,
     _setpoint,
     for_vehicle,
@@ -216,12 +217,6 @@ class MockArduPilot(MockPx4):
         if mode == Px4Mode.POSCTL and not self.estimator.xy_valid:
             self._statustext(now, f"Flight mode change failed: {name} needs position")
             return FAILED
-        if mode == Px4Mode.OFFBOARD and not (self.armed and not self.landed):
-            self._statustext(now, f"Flight mode change failed: {name} not flying")
-            return FAILED
-        if mode == Px4Mode.OFFBOARD and not (self.estimator.xy_valid and self.origin):
-            self._statustext(now, f"Flight mode change failed: {name} before vision and origin")
-            return FAILED
         self._set_mode(now, mode, "Commanded")
         return ACCEPTED
 
@@ -342,7 +337,7 @@ class MockArduPilot(MockPx4):
         def int16(value: float) -> int:
             return int(max(-INT16_MAX, min(INT16_MAX, value)))
 
-        accel = [int16(a * 1000 / G) for a in self._accel_message_frd()]
+        accel = [int16(a * 1000 / GRAVITY_MPS2) for a in self._accel_message_frd()]
         gyro = [int16(r * 1000) for r in self.truth.rates_frd]
         self._mav.scaled_imu_send(int(now * 1e3), *accel, *gyro, 0, 0, 0, 0)
 

@@ -32,17 +32,17 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.config import ConfigError, load_config
+from sensors.geometry import GRAVITY_MPS2, rotation_from_rpy, wrap_angle
 from sim.interfaces import RotorCommand, TruthState
 from sim.px4_modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, Px4Mode
 from sim.vehicle import X930, VehicleSim, rng_for
 from sim.world import paper_lab
 
-G = 9.80665
 SYSID, COMPID = 1, 1
 REF_LAT_DEG, REF_LON_DEG, REF_ALT_M = 43.3336, -8.4115, 0.0  # A Coruna: local origin on Earth
 EARTH_RADIUS_M = 6_371_000.0
 PEER_TIMEOUT_S = 5.0  # keep talking to a peer this long after it last sent something
-VISION_TIMEOUT_S = 0.5  # no vision for longer: horizontal position invalid
+VISION_TIMEOUT_S = 0.5  # no vision for longer: the next one is a jump, not a correction
 RC_LOSS_S = 0.5  # PX4 COM_RC_LOSS_T
 SETPOINT_GAP_S = 0.5  # a gap longer than this breaks the stream (the 2 Hz minimum)
 OFFBOARD_WARMUP_S = 1.0  # PX4 docs: setpoints must stream for > 1 s before OFFBOARD
@@ -57,6 +57,9 @@ IMU_SAMPLE_S = 0.002  # the sample IMU_NOISE_MPS2 is given for
 # The mean of 2.5 samples of white noise: 0.1 / sqrt(2.5) = 0.063 m/s^2 per message.
 PX4_IMU_WINDOW_S = 0.005
 HIGHRES_IMU_NOISE_MPS2 = IMU_NOISE_MPS2 * math.sqrt(IMU_SAMPLE_S / PX4_IMU_WINDOW_S)
+# The real PX4 v1.16 SIH's HIGHRES_IMU at 50 Hz, white noise per message and body axis
+# (python -m bench.px4_attitude_steps: accelerometer_noise_mps2): 6-18 times the mock's.
+PX4_SIH_ACCEL_NOISE_MPS2 = (0.34, 1.15, 0.98)
 HIGHRES_IMU_ACCEL_GYRO = 0b111111  # fields_updated: xacc..zgyro, set by PX4 in every message
 LANDED_HEIGHT_M, AIRBORNE_HEIGHT_M = 0.10, 0.30
 FORCE_ARM_MAGIC = 21196  # ARM_DISARM param2 that skips the checks, as in PX4
@@ -72,6 +75,7 @@ DEFAULT_PARAMS: dict[str, int | float] = {
     "EKF2_GPS_CTRL": 0,  # no GNSS indoors
     "EKF2_EV_DELAY": 0.0,  # ms; accepted, not modelled
     "EKF2_EVP_NOISE": 0.1,  # m, vision position noise assumed when no covariance comes
+    "EKF2_NOAID_TOUT": 1_000_000,  # us of dead reckoning, then no horizontal position
     "MPC_THR_HOVER": 0.5,  # normalised thrust that hovers: thrust 1.0 = weight / this
     "MPC_TILTMAX_AIR": 20.0,  # deg
     "MPC_XY_P": 0.95,
@@ -156,19 +160,6 @@ def _quat_to_euler(q: Sequence[float]) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
-def _rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Body FRD -> world NED rotation matrix for ZYX Euler angles (rad)."""
-    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
 def _heading_to_ned(forward: float, right: float, yaw: float) -> tuple[float, float]:
     """A horizontal vector in the heading frame (forward, right) -> (north, east)."""
     return (
@@ -201,8 +192,8 @@ def tilt_and_thrust(
     horizontal part is cut down to max_tilt_rad; thrust is kept between 10 % of the weight and
     max_thrust_n. yaw (rad) is passed through.
     """
-    thrust = mass_kg * (accel_ned - np.array([0.0, 0.0, G]))  # NED, points up (z < 0)
-    thrust[2] = min(thrust[2], -0.1 * mass_kg * G)
+    thrust = mass_kg * (accel_ned - np.array([0.0, 0.0, GRAVITY_MPS2]))  # NED, points up (z < 0)
+    thrust[2] = min(thrust[2], -0.1 * mass_kg * GRAVITY_MPS2)
     horizontal = math.hypot(thrust[0], thrust[1])
     limit = -thrust[2] * math.tan(max_tilt_rad)
     if horizontal > limit:
@@ -266,9 +257,10 @@ class Estimator:
         self.vision_t, self.vision_reset_counter = t, reset_counter
         self.xy_valid = self.xy_valid or horizontal
 
-    def expire(self, t: float) -> bool:
-        """Drop the horizontal position when vision stopped; True if it just became invalid."""
-        if self.xy_valid and t - self.vision_t > VISION_TIMEOUT_S:
+    def expire(self, t: float, dead_reckoning_s: float) -> bool:
+        """Drop the horizontal position dead_reckoning_s after the vision stopped; True if it
+        just became invalid."""
+        if self.xy_valid and t - self.vision_t > dead_reckoning_s:
             self.xy_valid = False
             return True
         return False
@@ -351,10 +343,6 @@ class AttitudeError:
         self.value = self.mean + self._wander
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 @dataclass(frozen=True)
 class AttitudeSetpoint:
     """An OFFBOARD SET_ATTITUDE_TARGET: attitude (rad, FRD w.r.t. NED), thrust 0..1."""
@@ -402,7 +390,8 @@ class MockPx4:
     ``for_vehicle(vehicle_sim, ...)`` takes mass, thruster count, dt and rest height from it.
     ``attitude_error``: how far its attitude estimate wanders from the truth (AttitudeErrorParams;
     PX4_SIH_ATTITUDE_ERROR is the real PX4 SIH's, measured; default the class's ATTITUDE_ERROR,
-    none).
+    none). ``accel_noise_mps2``: the streamed accelerometer's white noise per body axis
+    (PX4_SIH_ACCEL_NOISE_MPS2 is the real SIH's; default the class's ACCEL_NOISE_MPS2).
 
     Records for tests: ``received`` (message counts by type), ``dropped`` (reasons), ``stalls``,
     ``actuator_commands`` (last DO_SET_ACTUATOR params 1-4), ``thruster_commands``,
@@ -438,6 +427,7 @@ class MockPx4:
         initial_mode: Px4Mode = Px4Mode.POSCTL,
         rest_height_m: float = X930.rest_height_m,
         attitude_error: AttitudeErrorParams | None = None,
+        accel_noise_mps2: tuple[float, float, float] | None = None,
     ):
         self.params: dict[str, int | float] = dict(self.DEFAULT_PARAMS)
         for name, value in (params or {}).items():
@@ -453,6 +443,7 @@ class MockPx4:
         self._imu_bias = self._rng.normal(0.0, IMU_BIAS_MPS2, 3)
         # Its own stream: whether the companion asks for the IMU leaves the flight unchanged.
         self._accel_message_rng = rng_for(seed, "accelerometer message")
+        self._accel_noise = np.array(accel_noise_mps2 or (self.ACCEL_NOISE_MPS2,) * 3, float)
         self._attitude_error = AttitudeError(
             attitude_error or self.ATTITUDE_ERROR, rng_for(seed, "attitude estimate")
         )
@@ -593,7 +584,7 @@ class MockPx4:
 
     @property
     def max_thrust_n(self) -> float:
-        return self.mass_kg * G / float(self._param("MPC_THR_HOVER"))
+        return self.mass_kg * GRAVITY_MPS2 / float(self._param("MPC_THR_HOVER"))
 
     @property
     def landed(self) -> bool:
@@ -1003,7 +994,7 @@ class MockPx4:
         reports (ATTITUDE) and what it holds a setpoint on."""
         error = self._attitude_error.value
         roll, pitch, yaw = self.truth.attitude_rpy
-        return roll + error[0], pitch + error[1], _wrap(yaw + error[2])
+        return roll + error[0], pitch + error[1], wrap_angle(yaw + error[2])
 
     def _held_on_estimate(self, command: RotorCommand) -> RotorCommand:
         """The true attitude that puts the estimate at the command's: each angle less the
@@ -1012,7 +1003,7 @@ class MockPx4:
         return RotorCommand(
             command.roll_rad - e[0],
             command.pitch_rad - e[1],
-            _wrap(command.yaw_rad - e[2]),
+            wrap_angle(command.yaw_rad - e[2]),
             command.thrust_n,
         )
 
@@ -1053,7 +1044,7 @@ class MockPx4:
 
     def _supervise(self, t: float) -> None:
         """PX4's failsafes that the mock models: vision loss, offboard loss, take-off done."""
-        if self.estimator.expire(t):
+        if self.estimator.expire(t, float(self._param("EKF2_NOAID_TOUT")) * 1e-6):
             self._statustext(t, "Vision lost: no position estimate", mavlink.MAV_SEVERITY_WARNING)
         has_position = self.estimator.xy_valid
         if not self.armed:
@@ -1088,14 +1079,14 @@ class MockPx4:
     def _specific_force_frd(self) -> np.ndarray:
         """The truth's specific force (m/s^2, body FRD): R_ned->body (a_ned - g_ned), with the
         acceleration of the last step (what a 2 ms sample of the IMU sees)."""
-        rotation = _rotation(*self.truth.attitude_rpy)
-        return rotation.T @ (self._accel - np.array([0.0, 0.0, G]))
+        rotation = rotation_from_rpy(*self.truth.attitude_rpy)
+        return rotation.T @ (self._accel - np.array([0.0, 0.0, GRAVITY_MPS2]))
 
     def _accel_message_frd(self) -> np.ndarray:
         """The accelerometer as the autopilot streams it (m/s^2, body FRD): the truth's
         specific force, the IMU's bias (for PX4: what its EKF's bias estimate leaves) and the
-        message's own white noise (ACCEL_NOISE_MPS2)."""
-        noise = self._accel_message_rng.normal(0.0, self.ACCEL_NOISE_MPS2, 3)
+        message's own white noise (accel_noise_mps2)."""
+        noise = self._accel_message_rng.normal(0.0, self._accel_noise)
         return self._specific_force_frd() + self._imu_bias + noise
 
     def _takeoff_reached(self) -> bool:
@@ -1161,7 +1152,7 @@ class MockPx4:
         """On the ground and not asked to climb: spin at idle, forget the holds."""
         self._vel_integral[:] = 0.0
         self._hold[:] = math.nan
-        return RotorCommand(0.0, 0.0, self._yaw_sp, 0.1 * self.mass_kg * G)
+        return RotorCommand(0.0, 0.0, self._yaw_sp, 0.1 * self.mass_kg * GRAVITY_MPS2)
 
     def _mode_setpoint(self, roll_s: float, pitch_s: float, climb: float, tilt: float) -> Setpoint:
         p = self.estimator.position
@@ -1191,7 +1182,9 @@ class MockPx4:
         forward, right = self._deadzone(pitch_s), self._deadzone(roll_s)
         if self.mode == Px4Mode.ALTCTL:  # sticks tilt the vehicle, nothing holds it
             acc[:2] = _heading_to_ned(
-                G * math.tan(forward * tilt), G * math.tan(right * tilt), self._yaw_sp
+                GRAVITY_MPS2 * math.tan(forward * tilt),
+                GRAVITY_MPS2 * math.tan(right * tilt),
+                self._yaw_sp,
             )
         elif forward or right:
             self._hold[:2] = math.nan
@@ -1340,7 +1333,7 @@ class MockPx4:
         n, e, d = truth.position_ned
         lat = REF_LAT_DEG + math.degrees(n / EARTH_RADIUS_M)
         lon = REF_LON_DEG + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(REF_LAT_DEG))))
-        specific = self._specific_force_frd() / G * 1000  # mG, FRD
+        specific = self._specific_force_frd() / GRAVITY_MPS2 * 1000  # mG, FRD
         vel_cm = [int(max(-32767, min(32767, v * 100))) for v in truth.velocity_ned]
         self._mav.hil_state_quaternion_send(
             int(now * 1e6),

@@ -14,10 +14,11 @@ import math
 import numpy as np
 
 from companion.config import Config
+from sensors.geometry import rotation_from_rpy
 from sensors.pozyx import anchors_ned
 from sim.devices import PozyxDevice, TfminiDevice
 from sim.sensor_models import TfminiModel, UwbModel
-from sim.vehicle import rng_for, rotation_from_rpy
+from sim.vehicle import rng_for
 from sim.world import World
 
 LIDAR_PERIOD_S = 0.01  # TFMini: 100 Hz

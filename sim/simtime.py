@@ -9,7 +9,8 @@ actions, on one simulated clock, as fast as the host allows:
 - the sensors as the companion's drivers deliver them: TFMini frames (sim.sensor_models ->
   sensors.tfmini's parser) at 100 Hz, the Pozyx solution at [uwb].rate_hz, the autopilot's
   ATTITUDE and accelerometer at 50 Hz (the mock's estimate, with its error);
-- the mock with the real PX4 SIH's attitude-estimate error (PX4_SIH_ATTITUDE_ERROR);
+- the mock with the real PX4 SIH's attitude-estimate error and accelerometer noise
+  (PX4_SIH_ATTITUDE_ERROR, PX4_SIH_ACCEL_NOISE_MPS2);
 - the companion's sends as MAVLink to the mock's socket: SET_ATTITUDE_TARGET as MAVSDK's
   set_attitude (type_mask 7), VISION_POSITION_ESTIMATE, DO_SET_MODE; the scenario's
   arm / take-off as a ground station's COMMAND_LONG. Each datagram is read by the mock's next
@@ -30,13 +31,21 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.config import Config
 from companion.core import CompanionCore, LinkInputs
+from flight_modes.modes import Request
+from sensors.geometry import rotation_from_rpy
 from sensors.readings import AccelSample, AttitudeSample, UwbFix
 from sensors.tfmini import TfminiParser, encode_frame
-from sim.mock_autopilot import PX4_SIH_ATTITUDE_ERROR, REF_ALT_M, euler_to_quaternion, for_vehicle
+from sim.mock_autopilot import (
+    PX4_SIH_ACCEL_NOISE_MPS2,
+    PX4_SIH_ATTITUDE_ERROR,
+    REF_ALT_M,
+    euler_to_quaternion,
+    for_vehicle,
+)
 from sim.px4_modes import Px4Mode
 from sim.scenario import Scenario
 from sim.sensor_models import TfminiModel, UwbModel
-from sim.vehicle import VehicleSim, rng_for, rotation_from_rpy
+from sim.vehicle import VehicleSim, rng_for
 
 mav = mavlink2
 LIDAR_PERIOD_S, TICK_S, ATTITUDE_PERIOD_S = 0.01, 0.02, 0.02
@@ -63,7 +72,11 @@ def run_simtime(scenario: Scenario, config: Config) -> SimTimeRun:
         initial_yaw=scenario.initial_yaw_rad, wind=scenario.wind,
     )  # fmt: skip
     mock = for_vehicle(
-        vehicle, listen_port=0, seed=scenario.seed, attitude_error=PX4_SIH_ATTITUDE_ERROR
+        vehicle,
+        listen_port=0,
+        seed=scenario.seed,
+        attitude_error=PX4_SIH_ATTITUDE_ERROR,
+        accel_noise_mps2=PX4_SIH_ACCEL_NOISE_MPS2,
     )
     link = _Sender(mock.port, 1, COMPANION_COMPONENT)
     gcs = _Sender(mock.port, 255, 190)
@@ -166,7 +179,7 @@ def _inputs(mock, t: float, channels) -> LinkInputs:
         local = (*map(float, mock.estimator.position), *map(float, mock.estimator.velocity))
     return LinkInputs(
         t=t, flight_mode=mock.mode_name, armed=mock.armed, in_air=not mock.landed,
-        heartbeat_t=t, rc_channels=tuple(channels), rc_t=t, rc_receiver_ok=True, lidar_t=t,
+        heartbeat_t=t, rc_channels=tuple(channels), rc_t=t, rc_receiver_ok=True,
         local_ned=local, local_t=t,
     )  # fmt: skip
 
@@ -201,7 +214,7 @@ def _apply(link, result, core: CompanionCore) -> None:
         )  # fmt: skip
     if result.request is not None:
         kind, restore = result.request
-        mode = core.link.flavour.offboard_mode if kind == "enter_offboard" else restore
+        mode = core.link.flavour.offboard_mode if kind == Request.ENTER_OFFBOARD else restore
         main, sub = core.link.flavour.modes.get(mode, Px4Mode.ALTCTL.value)
         link.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, main, sub, 0, 0, 0, 0)
 

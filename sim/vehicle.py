@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.config import Thruster, Vehicle
+from sensors.geometry import GRAVITY_MPS2, rotation_from_rpy, rpy_from_rotation, wrap_angle
 from sim.aero import (
     CALM,
     X930_AERO,
@@ -43,8 +44,6 @@ from sim.aero import (
 )
 from sim.interfaces import RotorCommand, TruthState
 from sim.world import World
-
-GRAVITY = 9.80665
 
 
 @dataclass(frozen=True)
@@ -167,37 +166,6 @@ def rng_for(seed: int, source: str) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(source.encode())])
 
 
-def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Body FRD -> world NED rotation matrix (ZYX Euler angles, rad)."""
-    cr, sr, cp, sp, cy, sy = (
-        math.cos(roll),
-        math.sin(roll),
-        math.cos(pitch),
-        math.sin(pitch),
-        math.cos(yaw),
-        math.sin(yaw),
-    )
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
-def rpy_from_rotation(r: np.ndarray) -> tuple[float, float, float]:
-    return (
-        math.atan2(r[2, 1], r[2, 2]),
-        -math.asin(max(-1.0, min(1.0, r[2, 0]))),
-        math.atan2(r[1, 0], r[0, 0]),
-    )
-
-
-def wrap_angle(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b for 3-vectors (np.cross costs ten times more on these sizes)."""
     return np.array(
@@ -254,10 +222,10 @@ class VehicleSim:
         self.rot = rotation_from_rpy(0.0, 0.0, initial_yaw)
         self.w = np.zeros(3)
         airborne = self._height_above_floor() > airframe.rest_height_m + 0.05
-        self.thrust_n = self.mass * GRAVITY if airborne else 0.0  # placed in the air: hovering
+        self.thrust_n = self.mass * GRAVITY_MPS2 if airborne else 0.0  # placed in the air: hovering
         self.rate_integral = np.zeros(3)
         self.rotor_thrusts_n: np.ndarray | None = None  # step_motors only: each rotor's (N)
-        self.specific_force_frd = self.rot.T @ np.array([0.0, 0.0, -GRAVITY])  # what an
+        self.specific_force_frd = self.rot.T @ np.array([0.0, 0.0, -GRAVITY_MPS2])  # what an
         # accelerometer reads (m/s^2, body FRD): at rest on the gear or hovering, -g along z
         self._setpoints: deque[tuple[float, float, float]] = deque()  # the attitude delay line
         self._yaw_filter: list[float] | None = None  # filtered yaw setpoint, its rate
@@ -338,7 +306,7 @@ class VehicleSim:
         body_f = body_f + np.array([0.0, 0.0, -thrust]) + self._drag(wind)
         contact_f, contact_m = self._contacts()
 
-        gravity = np.array([0.0, 0.0, self.mass * GRAVITY])
+        gravity = np.array([0.0, 0.0, self.mass * GRAVITY_MPS2])
         force = self.rot @ body_f + aero_f + contact_f + gravity + self.external_force_ned
         torque = (
             rotor_torque(ground_effect) + body_m + self.rot.T @ (aero_m + contact_m)

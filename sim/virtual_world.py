@@ -19,6 +19,11 @@ scenario's world (walls, anchors) and the vehicle pose that the autopilot itself
   from these very sensors, so an error in it is seen back as truth and never corrected; the
   ground truth has no such loop.
 
+Faults (`nwps sitl --fault uwb_outage@T | sensors_lost@T`): whoever runs the bridge writes
+the kinds to silence, one per line, to FAULTS_FILE in the companion's log directory:
+``uwb_outage`` silences the Pozyx, ``lidar_dead`` every TFMini. The bridge reads it every
+FAULTS_POLL_S.
+
 Frames: world local NED (that of the scenario, ``sim/world.py``), body FRD; SI units.
 """
 
@@ -46,6 +51,9 @@ HIL_REQUEST_S = 0.5  # a request sent before the link is up is lost: ask until i
 HIL_WAIT_S = 5.0  # no ground truth this long from the first ask: an autopilot without it
 LOG_EVERY = 2  # one row of virtual_world.csv per 2 LIDAR frames (50 Hz)
 LOG_COLUMNS = ["t_mono", "source", "n", "e", "d", "roll", "pitch", "yaw", "wall_distance_m"]
+FAULTS_FILE = "virtual_faults"  # in the log directory: the sensors to silence, one per line
+FAULTS_POLL_S = 0.1
+SENSOR_FAULTS = ("uwb_outage", "lidar_dead")
 
 
 class VirtualWorldError(Exception):
@@ -181,6 +189,25 @@ def require_tilt(config: Config) -> None:
         )
 
 
+def read_faults(path: Path | None) -> frozenset[str]:
+    """The sensor faults FAULTS_FILE asks for (unknown lines ignored); none without it."""
+    try:
+        lines = path.read_text().split() if path is not None else []
+    except OSError:
+        return frozenset()
+    return frozenset(line for line in lines if line in SENSOR_FAULTS)
+
+
+def write_faults(log_dir: Path, kinds) -> None:
+    """Ask the bridge of the companion logging to log_dir to silence these sensors."""
+    unknown = set(kinds) - set(SENSOR_FAULTS)
+    if unknown:
+        raise ValueError(f"not a virtual sensor fault: {sorted(unknown)}")
+    path = Path(log_dir) / FAULTS_FILE
+    path.with_suffix(".tmp").write_text("\n".join(sorted(kinds)) + "\n")
+    path.with_suffix(".tmp").replace(path)  # whole, never half written
+
+
 class VirtualWorld:
     """The bridge: a SensorRig in the scenario's world, fed from a PoseSource by a thread."""
 
@@ -194,6 +221,8 @@ class VirtualWorld:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._log: TickLog | None = None
+        self._faults_path: Path | None = None
+        self.silenced: frozenset[str] = frozenset()  # of SENSOR_FAULTS
 
     def companion_config(self, config: Config) -> Config:
         """``config`` with the bridge's pseudo-terminals as the LIDAR and Pozyx ports."""
@@ -210,20 +239,28 @@ class VirtualWorld:
         truth = TRUTH_MESSAGES[link.flavour.name]
         self.source = PoseSource(link, self.scenario.initial_position_ned, truth)
         self._log = TickLog(Path(log_dir) / "virtual_world.csv", LOG_COLUMNS)
+        self._faults_path = Path(log_dir) / FAULTS_FILE
         self._thread = threading.Thread(target=self._run, name="virtual-world", daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
-        next_frame = next_uwb = self.clock()
+        next_frame = next_uwb = next_poll = self.clock()
         frame = 0
         while not self._stop.is_set():
             now = self.clock()
+            if now >= next_poll:
+                self.silenced = read_faults(self._faults_path)
+                next_poll = now + FAULTS_POLL_S
             pose = self.source.pose(now)
             if pose is not None:
-                self.rig.emit_lidars(pose.position_ned, pose.attitude_rpy)
-                self.frames[pose.source] += 1
+                if "lidar_dead" not in self.silenced:
+                    self.rig.emit_lidars(pose.position_ned, pose.attitude_rpy)
+                    self.frames[pose.source] += 1
                 if now >= next_uwb:
-                    self.rig.emit_uwb(pose.position_ned, pose.attitude_rpy, now)
+                    # An outage makes the tag's positioning fail; not emitting would leave
+                    # the Pozyx answering its last solution, a frozen fix.
+                    outage = "uwb_outage" in self.silenced
+                    self.rig.emit_uwb(pose.position_ned, pose.attitude_rpy, now, outage=outage)
                     next_uwb = now + self.rig.uwb_period_s
                 if frame % LOG_EVERY == 0:
                     self._write(now, pose)

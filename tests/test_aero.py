@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from companion.config import load_config
+from sensors.geometry import GRAVITY_MPS2
 from sim.aero import (
     X930_AERO,
     Wind,
@@ -19,11 +20,11 @@ from sim.aero import (
     wall_normal_force,
 )
 from sim.interfaces import RotorCommand
-from sim.vehicle import GRAVITY, VehicleSim, rng_for
+from sim.vehicle import VehicleSim, rng_for
 from sim.world import Box, outdoor, paper_lab
 
 VEHICLE = load_config().vehicle
-HOVER_N = VEHICLE.mass_kg * GRAVITY
+HOVER_N = VEHICLE.mass_kg * GRAVITY_MPS2
 R = X930_AERO.rotor_radius_m
 
 
@@ -39,7 +40,7 @@ def test_ground_effect_lifts_a_hovering_vehicle_per_the_formula():
     sim = VehicleSim(VEHICLE, outdoor(), seed=0, initial_position_ned=(0, 0, -0.5))
     state = sim.step(RotorCommand(0, 0, 0, HOVER_N), (0, 0, 0, 0))
     rotor_height = 0.5 + X930_AERO.rotor_plane_z_m * -1
-    expected_up = (ground_effect_ratio(rotor_height, X930_AERO) - 1) * GRAVITY
+    expected_up = (ground_effect_ratio(rotor_height, X930_AERO) - 1) * GRAVITY_MPS2
     assert -state.velocity_ned[2] / sim.dt == pytest.approx(expected_up, rel=0.01)
 
 

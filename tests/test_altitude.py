@@ -8,8 +8,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from flight_modes.altitude import AltitudeConfig, G, start_altitude, step_altitude
+from flight_modes.altitude import AltitudeConfig, start_altitude, step_altitude
 from flight_modes.tilt import force_to_attitude, thrust_for_tilt
+from sensors.geometry import GRAVITY_MPS2
 
 MASS = 4.5  # kg, the X930 in sitl_configs/x930.toml
 
@@ -20,8 +21,8 @@ def fly(config, hover_true, seconds, throttle=lambda t: 0.0, h0=1.0, target0=Non
     The real hover thrust (hover_true) differs from the configured one, as a real battery
     does: only the integral term can remove the resulting offset.
     """
-    max_thrust_n = MASS * G / hover_true
-    h, v, thrust_n = h0, 0.0, MASS * G
+    max_thrust_n = MASS * GRAVITY_MPS2 / hover_true
+    h, v, thrust_n = h0, 0.0, MASS * GRAVITY_MPS2
     state = start_altitude(0.0, h0 if target0 is None else target0)
     dt, tau, drag = 0.005, 0.05, 0.5
     history = []
@@ -31,7 +32,7 @@ def fly(config, hover_true, seconds, throttle=lambda t: 0.0, h0=1.0, target0=Non
             state, command = step_altitude(config, state, t, h, v, throttle(t))
             history.append((t, h, command, state.target_m))
         thrust_n += (command * max_thrust_n - thrust_n) * dt / tau
-        v += (thrust_n - MASS * G - drag * v) / MASS * dt
+        v += (thrust_n - MASS * GRAVITY_MPS2 - drag * v) / MASS * dt
         h += v * dt
     return history
 
@@ -61,7 +62,7 @@ def test_target_stays_within_reach_of_the_vehicle():
         state, thrust = step_altitude(config, state, k * 0.02, 1.0, 0.0, 1.0)
     assert state.target_m == pytest.approx(1.0 + config.max_error_m)
     assert abs(state.integral_mps2) <= config.max_integral_mps2
-    assert thrust == pytest.approx(config.hover_thrust * (1 + config.max_accel_mps2 / G))
+    assert thrust == pytest.approx(config.hover_thrust * (1 + config.max_accel_mps2 / GRAVITY_MPS2))
 
 
 def test_invalid_height_gives_hover_thrust():
@@ -84,7 +85,7 @@ def forward_model(roll, pitch, weight):
 def test_tilt_realises_the_force_or_its_limited_version(fx, fy):
     max_tilt = math.radians(10.0)
     roll, pitch = force_to_attitude((fx, fy), MASS, max_tilt)
-    weight = MASS * G
+    weight = MASS * GRAVITY_MPS2
     gx, gy = forward_model(roll, pitch, weight)
     tilt = math.acos(math.cos(roll) * math.cos(pitch))
     assert tilt <= max_tilt + 1e-9

@@ -31,6 +31,7 @@ from companion.core import CompanionCore
 from companion.link import AutopilotLink, LinkError, rc_receiver_health, receiver_verdict
 from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output, px4_actuator_command
+from sensors.geometry import GRAVITY_MPS2
 from sim.mock_ardupilot import (
     SCALED_IMU_NOISE_MPS2,
     CopterMode,
@@ -174,13 +175,19 @@ def test_parameters_travel_as_c_cast_floats(rig):
     assert values["RC_OVERRIDE_TIME"].param_value == pytest.approx(0.7)
 
 
-def test_guided_nogps_needs_flight_vision_and_the_origin_which_is_set_once(rig):
-    """Stricter than ArduCopter 4.7, which takes GUIDED_NOGPS disarmed on the ground."""
+def test_guided_nogps_is_accepted_on_the_ground_as_arducopter_does_and_the_origin_set_once(rig):
+    """As ArduCopter 4.7 (measured on its SITL): GUIDED_NOGPS is accepted disarmed, on the
+    ground, before the vision and the origin; it only holds there. The companion's own guard
+    keeps it from asking (test_the_companions_guard_keeps_guided_nogps_off_the_ground)."""
     sim, vehicle, rng = rig
     feed = vision_feed(sim.client, lambda: vehicle.state, rng)
     sim.run(0.5, feed)
     assert sim.mock.dropped["vision before the EKF origin"] > 0
-    assert _set_mode(sim, GUIDED_NOGPS, feed) == mavlink.MAV_RESULT_FAILED
+    start = vehicle.state.position_ned
+    assert _set_mode(sim, GUIDED_NOGPS, feed) == mavlink.MAV_RESULT_ACCEPTED
+    sim.run(1.0, feed)
+    assert _mode(sim) == GUIDED_NOGPS and not sim.mock.armed
+    assert vehicle.state.position_ned == pytest.approx(start, abs=1e-3)  # it stays put
     assert not sim.client.of("LOCAL_POSITION_NED")
     _origin(sim)
     sim.run(0.5, feed)
@@ -193,8 +200,7 @@ def test_guided_nogps_needs_flight_vision_and_the_origin_which_is_set_once(rig):
     sim.run(0.2, feed)
     assert len(sim.client.of("GPS_GLOBAL_ORIGIN")) == 1  # no second answer
     assert sim.mock.origin == pytest.approx((43.3336, -8.4115, 0.0))
-    assert _set_mode(sim, GUIDED_NOGPS, feed) == mavlink.MAV_RESULT_FAILED  # on the ground
-    assert any("not flying" in m.text for m in sim.client.of("STATUSTEXT"))
+    assert _set_mode(sim, LOITER, feed) == mavlink.MAV_RESULT_ACCEPTED
     _take_off(sim, feed)
     assert _set_mode(sim, GUIDED_NOGPS, feed) == mavlink.MAV_RESULT_ACCEPTED
 
@@ -385,7 +391,9 @@ def test_scaled_imu_comes_only_when_asked_in_milli_g():
         assert client.ack(interval) == mavlink.MAV_RESULT_ACCEPTED
         assert abs(len(imu) - 100) <= 1
         milli_g = np.array([(m.xacc, m.yacc, m.zacc) for m in imu])
-        sigma_mg = (5 * IMU_BIAS_MPS2 + 5 * SCALED_IMU_NOISE_MPS2 / math.sqrt(len(imu))) / 9.80665
+        sigma_mg = (
+            5 * IMU_BIAS_MPS2 + 5 * SCALED_IMU_NOISE_MPS2 / math.sqrt(len(imu))
+        ) / GRAVITY_MPS2
         assert milli_g.mean(axis=0) == pytest.approx([0, 0, -1000], abs=1000 * sigma_mg + 1)
         client.command(interval, mavlink.MAVLINK_MSG_ID_SCALED_IMU, -1)
         sim.run(0.1)
@@ -403,8 +411,9 @@ def test_scaled_imu_comes_only_when_asked_in_milli_g():
 def test_the_link_talks_to_ardupilot_as_its_onboard_computer(against_mock):
     """The companion's AutopilotLink (real MAVSDK 4.1) against the mock in real time: mode from
     the heartbeat, the EKF origin confirmed, thruster commands taken by the script, all from
-    the vehicle's own system id as component 191, and GUIDED_NOGPS refused (on the ground, no
-    vision yet) as an error, not a hang."""
+    the vehicle's own system id as component 191; GUIDED_NOGPS taken on the ground without
+    vision, as ArduCopter 4.7 takes it, and a refusal (injected: the mock refuses every mode)
+    an error, not a hang."""
     settings = parse_link_settings(load_config(ARDUPILOT_CONFIG))
     mock = MockArduPilot(vehicle_step=None, listen_port=0, params=THRUSTER_PARAMS)
     slow = ("ATTITUDE", "LOCAL_POSITION_NED", "RC_CHANNELS")
@@ -421,21 +430,27 @@ def test_the_link_talks_to_ardupilot_as_its_onboard_computer(against_mock):
                 if link.state.origin_set and link.state.flight_mode == "LOITER":
                     break
                 await asyncio.sleep(0.05)
+            await link.start_offboard()  # on the ground, no vision: as ArduCopter 4.7
+            accepted = mock.mode_name
+            mock._request_mode = lambda mode, now: mavlink.MAV_RESULT_FAILED  # a refusal
             with pytest.raises(LinkError, match="GUIDED_NOGPS refused"):
                 await link.start_offboard()
-            return link.state
+            return link.state, accepted
         finally:
             await link.close()
 
-    state = against_mock(mock, session)
+    state, accepted = against_mock(mock, session)
+    assert accepted == "GUIDED_NOGPS"
     assert state.origin_set and mock.origin == pytest.approx(settings.ekf_origin)
     rates = [1 / mock._stream_period[name] for name in slow]
     assert rates == pytest.approx([50.0, 30.0, 20.0])
-    assert state.flight_mode == "LOITER" and not state.armed
+    assert not state.armed
     assert mock.script_commands > 0
     assert mock.thruster_commands == pytest.approx([0.5, 0.0, 0.0, -1.0])
     assert mock.senders == {(1, 191)}
-    assert (SET_MODE, mavlink.MAV_RESULT_FAILED) in [(a[1], a[2]) for a in mock.acks]
+    acks = [(a[1], a[2]) for a in mock.acks]
+    assert (SET_MODE, mavlink.MAV_RESULT_ACCEPTED) in acks
+    assert (SET_MODE, mavlink.MAV_RESULT_FAILED) in acks
 
 
 # ---------------------------------------------------------------------- real-time SITL
@@ -474,6 +489,58 @@ def test_sitl_auto_horizontal_holds_at_the_wall_on_ardupilot(tmp_path):
     after = run.truth_after(15.0 + SLACK_S)
     assert run.autopilot_modes(after) == {"LOITER"}  # handed back to the pilot's mode
     assert run.max_thruster_command(after) < 1e-9
+
+
+GROUND_SWITCH = """
+description = "armed on the ground, the switch to Auto-horizontal before any take-off"
+duration_s = 6.0
+seed = 5
+
+[world]
+kind = "paper_lab"
+
+[initial]
+position_ned_m = [-2.5, 0.0, -0.30]
+yaw_deg = 0.0
+
+[[actions]]
+t = 0.5
+command = "arm"
+
+[pilot]
+interpolation = "hold"
+
+[[pilot.keyframes]]
+t = 0.0
+mode_switch = "manual"
+throttle = 0.0
+
+[[pilot.keyframes]]
+t = 2.0
+mode_switch = "auto_horizontal"
+"""
+
+
+@pytest.mark.sitl
+def test_the_companions_guard_keeps_guided_nogps_off_the_ground(tmp_path):
+    """The mock takes GUIDED_NOGPS on the ground as ArduCopter 4.7 does, so only the
+    companion's own guard (flight_modes: flying = armed and in the air) keeps the vehicle out
+    of it: armed on its gear with the switch at Auto-horizontal, the companion refuses,
+    says so, and never asks; the vehicle stays on the ground in LOITER, thrusters off."""
+    path = tmp_path / "ground_switch.toml"
+    path.write_text(GROUND_SWITCH)
+    run = fly(tmp_path, str(path), config=ARDUPILOT)
+    assert run.summary["companion_exit_code"] == 0
+    assert run.summary["modes"] == ["manual"]
+    refusals = [e["t"] for e in run.events
+                if e["kind"] == "statustext" and "refused, not flying" in e["text"]]  # fmt: skip
+    assert refusals
+    ticks_before = run.ticks["t"] <= refusals[0]  # companion ticks: monotonic time
+    assert run.ticks["armed"][ticks_before][-1] == 1  # it came armed, on the ground
+    t = run.truth["t"]
+    assert run.autopilot_modes(t >= 0.0) == {"LOITER"}  # never GUIDED_NOGPS
+    assert run.max_thruster_command(t >= 0.0) < 1e-9
+    assert np.all(run.truth["d"] > -0.35)  # on its gear throughout
 
 
 @pytest.mark.sitl

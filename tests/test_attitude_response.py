@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim.attitude_response import (
@@ -43,6 +43,7 @@ def samples(t_end, rng, rate_hz=100.0):
     return np.sort(t + rng.uniform(-0.002, 0.002, len(t)))
 
 
+@settings(max_examples=25, deadline=None)  # 0.8 s an example: 100 took 78 s of CI's 25 min
 @given(
     # From one send period (20 ms) up: PX4 measured 40-50 ms; at a zero delay, the search's
     # boundary, the fit trades delay for wn (wn 5 % high seen at 0 s, 15 rad/s).

@@ -15,14 +15,14 @@ import math
 import pytest
 
 from companion.config import load_config
-from companion.core import CompanionCore, ForceLag, LinkInputs
+from companion.core import CompanionCore, LinkInputs
 from sensors.readings import AttitudeSample
 
 
 def _inputs(t: float) -> LinkInputs:
     return LinkInputs(
         t=t, flight_mode="POSCTL", armed=True, in_air=True, heartbeat_t=t,
-        rc_channels=(1500,) * 8, rc_t=t, rc_receiver_ok=True, lidar_t=t,
+        rc_channels=(1500,) * 8, rc_t=t, rc_receiver_ok=True,
     )  # fmt: skip
 
 
@@ -37,17 +37,6 @@ def test_the_yaw_setpoint_is_the_autopilots_heading_whatever_the_estimates_frame
     assert core.estimator.heading_offset_rad == pytest.approx(-autopilot_yaw, abs=1e-9)
     sent = result.attitude_setpoint[2]
     assert math.remainder(sent - autopilot_yaw, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
-
-
-def test_force_lag_follows_its_command_with_its_time_constant():
-    lag = ForceLag(0.15, 2)
-    lag.advance(0.0)
-    lag.command((1.0, -2.0))
-    f = lag.advance(0.15)
-    assert f == pytest.approx((1 - math.exp(-1), -2 * (1 - math.exp(-1))))
-    assert lag.advance(0.15) == f  # no time, no change
-    lag.reset()
-    assert lag.advance(1.0) == (0.0, 0.0)
 
 
 @pytest.mark.parametrize(

@@ -8,7 +8,8 @@ import pytest
 
 from companion.config import load_config
 from sensors.estimator import Estimator, body_to_ned
-from sensors.readings import GRAVITY_MPS2, AccelSample, AttitudeSample
+from sensors.geometry import GRAVITY_MPS2
+from sensors.readings import AccelSample, AttitudeSample
 
 G = GRAVITY_MPS2
 

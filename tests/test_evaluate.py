@@ -14,9 +14,9 @@ from hypothesis import strategies as st
 
 from companion.cli import main as nwps
 from companion.config import load_config
+from sensors.geometry import GRAVITY_MPS2
 from sim import evaluate
 from sim.aero import X930_AERO
-from sim.vehicle import GRAVITY
 
 NWPS, PAPER_NWPS, UWB = evaluate.NWPS, evaluate.PAPER_NWPS, evaluate.UWB
 
@@ -104,7 +104,7 @@ def test_traverse_thrusters_stay_level_tilting_pitches_as_drag_demands(campaign)
     out = tilt["legs"][0]
     # Level flight at speed v by tilting: tan(pitch) = drag(v) / (m g); wind within 1 deg.
     v = out["speed_mps"]
-    steady = math.degrees(math.atan((c1 * v + c2 * v * v) / (vehicle.mass_kg * GRAVITY)))
+    steady = math.degrees(math.atan((c1 * v + c2 * v * v) / (vehicle.mass_kg * GRAVITY_MPS2)))
     assert out["pitch_steady_deg"] == pytest.approx(steady, abs=1.0)
     assert tilt["max_tilt_deg"] > 4.0
     assert out["pitch_peak_deg"] > out["pitch_steady_deg"]

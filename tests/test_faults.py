@@ -22,6 +22,7 @@ from hypothesis import strategies as st
 
 from companion.config import ConfigError, load_config
 from flight_modes.rc import RcConfig, SwitchPosition, debouncer
+from sensors.geometry import GRAVITY_MPS2
 from sensors.multilateration import multilaterate
 from sensors.pozyx import anchors_ned
 from sensors.readings import UwbRanges
@@ -170,7 +171,7 @@ def test_a_multipath_fault_is_signed_and_the_other_sizes_are_not(tmp_path):
 def test_a_gust_pushes_the_vehicle_towards_the_wall():
     vehicle = VehicleSim(CONFIG.vehicle, paper_lab(), seed=1, initial_position_ned=(-2, 0, -1.5))
     vehicle.external_force_ned = gust_force_ned([Fault(0, "gust", magnitude=3.0)], TOWARDS_WALL)
-    hover = RotorCommand(0.0, 0.0, 0.0, vehicle.mass * 9.80665)
+    hover = RotorCommand(0.0, 0.0, 0.0, vehicle.mass * GRAVITY_MPS2)
     for _ in range(500):  # 1 s
         truth = vehicle.step(hover, [0.0] * 4)
     # 3 N on 4.5 kg for 1 s: 0.33 m without drag; drag at < 0.7 m/s takes a few cm of it

@@ -4,6 +4,7 @@ option, the hold figures of the summary."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from hypothesis import strategies as st
 
 from companion.cli import UsageError
 from companion.param_files import Param
-from sim.firmware.command import parse_fault
+from sim.firmware.command import parse_fault, run_firmware
 from sim.firmware.gcs import decode_param, encode_param
 from sim.firmware.params import load_params
 from sim.firmware.pilot import FirmwarePilot, PilotError
@@ -70,6 +71,7 @@ class FakeAutopilot:
     """Arms and finishes its take-off only after a delay, as a real one does."""
 
     name = "px4"
+    throttle_centred_until_airborne = False
 
     def __init__(self, clock, arm_after_s=0.3, takeoff_s=0.6, refuse=()):
         self.clock, self.arm_after_s, self.takeoff_s = clock, arm_after_s, takeoff_s
@@ -132,6 +134,30 @@ def test_the_scenario_clock_waits_for_armed_and_for_the_take_off():
     assert len(during) >= 4  # the transmitter went on while arming waited
 
 
+class ThrottleGcs(RcGcs):
+    def rc_override(self, channels):
+        self.rc.append((self.clock(), channels[2]))  # RC 3: the throttle
+
+
+@pytest.mark.parametrize("centred", [False, True])
+def test_arducopters_pilot_keeps_the_throttle_centred_until_the_take_off_has_finished(centred):
+    """The final test arms with the throttle at the bottom; on ArduCopter a NAV_TAKEOFF after
+    that never leaves the ground (its motors had not spooled up: ArduPilot PR #34440), so the
+    transmitter sends it centred until the take-off has finished; PX4 gets the scenario's."""
+    import dataclasses
+    import time
+
+    scenario = dataclasses.replace(load_scenario("final_test"), duration_s=3.0)
+    gcs, autopilot = ThrottleGcs(time.monotonic), FakeAutopilot(time.monotonic)
+    autopilot.throttle_centred_until_airborne = centred
+    FirmwarePilot(scenario, gcs, autopilot, {}).play()
+    took_off = autopilot._took_off_at
+    before = {us for t, us in gcs.rc if t < took_off - 0.06}
+    after = [us for t, us in gcs.rc if t > took_off + 0.06]
+    assert before == ({1500} if centred else {1000, 1800})  # the scenario: 0, then 0.8 at 1 s
+    assert after and after[0] == 1800 and after[-1] == 1500  # 0.8 climbing, 0.5 from 2.4 s
+
+
 def test_a_refused_action_ends_the_flight_naming_it_and_the_autopilots_words():
     import time
 
@@ -149,6 +175,17 @@ def test_faults_parse_or_name_what_is_wrong():
     for bad in ("gust@3", "rc_lost", "rc_lost@x", "rc_lost@-1"):
         with pytest.raises(UsageError, match="KIND@T"):
             parse_fault(bad)
+
+
+def test_sensor_faults_are_for_the_virtual_world_only(tmp_path):
+    """Our physics makes the sensors in the runner, not in the companion's virtual world:
+    refused before anything starts."""
+    scenario = dataclasses.replace(
+        load_scenario("firmware_fault"), faults=(parse_fault("sensors_lost@14"),)
+    )
+    with pytest.raises(UsageError, match="sensors_lost.*--physics builtin"):
+        run_firmware("px4", scenario, tmp_path, physics="nwps")
+    assert not (tmp_path / "firmware").exists()
 
 
 def test_hold_figures_measure_along_wall_motion_yaw_and_tilt_from_each_holds_start():

@@ -138,14 +138,37 @@ def hover_with_burst(fusion, rng, *, imu: bool, burst_m=0.4, seconds=13.0):
 
 @pytest.mark.parametrize("seed", [3, 4, 5])
 def test_the_accelerometer_keeps_a_multipath_burst_out_of_the_velocity(seed):
+    plain = hover_with_burst(
+        KalmanFusion(WALL, uwb_robust_k=0), np.random.default_rng(seed), imu=False
+    )
     aided = hover_with_burst(KalmanFusion(WALL), np.random.default_rng(seed), imu=True)
-    unaided = hover_with_burst(KalmanFusion(WALL), np.random.default_rng(seed), imu=False)
-    # 0.4 m over 0.28 s read as motion is ~1.4 m/s: the unaided filter believes about half of
-    # it (0.72 m/s in the soak). Aided, the velocity moves only as far as imu_accel_noise
-    # lets the UWB teach it: the error (its steady noise, ~0.1 m/s, included) stays under the
-    # pilot's full sideways speed in Auto-horizontal (0.3 m/s) and half the unaided one.
-    assert unaided > 0.5
-    assert aided < min(0.3, unaided / 2)
+    # 0.4 m over 0.28 s read as motion is ~1.4 m/s: the plain unaided filter believes about
+    # half of it (0.72 m/s in the soak). Aided (and with the robust UWB weights), the velocity
+    # moves only as far as imu_accel_noise lets the UWB teach it: the error (its steady noise,
+    # ~0.1 m/s, included) stays under the pilot's full sideways speed in Auto-horizontal
+    # (0.3 m/s) and half the plain one.
+    assert plain > 0.5
+    assert aided < min(0.3, plain / 2)
+
+
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_robust_uwb_weights_alone_keep_part_of_a_burst_out(seed):
+    """Without the IMU: fixes many sigma off their prediction count less (uwb_robust_k)."""
+    plain = hover_with_burst(
+        KalmanFusion(WALL, uwb_robust_k=0), np.random.default_rng(seed), imu=False
+    )
+    robust = hover_with_burst(KalmanFusion(WALL), np.random.default_rng(seed), imu=False)
+    assert robust < 0.8 * plain
+
+
+def test_fixes_within_the_noise_count_fully():
+    """Robust weights leave a fix within uwb_robust_k sigma as the plain filter has it."""
+    fusions = [KalmanFusion(WALL, uwb_robust_k=k) for k in (0.0, 1.0)]
+    for f in fusions:
+        f.on_uwb(0.0, (-1.5, 0.0, -1.0))
+        f.on_uwb(0.04, (-1.5, 0.05, -1.0))  # 5 cm: within 1 sigma of its innovation (0.14 m)
+    a, b = (f.state(0.04).position_ned for f in fusions)
+    assert np.allclose(a, b)
 
 
 def test_the_filter_integrates_a_measured_acceleration():

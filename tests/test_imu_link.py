@@ -25,9 +25,10 @@ from companion.app import Companion
 from companion.config import DEFAULT_CONFIG, load_config, parse_config
 from companion.link import IMU_RATE_HZ, IMU_RETRY_S, AutopilotLink, accel_frd
 from companion.settings import FLAVOURS, LinkSettings, parse_link_settings
+from sensors.geometry import GRAVITY_MPS2
 from sensors.readings import AccelSample
 from sim.mock_ardupilot import SCALED_IMU_NOISE_MPS2, MockArduPilot
-from sim.mock_autopilot import DEFAULT_RATES_HZ, HIGHRES_IMU_NOISE_MPS2, IMU_BIAS_MPS2, G, MockPx4
+from sim.mock_autopilot import DEFAULT_RATES_HZ, HIGHRES_IMU_NOISE_MPS2, IMU_BIAS_MPS2, MockPx4
 
 ARDUPILOT_CONFIG = Path(__file__).resolve().parent.parent / "sitl_configs" / "x930_ardupilot.toml"
 int16 = st.integers(-32768, 32767)
@@ -44,10 +45,15 @@ def test_the_flavours_units_become_metres_per_second_squared(x, y, z, flavour):
 
 
 def test_px4_sends_metres_per_second_squared_and_ardupilot_milli_g():
-    at_rest = {"px4": -G, "ardupilot": -1000}  # HIGHRES_IMU's and SCALED_IMU's zacc, level
+    at_rest = {
+        "px4": -GRAVITY_MPS2,
+        "ardupilot": -1000,
+    }  # HIGHRES_IMU's and SCALED_IMU's zacc, level
     for name, zacc in at_rest.items():
         fields = {"xacc": 0, "yacc": 0, "zacc": zacc}
-        assert accel_frd(fields, FLAVOURS[name].accel_to_mps2) == pytest.approx((0, 0, -G))
+        assert accel_frd(fields, FLAVOURS[name].accel_to_mps2) == pytest.approx(
+            (0, 0, -GRAVITY_MPS2)
+        )
 
 
 @given(
@@ -94,7 +100,7 @@ def _link_session(run, mock: MockPx4, settings: LinkSettings, accel_wanted: int)
             MockArduPilot,
             parse_link_settings(load_config(ARDUPILOT_CONFIG)),
             SCALED_IMU_NOISE_MPS2,
-            1e-3 * G,  # the int16 mG cast
+            1e-3 * GRAVITY_MPS2,  # the int16 mG cast
         ),
     ],
     ids=["px4", "ardupilot"],
@@ -109,7 +115,7 @@ def test_the_link_asks_for_the_accelerometer_and_stores_it_in_si(
     assert mock._stream_period[imu] == pytest.approx(1 / IMU_RATE_HZ)  # asked for, at 50 Hz
     assert state.counters["accel"] >= 10 and state.counters["accel_dropped"] == 0
     bound = 5 * IMU_BIAS_MPS2 + 5 * noise + rounding  # one sample
-    assert state.accel_frd == pytest.approx((0.0, 0.0, -G), abs=bound)  # level, at rest
+    assert state.accel_frd == pytest.approx((0.0, 0.0, -GRAVITY_MPS2), abs=bound)  # level, at rest
     assert state.accel_t > state.heartbeat_t - 5.0  # the companion's clock at arrival
 
 

@@ -20,13 +20,13 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.config import load_config
+from sensors.geometry import GRAVITY_MPS2
 from sim.interfaces import TruthState
 from sim.mock_autopilot import (
     DEFAULT_PARAMS,
     HIGHRES_IMU_NOISE_MPS2,
     IMU_BIAS_MPS2,
     Estimator,
-    G,
     MockPx4,
     for_vehicle,
     int_to_param_float,
@@ -261,8 +261,10 @@ def test_vision_creates_the_local_position_and_its_loss_removes_it(rig):
     assert np.allclose([last.x, last.y, last.z], expected, atol=0.05)
 
     count = len(c.of("LOCAL_POSITION_NED"))
-    sim.run(1.0)  # vision stops: invalid after 0.5 s
-    assert len(c.of("LOCAL_POSITION_NED")) - count <= 16
+    sim.run(0.9)  # vision stops: dead reckoning for EKF2_NOAID_TOUT (1 s), then invalid
+    assert sim.mock.estimator.xy_valid
+    sim.run(0.2)
+    assert len(c.of("LOCAL_POSITION_NED")) - count <= 31  # 30 Hz for 1 s, then none
     assert not sim.mock.estimator.xy_valid
 
 
@@ -615,7 +617,9 @@ def test_highres_imu_streams_at_50_hz_the_specific_force_at_rest(link_only):
     imu = c.of("HIGHRES_IMU")[start:]
     assert abs(len(imu) - 100) <= 1  # 50 Hz for 2 s of simulated time
     accel = np.array([(m.xacc, m.yacc, m.zacc) for m in imu])
-    assert accel.mean(axis=0) == pytest.approx([0.0, 0.0, -G], abs=_accel_bound(len(imu)))
+    assert accel.mean(axis=0) == pytest.approx(
+        [0.0, 0.0, -GRAVITY_MPS2], abs=_accel_bound(len(imu))
+    )
     # the noise per message as modelled: the std of 100 draws is within 30 % (4 sigma)
     assert accel.std(axis=0) == pytest.approx([HIGHRES_IMU_NOISE_MPS2] * 3, rel=0.3)
     assert all(m.fields_updated & 0b111111 == 0b111111 for m in imu)  # accelerometer and gyro

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from companion.config import ConfigError, load_config
 from flight_modes.modes import (
     HORIZONTAL,
+    PLACE_LEAD_M,
     Mode,
     ModeInputs,
     ModesConfig,
@@ -311,13 +312,12 @@ def test_contact_request_targets_the_tool_reach():
     assert not out.reference.contact and out.reference.distance_m >= CFG.min_hold_m
 
 
-def test_deadline_misses_are_counted_and_announced_on_the_edge():
+def test_deadline_misses_are_announced_on_the_edge():
     f = Flight(switch=SwitchPosition.MANUAL_HORIZONTAL)
     pattern = [True, False, False, True, False, True]
     outs = [f.tick(deadline_ok=ok) for ok in pattern]
-    assert [o.fallback_allocation for o in outs] == [not ok for ok in pattern]
     assert sum("deadline_missed" in o.failsafes for o in outs) == 2
-    assert f.state.deadline_misses == pattern.count(False)
+    assert not f.state.deadline_missed  # the last tick made its deadline
     assert outs[-1].mode == Mode.MANUAL_HORIZONTAL  # a missed deadline is not a mode change
 
 
@@ -549,3 +549,19 @@ def test_estimate_fields_carry_the_wall_edges():
     held = replace(estimate(), along_limits_m=(-1.0, 1.0), edge_side=1)
     f = estimate_fields(held, 10.1, 0.2)
     assert f["wall_ok"] and f["along_limits_m"] == (-1.0, 1.0) and f["edge_side"] == 1
+
+
+def test_auto_horizontal_with_the_roll_stick_centred_holds_its_place_along_the_wall():
+    f = auto_flight()  # entered at along_wall_m = 0
+    out = f.tick(along_wall_m=0.05)  # slid 5 cm right with the stick centred: come back
+    assert out.reference.velocity_mps[1] == pytest.approx(-CFG.place_gain_per_s * 0.05)
+    out = f.tick(along_wall_m=0.4)  # a UWB burst says 0.4 m: no faster than place_speed_mps
+    assert out.reference.velocity_mps[1] == pytest.approx(-CFG.place_speed_mps)
+    for _ in range(50):  # 1 s of full stick right: the place moves with it, at its speed ...
+        out = f.tick(sticks=Sticks(roll=1.0), along_wall_m=0.1)
+    lead = ModesConfig().max_sideways_speed_mps * 1.0
+    assert lead > PLACE_LEAD_M  # ... but no further ahead of the vehicle than PLACE_LEAD_M
+    assert f.state.place_along_m == pytest.approx(0.1 + PLACE_LEAD_M)
+    out = f.tick(sticks=Sticks(), along_wall_m=0.1 + PLACE_LEAD_M)  # released there: held
+    assert out.reference.velocity_mps[1] == pytest.approx(0.0)
+    assert f.tick(along_wall_m=math.nan).reference.velocity_mps[1] == 0.0  # no position: 0 m/s

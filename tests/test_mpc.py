@@ -186,6 +186,7 @@ def test_deadline_miss_falls_back(shared_qp):
     commands, _ = run(mpc, plant, MpcReference("hold", 1.5), 0.2)
     assert mpc.fallback_count == len(commands)
     assert all(c.status.startswith("fallback: deadline missed") for c in commands)
+    assert all(c.deadline_missed and c.fallback_used for c in commands)
 
 
 def test_invalid_state_turns_thrusters_off(shared_qp):

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from companion.config import load_config
+from sensors.geometry import GRAVITY_MPS2
 from sim.firmware import launch
 from sim.firmware.command import run_firmware
 from sim.firmware.gcs import Gcs, mav
@@ -28,7 +29,7 @@ from sim.firmware.px4_physics import (
     x930_quad,
 )
 from sim.sensor_models import ImuModel
-from sim.vehicle import GRAVITY, VehicleSim, command_to_force, rng_for
+from sim.vehicle import VehicleSim, command_to_force, rng_for
 from sim.world import paper_lab
 
 CONFIG = load_config()
@@ -42,7 +43,7 @@ def hovering(position=(-2.0, 0.0, -1.5)) -> VehicleSim:
 
 def hover_output() -> float:
     layout = x930_quad()
-    return CONFIG.vehicle.mass_kg * GRAVITY / (layout.max_thrust_n * len(layout.rotors))
+    return CONFIG.vehicle.mass_kg * GRAVITY_MPS2 / (layout.max_thrust_n * len(layout.rotors))
 
 
 def test_the_mixer_parameters_are_the_simulated_rotors_and_the_thrusters_are_actuator_sets():
@@ -91,7 +92,7 @@ def test_the_hover_output_holds_the_height_and_the_accelerometer_reads_minus_g()
     for _ in range(250):  # 1 s
         vehicle.step_motors(layout, [hover_output()] * 4, [0.0] * 4)
     assert vehicle.state.position_ned[2] == pytest.approx(-1.5, abs=0.01)
-    assert vehicle.specific_force_frd == pytest.approx([0.0, 0.0, -GRAVITY], abs=0.02)
+    assert vehicle.specific_force_frd == pytest.approx([0.0, 0.0, -GRAVITY_MPS2], abs=0.02)
 
 
 def test_controls_split_into_rotors_and_thrusters_with_px4s_unset_values_as_zero():
@@ -110,10 +111,10 @@ def test_barometer_and_position_helpers():
 
 def test_imu_noise_is_the_datasheets_around_the_truth():
     imu = ImuModel(rng_for(3, "imu"))
-    at_rest = ((0, 0, -GRAVITY), (0, 0, 0), MAG_FIELD_NED_GAUSS, 955.0)
+    at_rest = ((0, 0, -GRAVITY_MPS2), (0, 0, 0), MAG_FIELD_NED_GAUSS, 955.0)
     samples = np.array([imu.sample(*at_rest)[0] for _ in range(4000)])
     assert samples.mean(axis=0) == pytest.approx(
-        [0, 0, -GRAVITY], abs=5 * imu.accel_sigma_mps2 / 60
+        [0, 0, -GRAVITY_MPS2], abs=5 * imu.accel_sigma_mps2 / 60
     )
     assert samples.std(axis=0) == pytest.approx([imu.accel_sigma_mps2] * 3, rel=0.1)
 

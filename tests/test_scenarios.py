@@ -11,6 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from companion.config import ConfigError, load_config
+from sensors.geometry import GRAVITY_MPS2
 from sim.aero import CALM
 from sim.inprocess import IDLE, ReferenceController, run_inprocess
 from sim.pilot import (
@@ -24,7 +25,6 @@ from sim.pilot import (
 )
 from sim.plots import plot_run, plot_sitl
 from sim.scenario import load_scenario, scenario_names
-from sim.vehicle import GRAVITY
 
 CONFIG = load_config()
 
@@ -186,7 +186,7 @@ def test_traverse_by_tilting_pitches_as_the_drag_demands():
     assert np.mean(c["v_north"][out]) == pytest.approx(2.87, rel=0.02)
     # Steady: tan(pitch) = drag(2.87 m/s) / (m g) = 4.73 / 44.1, 6.1 degrees (paper: 6).
     drag = 0.4 * 2.87**2 + 0.5 * 2.87
-    expected = math.degrees(math.atan(drag / (CONFIG.vehicle.mass_kg * GRAVITY)))
+    expected = math.degrees(math.atan(drag / (CONFIG.vehicle.mass_kg * GRAVITY_MPS2)))
     assert -np.mean(c["pitch_deg"][out]) == pytest.approx(expected, abs=0.3)
 
 

@@ -5,11 +5,12 @@ loop, sim/mock_autopilot.py's attitude-estimate error, docs/px4_sih.md), so this
 flight that drifted off square and rode the tilt limit on the real firmware (issue 12: RMS
 6.4 cm, max 14 cm, yaw -15 deg). Simulated time: no host load in the figures.
 
-Criteria from the issue, on the scenario's own seed: max error <= 6 cm, tilt p95 <= 5 deg,
-the tilt setpoint never at its limit, yaw within 2 deg of square. RMS: the issue asks for
-<= 2 cm; over seeds 1-5 and 7 this controller gives 1.4-2.7 cm (2.7 on this seed: the
-estimate's slow tilt error, followed by a deliberately slow observer), so the test holds
-3 cm and the issue's figure is not met on every seed yet (docs/px4_sih.md).
+The mock also has the real SIH's accelerometer noise (PX4_SIH_ACCEL_NOISE_MPS2). Criteria
+from the issue, on the scenario's own seed: RMS <= 2 cm, max <= 6 cm, tilt p95 <= 5 deg, the
+tilt setpoint never at its limit, yaw within 2 deg of square (seeds 7 and 1: RMS 1.2 / 0.8 cm,
+max 2.9 / 2.3 cm, tilt p95 3.4 / 2.8 deg). Along the wall the issue asks for +-0.15 m; this
+flight drifts 0.31-0.48 m end to end (0.8-1.0 m before the IMU noise settings and the place
+hold), so the test holds 0.6 m and the issue's figure is not met yet (docs/px4_sih.md).
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ def test_tilt_hold_at_1m_against_the_realistic_mock_px4(tmp_path):
     assert f["modes"] == ["manual", "auto_horizontal"]
     assert f["hold_s"] >= 29.0 and f["hold_distance_m"] == 1.0
     assert f["distance_error_max_m"] <= 0.06
-    assert f["distance_error_rms_m"] <= 0.03
+    assert f["distance_error_rms_m"] <= 0.02
     assert f["tilt_p95_deg"] <= 5.0
     assert f["tilt_setpoint_at_limit_fraction"] == 0.0
     assert f["yaw_off_square_max_deg"] <= 2.0
+    assert f["along_wall_drift_m"] <= 0.6

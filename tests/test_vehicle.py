@@ -10,14 +10,15 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from companion.config import load_config
+from sensors.geometry import GRAVITY_MPS2
 from sim.aero import wall_normal_force
 from sim.interfaces import RotorCommand
-from sim.vehicle import GRAVITY, VehicleSim, command_to_force, force_to_command
+from sim.vehicle import VehicleSim, command_to_force, force_to_command
 from sim.world import outdoor, paper_lab
 
 CONFIG = load_config()
 VEHICLE = CONFIG.vehicle
-HOVER_N = VEHICLE.mass_kg * GRAVITY
+HOVER_N = VEHICLE.mass_kg * GRAVITY_MPS2
 LEVEL = RotorCommand(0.0, 0.0, 0.0, HOVER_N)
 
 

@@ -24,10 +24,10 @@ from mpc.controller import MpcReference, ThrusterMpc
 from mpc.model import ThrusterModel
 from mpc.settings import load_settings
 from sensors.estimator import parse_estimator_settings
+from sensors.geometry import GRAVITY_MPS2
 
 CONFIGS = Path(__file__).resolve().parent.parent / "sitl_configs"
 TOML_FILES = sorted(CONFIGS.glob("*.toml"))
-G = 9.81
 
 
 def terminal_speed(vehicle: Vehicle, axis: int, reverse: bool = False) -> float:
@@ -129,7 +129,7 @@ def test_thrust_and_drag_are_plausible(path):
         # Comparability with propulsion = "tilt": tilting within max_tilt_deg must produce
         # the thrusters' full force, else the tilt mode (SITLs, the paper's comparison) could
         # not fly the same manoeuvres.
-        assert thrust / (v.mass_kg * G) <= math.tan(modes.max_tilt_rad)
+        assert thrust / (v.mass_kg * GRAVITY_MPS2) <= math.tan(modes.max_tilt_rad)
         # And the speed limit is reachable with thrust to spare (the bound above implies it).
         assert terminal_speed(v, axis, reverse=True) > mpc.max_speed_mps
 

@@ -32,19 +32,28 @@ from pymavlink.quaternion import Quaternion
 
 from companion.config import DEFAULT_CONFIG, dump_toml, load_config
 from companion.link import AutopilotLink, LinkState
+from companion.logger import TickLog
 from sim.mock_autopilot import EARTH_RADIUS_M, REF_ALT_M, REF_LAT_DEG, REF_LON_DEG, MockPx4
+from sim.scenario import load_scenario
 from sim.sitl_command import run_sitl
 from sim.summary import read_csv
 from sim.virtual_world import (
+    FAULTS_FILE,
+    FAULTS_POLL_S,
     HIL_REQUEST_S,
     HIL_STATE_QUATERNION_ID,
     HIL_WAIT_S,
     POSE_MAX_AGE_S,
     TRUTH_MESSAGES,
     GeoAnchor,
+    Pose,
     PoseSource,
+    VirtualWorld,
+    read_faults,
     rpy_from_quaternion,
+    write_faults,
 )
+from sim.virtual_world import LOG_COLUMNS as VW_LOG_COLUMNS
 
 NWPS = str(Path(sys.executable).parent / "nwps")
 MAX_TILT_DEG = load_config().extra["modes"]["max_tilt_deg"]
@@ -188,6 +197,74 @@ def test_corrupt_hil_messages_are_dropped_and_counted(fields):
     assert (pose is None) == (source.dropped == 1)
     if pose is not None:
         assert all(math.isfinite(v) for v in (*pose.position_ned, *pose.attitude_rpy))
+
+
+def test_the_bridge_reads_which_sensors_to_silence(tmp_path):
+    assert read_faults(tmp_path / FAULTS_FILE) == frozenset()  # no file: every sensor on
+    write_faults(tmp_path, ["uwb_outage", "lidar_dead"])
+    assert read_faults(tmp_path / FAULTS_FILE) == {"uwb_outage", "lidar_dead"}
+    (tmp_path / FAULTS_FILE).write_text("uwb_outage\nnot_a_fault\n")
+    assert read_faults(tmp_path / FAULTS_FILE) == {"uwb_outage"}
+    with pytest.raises(ValueError, match="not_a_fault"):
+        write_faults(tmp_path, ["not_a_fault"])
+
+
+class CountingRig:
+    """The sensor rig's emits, counted (the bridge's thread calls them)."""
+
+    uwb_period_s = 0.04
+
+    def __init__(self):
+        self.lidar_frames = self.uwb_fixes = self.uwb_failures = 0
+
+    def emit_lidars(self, position, attitude):
+        self.lidar_frames += 1
+
+    def emit_uwb(self, position, attitude, now, outage=False):
+        if outage:
+            self.uwb_failures += 1
+        else:
+            self.uwb_fixes += 1
+
+    def close(self):
+        pass
+
+
+class StillPose:
+    def pose(self, now):
+        return Pose((-1.0, 0.0, -1.5), (0.0, 0.0, 0.0), "hil")
+
+
+def test_silenced_sensors_stop_and_the_others_go_on(tmp_path):
+    config = load_config(tilt_config(tmp_path))
+    world = VirtualWorld(load_scenario("hold_near_wall", config), config)
+    real = world.rig
+    real.close()
+    world.rig, world.source, world._faults_path = CountingRig(), StillPose(), tmp_path / FAULTS_FILE
+    world.rig.wall = real.wall
+    world._log = TickLog(tmp_path / "virtual_world.csv", VW_LOG_COLUMNS)
+    thread = threading.Thread(target=world._run, daemon=True)
+    thread.start()
+    try:
+        counts = []
+        for kinds in ([], ["uwb_outage"], ["uwb_outage", "lidar_dead"]):
+            write_faults(tmp_path, kinds)
+            time.sleep(FAULTS_POLL_S + 0.05)  # read within one poll
+            rig = world.rig
+            before = (rig.lidar_frames, rig.uwb_fixes, rig.uwb_failures)
+            time.sleep(0.3)
+            after = (rig.lidar_frames, rig.uwb_fixes, rig.uwb_failures)
+            counts.append(tuple(a - b for a, b in zip(after, before, strict=True)))
+    finally:
+        world._stop.set()
+        thread.join(1.0)
+        world._log.close()
+    (lidar_on, uwb_on, failed_on), (lidar_1, uwb_1, failed_1), (lidar_2, uwb_2, _) = counts
+    assert lidar_on > 10 and uwb_on > 2 and failed_on == 0  # 0.3 s at 100 Hz and 25 Hz
+    # The UWB alone silenced: its positioning fails (the Pozyx would otherwise go on
+    # answering its last solution, a frozen fix the estimator takes as fresh).
+    assert lidar_1 > 10 and uwb_1 == 0 and failed_1 > 2
+    assert lidar_2 == 0 and uwb_2 == 0
 
 
 @pytest.mark.sitl

@@ -33,6 +33,8 @@ class _Vehicle:
     param_passes = 1  # loads of the parameter files, a restart after the first
     save_params_command = True  # MAV_CMD_PREFLIGHT_STORAGE before the restart
     estimator_message = "ESTIMATOR_STATUS"
+    # the pilot's throttle centred until the take-off has finished, whatever the scenario says
+    throttle_centred_until_airborne = False
 
     @staticmethod
     def prepare(firmware: Firmware) -> None:
@@ -187,6 +189,13 @@ class ArduPilot(_Vehicle):
     # (MAV_RESULT_DENIED, measured); the runner checks the values after the restart anyway.
     save_params_command = False
     estimator_message = "EKF_STATUS_REPORT"
+    # A NAV_TAKEOFF in LOITER never leaves the ground when the motors have not spooled up
+    # before it (ArduCopter master, ArduPilot PR #34440 "Copter: Fix takeoff in LOITER,
+    # ALT_HOLD via mavlink takeoff command", open): armed with the throttle at the bottom (the
+    # final test's stick), they idle at 1000 us and the take-off asks for full throttle in vain
+    # ("Potential Thrust Loss", measured with SITL's own quad and with the nwps physics). With
+    # the stick centred from arming the motors spool up and the take-off climbs.
+    throttle_centred_until_airborne = True
     streams = {
         "EKF_STATUS_REPORT": (193, 10.0),
         "EXTENDED_SYS_STATE": (245, 5.0),
@@ -263,6 +272,25 @@ class ArduPilot(_Vehicle):
         }
 
 
+class ArduPilotNwpsPhysics(ArduPilot):
+    """The same ArduCopter flying the project's simulator through SITL's JSON interface
+    (sim/firmware/ardupilot_physics.py): the configuration's own vehicle with its thrusters
+    (SERVO9-12 from the Lua script), the X930 as a quad X (ardupilot_nwps_physics.parm:
+    the frame, the motors' thrust curve and hover, the physics rate); the truth is the
+    simulator's, not SIM_STATE."""
+
+    truth_message = None
+    param_files = (*ArduPilot.param_files, CONFIGS / "ardupilot_nwps_physics.parm")
+
+    @staticmethod
+    def companion_vehicle(params: dict[str, tuple[float, int]]) -> dict:
+        """Its own thrusters; hovering at MOT_THST_HOVER."""
+        return {"modes": {"altitude": {"hover_thrust": params["MOT_THST_HOVER"][0]}}}
+
+
 AUTOPILOTS = {"px4": Px4, "ardupilot": ArduPilot}
 # --physics: the firmware's own (SIH, SITL's quad) or the project's simulator.
-PHYSICS = {"builtin": AUTOPILOTS, "nwps": {"px4": Px4NwpsPhysics}}
+PHYSICS = {
+    "builtin": AUTOPILOTS,
+    "nwps": {"px4": Px4NwpsPhysics, "ardupilot": ArduPilotNwpsPhysics},
+}

@@ -42,17 +42,23 @@ from sim.firmware.autopilots import AUTOPILOTS, PHYSICS
 from sim.firmware.gcs import Gcs, GcsError
 from sim.firmware.launch import Firmware, FirmwareError, default_sitl_dir
 from sim.firmware.params import load_param_files
+from sim.firmware.physics import PhysicsWorld
 from sim.firmware.pilot import FirmwarePilot, PilotError
-from sim.firmware.px4_physics import PhysicsWorld
 from sim.firmware.truth import TruthRecorder
 from sim.plots import plot_sitl
 from sim.scenario import Fault, Scenario, load_scenario, scenario_names
 from sim.sitl import swap_devices
 from sim.sitl_command import _events, _signal, _stop_companion
 from sim.summary import read_csv, summarise
+from sim.virtual_world import write_faults
 
 DEFAULT_SCENARIO = "wall_hold"
-FIRMWARE_FAULTS = ("companion_sigterm", "companion_sigkill", "rc_lost")
+FIRMWARE_FAULTS = (
+    "companion_sigterm", "companion_sigkill", "rc_lost", "uwb_outage", "sensors_lost",
+)  # fmt: skip
+# The virtual world's sensors each silences (sim/virtual_world.py); sensors_lost leaves the
+# companion without an estimate, so that it stops the vision: the autopilot's position is gone.
+SILENCED = {"uwb_outage": ("uwb_outage",), "sensors_lost": ("uwb_outage", "lidar_dead")}
 HEARTBEAT_TIMEOUT_S = 30.0
 VISION_TIMEOUT_S = 45.0
 AUTOPILOT_COLUMNS = [
@@ -118,7 +124,8 @@ def run_firmware(
 ) -> dict:
     """One flight on the real firmware; returns the summary (also DIR/summary.json).
     ``physics``: the firmware's own ("builtin": SIH, SITL's quad) or "nwps", the project's
-    simulator as its physics (PX4 only; sim/firmware/px4_physics.py)."""
+    simulator as its physics (sim/firmware/physics.py: PX4's simulator_mavlink, ArduPilot
+    SITL's JSON interface)."""
     if autopilot_name not in PHYSICS[physics]:
         raise UsageError(f"--physics {physics} is for {', '.join(PHYSICS[physics])} only")
     autopilot = PHYSICS[physics][autopilot_name]()
@@ -128,15 +135,19 @@ def run_firmware(
     scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, config)
     if scenario.pilot is None:
         raise UsageError(f"{scenario.name} is a conveyor run: it has no flight to fly")
+    silenced = [f.kind for f in scenario.faults if f.kind in SILENCED]
+    if silenced and physics != "builtin":
+        raise UsageError(f"--fault {silenced[0]}: the virtual world's sensors, --physics builtin")
     out.mkdir(parents=True, exist_ok=True)
-    world = PhysicsWorld(scenario, config, instance) if physics == "nwps" else None
+    world = PhysicsWorld(scenario, config, instance, autopilot.name) if physics == "nwps" else None
     firmware = Firmware(autopilot.name, Path(sitl_dir or default_sitl_dir()), out / "firmware",
-                        instance, world.firmware_env() if world else {})  # fmt: skip
+                        instance, world.firmware_env() if world else {},
+                        args=world.firmware_args() if world else ())  # fmt: skip
     started = time.monotonic()
     gcs, summary_extra = None, {"physics": physics}
     try:
         if world is not None:
-            world.start()  # PX4's start-up waits for its simulator
+            world.start()  # PX4's start-up waits for its simulator, SITL's for its frames
         gcs, params, version = configure_firmware(firmware, autopilot, out)
         summary_extra["autopilot_firmware"] = version
         flown = _fly(firmware, autopilot, gcs, params, (scenario, reference), config_path, out,
@@ -238,7 +249,9 @@ def _fly(firmware, autopilot, gcs: Gcs, params, scenario_and_ref, config_path, o
     companion = None
 
     def on_fault(kind: str) -> None:
-        if companion is not None:
+        if kind in SILENCED:  # the companion's own virtual world makes its sensors
+            write_faults(out / "companion", SILENCED[kind])
+        elif companion is not None:
             _signal(companion, signal.SIGKILL if kind == "companion_sigkill" else signal.SIGTERM)
 
     types = {k: v[1] for k, v in params.items()}
@@ -329,10 +342,13 @@ def _merge(into: dict, values: dict) -> None:
 
 
 def _lockstep_figures(world: PhysicsWorld) -> dict:
-    s = world.physics.stats
-    return {"lockstep": {"samples": s.steps, "misses": s.lockstep_misses,
+    physics = world.physics
+    s = physics.stats
+    end = {"thruster_pwm_end_us": list(physics.thruster_pwm_us)} if physics.thruster_pwm_us else {}
+    return end | {"lockstep": {"samples": s.steps, "misses": s.lockstep_misses,
                          "lag_resets": s.lag_resets, "max_lag_s": s.max_lag_s,
-                         "connections": s.connections},
+                         "connections": s.connections, "dropped": dict(s.dropped),
+                         "resent": s.resent},
             "simulated_s": world.vehicle.t}  # fmt: skip
 
 
@@ -392,6 +408,12 @@ def parse_fault(text: str) -> Fault:
     return Fault(t, kind)
 
 
+def _interrupt(signum, frame):
+    """SIGTERM as Ctrl-C: run_firmware's clean-up runs (by default SIGTERM ended the runner
+    at once and left the firmware and the companion running)."""
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="nwps sitl",
@@ -414,15 +436,17 @@ def main(argv: list[str]) -> int:
                         help="a fault at scenario time T s, e.g. companion_sigkill@14; one of: "
                         + ", ".join(FIRMWARE_FAULTS))  # fmt: skip
     parser.add_argument("--physics", choices=sorted(PHYSICS), default="builtin",
-                        help="builtin: the firmware's own (PX4 SIH: no thrusters); nwps: the "
-                        "project's simulator (walls, thrusters, sensor models) as PX4's "
-                        "physics through simulator_mavlink")  # fmt: skip
+                        help="builtin: the firmware's own (PX4 SIH, ArduCopter SITL's quad: no "
+                        "thrusters); nwps: the project's simulator (walls, thrusters, sensor "
+                        "models) as the firmware's physics (PX4's simulator_mavlink, "
+                        "ArduPilot SITL's JSON interface)")  # fmt: skip
     args = parser.parse_args(argv)
     config = (
         args.config or PHYSICS[args.physics].get(args.autopilot, AUTOPILOTS[args.autopilot]).config
     )
     scenario = load_scenario(args.scenario, load_config(config))
     scenario = dataclasses.replace(scenario, faults=tuple(map(parse_fault, args.fault)))
+    signal.signal(signal.SIGTERM, _interrupt)  # stop the firmware and the companion too
     try:
         summary = run_firmware(args.autopilot, scenario, args.out, sitl_dir=args.sitl_dir,
                                config_path=args.config, instance=args.instance,

@@ -45,6 +45,9 @@ class Firmware:
     instance: int = 0
     env: dict[str, str] = field(default_factory=dict)  # PX4_PARAM_*, PX4_SIM_MODEL, ...
     pid: int | None = None
+    # the start script's arguments after INSTANCE when start() is given none (ArduPilot:
+    # EXTRA.parm, then arducopter options such as --model JSON:127.0.0.1)
+    args: tuple[str, ...] = ()
 
     # --- ports (the scripts' README) ------------------------------------------------------
     @property
@@ -82,6 +85,7 @@ class Firmware:
 
     # --- process --------------------------------------------------------------------------
     def start(self, *args: str) -> int:
+        args = args or self.args
         if not self.script.exists():
             raise FirmwareError(f"no {self.script.name} in {self.sitl_dir} (--sitl-dir)")
         self.rundir.mkdir(parents=True, exist_ok=True)

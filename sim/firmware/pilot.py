@@ -8,7 +8,9 @@ comes after the take-off however long the firmware takes (PX4 needs 4-5 s after 
 position is valid before it takes off). The transmitter (RC_CHANNELS_OVERRIDE at 20 Hz) keeps
 sending through the waits, with the sticks where the scenario has them at that moment. A
 refused or timed-out action ends the flight with a PilotError naming it and the autopilot's
-last words (its STATUSTEXTs).
+last words (its STATUSTEXTs). Where the firmware's take-off needs the throttle stick centred
+(``autopilot.throttle_centred_until_airborne``: ArduCopter), the transmitter sends it centred
+from the start until the take-off has finished, whatever the scenario's stick says then.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ ARM_TIMEOUT_S = 20.0
 ARM_RETRY_S = 1.0
 TAKEOFF_TIMEOUT_S = 30.0
 ARMING_SETTLE_S = {"px4": 0.0, "ardupilot": 2.0}  # ArduPilot ignores a take-off sooner
+THROTTLE_CENTRE_US = 1500
 
 
 class PilotError(Exception):
@@ -31,8 +34,9 @@ class PilotError(Exception):
 
 
 class FirmwarePilot:
-    """``on_fault(kind)`` is told of each companion fault (companion_sigterm, _sigkill) as it
-    starts; rc_lost the pilot does itself (the transmitter falls silent)."""
+    """``on_fault(kind)`` is told of each fault but rc_lost as it starts (companion_sigterm,
+    _sigkill, the virtual sensors' uwb_outage, sensors_lost); rc_lost the pilot does itself
+    (the transmitter falls silent)."""
 
     def __init__(
         self, scenario: Scenario, gcs: Gcs, autopilot, param_types: dict[str, int], on_fault=None
@@ -44,6 +48,7 @@ class FirmwarePilot:
         self.log: list[dict] = []  # one entry per action: t, command, result, waited_s
         self._scenario_t = -1.0
         self._lock = threading.Lock()
+        self._taken_off = False  # the take-off action has finished
 
     def scenario_time(self) -> float:
         """The scenario's clock: -1 before the flight starts, frozen while an action waits."""
@@ -77,13 +82,17 @@ class FirmwarePilot:
         for fault in self.scenario.faults:
             if fault.active(t) and fault not in self._started:
                 self._started.add(fault)
-                if fault.kind.startswith("companion_"):  # rc_lost is the pilot's own
+                if fault.kind != "rc_lost":  # the pilot's own
                     self.on_fault(fault.kind)
 
     def _send_rc(self, t: float) -> None:
         rc_lost = any(f.kind == "rc_lost" and f.active(t) for f in self.scenario.faults)
         if self.scenario.pilot is not None and not rc_lost:
-            self.gcs.rc_override(self.scenario.pilot.channels_at(max(t, 0.0)))
+            channels = self.scenario.pilot.channels_at(max(t, 0.0))
+            if self.autopilot.throttle_centred_until_airborne and not self._taken_off:
+                throttle = self.scenario.pilot.channel_map.throttle - 1
+                channels = (*channels[:throttle], THROTTLE_CENTRE_US, *channels[throttle + 1 :])
+            self.gcs.rc_override(channels)
 
     def _do(self, action: GcsAction, t: float) -> None:
         waited = self.gcs.clock()
@@ -107,6 +116,7 @@ class FirmwarePilot:
             climb = action.altitude_m + self.scenario.initial_position_ned[2]  # above home
             result = self._accepted("takeoff", ap.takeoff(gcs, climb, self.param_types))
             self._wait(lambda: ap.takeoff_done(gcs), TAKEOFF_TIMEOUT_S, "take-off finished")
+            self._taken_off = True
             return result
         if action.command == "land":
             return self._accepted("land", ap.land(gcs))

@@ -30,22 +30,20 @@ from __future__ import annotations
 import contextlib
 import math
 import socket
-import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.config import Config
-from companion.logger import TickLog
+from sensors.geometry import GRAVITY_MPS2
+from sim.firmware.physics import LinkStats, LockstepPhysics, PhysicsWorld, x930_quad
 from sim.interfaces import TruthState
-from sim.scenario import Scenario
 from sim.sensor_models import ImuModel
-from sim.sensor_rig import LIDAR_PERIOD_S, SensorRig
-from sim.sitl import TRUTH_COLUMNS, TRUTH_LOG_PERIOD_S, truth_row
-from sim.vehicle import GRAVITY, X930, Airframe, RotorLayout, VehicleSim, rng_for
+from sim.sensor_rig import SensorRig
+from sim.vehicle import RotorLayout, VehicleSim, rng_for
+
+__all__ = ["LinkStats", "PhysicsWorld", "Px4Physics", "x930_quad"]  # shared: physics.py
 
 SIMULATOR_PORT = 4560  # + INSTANCE
 SENSOR_PERIOD_US = 4000  # 250 Hz
@@ -55,10 +53,6 @@ LOCKSTEP_TIMEOUT_S = 0.05  # PX4 skipped a sample: step on with the old outputs
 # wall clock on a loaded machine. Semi-implicit Euler is stable there: the stiffest contact
 # (the four feet, 40 kN/m on 4.5 kg) has omega * dt = 0.38.
 PHYSICS_DT_S = 0.004
-# Behind the wall clock, the loop runs flat out until it has caught up: PX4's clock (the
-# simulated time) must keep its offset to the companion's, or PX4's TIMESYNC-mapped vision
-# timestamps drift off and EKF2 stops fusing them. Only this far behind does it give up.
-MAX_LAG_S = 1.0
 EARTH_RADIUS_M = 6378137.0
 # PX4 SITL's default home, and the field PX4's own World Magnetic Model gives there (measured
 # on PX4 v1.16 SIH at that place: 0.486 gauss, inclination 63.0 deg, declination 4.1 deg)
@@ -70,7 +64,6 @@ MAG_FIELD_NED_GAUSS = np.array([0.2205, 0.0, 0.4327])
 # barometer's abs_pressure, pressure_alt and temperature.
 ACCEL, GYRO, MAG, BARO = 0b111, 0b111 << 3, 0b111 << 6, 0b1101 << 9
 MOTOR_FUNCTION, ACTUATOR_SET_FUNCTION = 101, 301  # PWM_MAIN_FUNCn: Motor 1, Actuator Set 1
-X930_QUAD_ARM_M = 0.4475  # the X930's motor radius (sim/vehicle.py Airframe), as a quad X
 
 
 def pressure_hpa(altitude_amsl_m: float) -> float:
@@ -113,7 +106,7 @@ def airframe_params(
         params |= {f"CA_ROTOR{i}_KM": rotor.km, f"PWM_MAIN_FUNC{i + 1}": MOTOR_FUNCTION + i}
     for k, output in enumerate(thruster_outputs):
         params[f"PWM_MAIN_FUNC{output + 1}"] = ACTUATOR_SET_FUNCTION + k
-    hover = mass_kg * GRAVITY / (layout.max_thrust_n * len(layout.rotors))
+    hover = mass_kg * GRAVITY_MPS2 / (layout.max_thrust_n * len(layout.rotors))
     params |= {"THR_MDL_FAC": 0.0, "MPC_THR_HOVER": round(hover, 3)}
     params |= {"EKF2_DECL_TYPE": 0, "EKF2_MAG_DECL": 0.0}
     if not gnss:
@@ -121,29 +114,15 @@ def airframe_params(
     return {f"PX4_PARAM_{name}": str(value) for name, value in params.items()}
 
 
-def x930_quad(airframe: Airframe = X930) -> RotorLayout:
-    """The X930's thrust (an octocopter's) on a quad X of its radius: PX4's iris mixer shape."""
-    return RotorLayout.quad_x(airframe, X930_QUAD_ARM_M)
-
-
-@dataclass
-class LinkStats:
-    steps: int = 0
-    controls: int = 0
-    lockstep_misses: int = 0  # samples PX4 did not answer within LOCKSTEP_TIMEOUT_S
-    lag_resets: int = 0  # times the loop fell MAX_LAG_S behind the wall clock
-    max_lag_s: float = 0.0  # the furthest behind it has been (s)
-    armed: bool = False
-    connections: int = 0  # PX4 starts (a restart connects again)
-
-
-class Px4Physics:
+class Px4Physics(LockstepPhysics):
     """The simulated vehicle as PX4's physics on TCP 4560+instance (listening from __init__).
 
     ``start()`` runs the lockstep on a thread; ``state`` is the newest truth; ``stop()`` ends
     it. ``sensors`` (a SensorRig) is fed from the same vehicle; ``on_step(truth)`` is called
     after every step, on the lockstep thread (keep it short).
     """
+
+    name = "px4-physics"
 
     def __init__(
         self,
@@ -160,59 +139,48 @@ class Px4Physics:
     ):
         if round(SENSOR_PERIOD_US * 1e-6 / vehicle.dt) * vehicle.dt != SENSOR_PERIOD_US * 1e-6:
             raise ValueError(f"the vehicle's dt {vehicle.dt} s does not divide 4 ms")
-        self.vehicle, self.layout, self.home = vehicle, layout, home
+        super().__init__(vehicle, layout, sensors=sensors, on_step=on_step)
+        self.home, self.gnss = home, gnss
         self.thruster_outputs = tuple(thruster_outputs)
-        self.gnss, self.sensors, self.on_step = gnss, sensors, on_step
-        self.imu = ImuModel(rng_for(seed, "px4-imu"))
-        self.stats = LinkStats()
-        self.uwb_wall_distance = math.nan  # the newest UWB fix's, m (sensors only)
-        self.motors = [0.0] * len(layout.rotors)
         self.thrusters = [0.0] * len(self.thruster_outputs)
+        self.imu = ImuModel(rng_for(seed, "px4-imu"))
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=200)
         self.port = SIMULATOR_PORT + instance
         self._server = socket.create_server(("127.0.0.1", self.port), reuse_port=False)
         self._server.settimeout(0.2)
         self._conn: socket.socket | None = None
         self._controls_t_us, self._answering = -1, False  # PX4 answers each sample
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self.error: BaseException | None = None
 
-    @property
-    def state(self) -> TruthState:
-        return self.vehicle.state
+    def firmware_env(self, mass_kg: float) -> dict[str, str]:
+        """PX4's start: airframe none_iris (simulator_mavlink), this vehicle's mixer."""
+        params = airframe_params(self.layout, mass_kg, self.thruster_outputs, gnss=self.gnss)
+        return {"PX4_SIM_MODEL": "none_iris", **params}
+
+    @staticmethod
+    def firmware_args() -> tuple[str, ...]:
+        return ()
+
+    thruster_pwm_us: list[int] = []  # PX4's outputs arrive as -1..1 controls, not PWM
 
     # --- thread ---------------------------------------------------------------------------
-    def start(self) -> Px4Physics:
-        self._thread = threading.Thread(target=self._run, name="px4-physics", daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
+    def _close(self) -> None:
         for s in (self._conn, self._server):
             if s is not None:
                 with contextlib.suppress(OSError):
                     s.close()
 
-    def _run(self) -> None:
+    def _serve(self) -> None:
         """Serve PX4 until stopped; a restarted PX4 connects again and the lockstep goes on
         from the same simulated time (its new clock starts there)."""
         t_us = 0
-        try:
-            while not self._stop.is_set():
-                if not self._accept():
-                    return
-                try:
-                    t_us = self._lockstep(t_us)
-                except ConnectionError:  # PX4 stopped (a restart): wait for the next one
-                    self._conn.close()
-                    self._conn = None
-        except (OSError, ValueError) as e:  # a bad command or a broken socket: say so
-            if not self._stop.is_set():
-                self.error = e
+        while not self._stop.is_set():
+            if not self._accept():
+                return
+            try:
+                t_us = self._lockstep(t_us)
+            except ConnectionError:  # PX4 stopped (a restart): wait for the next one
+                self._conn.close()
+                self._conn = None
 
     def _accept(self) -> bool:
         while self._conn is None and not self._stop.is_set():
@@ -222,15 +190,13 @@ class Px4Physics:
             return False
         self._conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._controls_t_us, self._answering = -1, False
-        self.motors = [0.0] * len(self.layout.rotors)
-        self.thrusters = [0.0] * len(self.thruster_outputs)
+        self._reset_outputs()
         self.stats.connections += 1
         return True
 
     def _lockstep(self, t_us: int) -> int:
         vehicle, per_sample = self.vehicle, round(SENSOR_PERIOD_US * 1e-6 / self.vehicle.dt)
-        wall0 = time.monotonic() - t_us * 1e-6
-        next_lidar = next_uwb = t_us * 1e-6
+        self._begin_pacing()
         while not self._stop.is_set():
             for _ in range(per_sample):
                 vehicle.step_motors(self.layout, self.motors, self.thrusters)
@@ -238,26 +204,7 @@ class Px4Physics:
             self.stats.steps += 1
             self._send_sensors(t_us)
             self._wait_for_controls(t_us)
-            t = t_us * 1e-6
-            if self.sensors is not None:
-                state = vehicle.state
-                if t >= next_lidar:
-                    self.sensors.emit_lidars(state.position_ned, state.attitude_rpy)
-                    next_lidar += LIDAR_PERIOD_S
-                if t >= next_uwb:
-                    uwb = self.sensors.emit_uwb(state.position_ned, state.attitude_rpy, t)
-                    self.uwb_wall_distance = self.uwb_wall_distance if math.isnan(uwb) else uwb
-                    next_uwb += self.sensors.uwb_period_s
-            if self.on_step is not None:
-                self.on_step(vehicle.state)
-            ahead = wall0 + t - time.monotonic()
-            if ahead > 0:
-                time.sleep(ahead)
-            else:
-                self.stats.max_lag_s = max(self.stats.max_lag_s, -ahead)
-                if ahead < -MAX_LAG_S:
-                    wall0 -= ahead
-                    self.stats.lag_resets += 1
+            self._after_step()
         return t_us
 
     # --- messages -------------------------------------------------------------------------
@@ -323,76 +270,3 @@ class Px4Physics:
         self.motors, self.thrusters = split_controls(
             message.controls, len(self.layout.rotors), self.thruster_outputs
         )
-
-
-class PhysicsWorld:
-    """A scenario's vehicle and world, and the companion's LIDARs and UWB tag on
-    pseudo-terminals, as PX4's physics (GNSS off): what `nwps sitl px4 --physics nwps` flies
-    in place of SIH. Listening from __init__; ``start()`` before PX4 starts."""
-
-    def __init__(self, scenario: Scenario, config: Config, instance: int):
-        self.config, self.wall = config, scenario.world.wall()
-        self.vehicle = VehicleSim(
-            config.vehicle, scenario.world, seed=scenario.seed, dt=PHYSICS_DT_S,
-            initial_position_ned=scenario.initial_position_ned,
-            initial_yaw=scenario.initial_yaw_rad, wind=scenario.wind,
-        )  # fmt: skip
-        self.layout = x930_quad()
-        self.sensors = SensorRig(config, scenario.world, scenario.seed)
-        self.physics = Px4Physics(
-            self.vehicle, self.layout, instance=instance, seed=scenario.seed, gnss=False,
-            sensors=self.sensors, on_step=self._on_step,
-        )  # fmt: skip
-        self.samples = 0
-        self._log: TickLog | None = None
-        self._scenario_time: Callable[[], float] = lambda: -1.0
-        self._mode: Callable[[], str] = lambda: ""
-        self._faults: Callable[[], str] = lambda: ""
-        self._next_log = 0.0
-        self._log_lock = threading.Lock()  # the lockstep thread writes, the runner closes
-
-    def firmware_env(self) -> dict[str, str]:
-        """PX4's start: airframe none_iris (simulator_mavlink), this vehicle's mixer."""
-        mass = self.config.vehicle.mass_kg
-        params = airframe_params(self.layout, mass, self.physics.thruster_outputs, gnss=False)
-        return {"PX4_SIM_MODEL": "none_iris", **params}
-
-    def start(self) -> PhysicsWorld:
-        self.physics.start()
-        return self
-
-    def record(
-        self,
-        path,
-        *,
-        scenario_time: Callable[[], float],
-        mode: Callable[[], str],
-        faults: Callable[[], str] = lambda: "",
-    ):
-        """truth.csv from now on (sim.sitl.TRUTH_COLUMNS, 50 Hz of simulated time)."""
-        self._scenario_time, self._mode, self._faults = scenario_time, mode, faults
-        self._log = TickLog(path, TRUTH_COLUMNS)
-
-    def _on_step(self, truth: TruthState) -> None:
-        if self._log is None or truth.t < self._next_log:
-            return
-        self._next_log = truth.t + TRUTH_LOG_PERIOD_S
-        row = truth_row(truth, self.wall, time.monotonic(), self._scenario_time(),
-                        self.physics.thrusters)  # fmt: skip
-        row |= {"mode": self._mode(), "faults": self._faults(),
-                "uwb_wall_distance_m": self.physics.uwb_wall_distance}  # fmt: skip
-        with self._log_lock:
-            if self._log is not None:
-                self._log.write(row)
-                self.samples += 1
-
-    def close_log(self) -> None:
-        with self._log_lock:
-            log, self._log = self._log, None
-        if log is not None:
-            log.close()
-
-    def close(self) -> None:
-        self.physics.stop()
-        self.close_log()
-        self.sensors.close()
