@@ -374,16 +374,20 @@ def _targets(config: ModesConfig, s: ModeState, i: ModeInputs, dt: float) -> Mod
 
 
 def _moved_place(config: ModesConfig, place: float, i: ModeInputs, dt: float) -> float:
-    """Auto-horizontal's place along the wall, moved by the roll stick at its speed; never more
-    than PLACE_LEAD_M ahead of the vehicle (no wind-up while it cannot follow), nor past the
-    surveyed wall's limits. NaN while the estimate gives no along-wall position."""
+    """Auto-horizontal's place along the wall, moved by the roll stick at its speed; the stick
+    moves it no more than PLACE_LEAD_M ahead of the vehicle (no wind-up while it cannot
+    follow), and never past the surveyed wall's limits. The vehicle's drift does not move it
+    (it is what the place hold takes back). NaN while the estimate gives no along-wall position."""
     along = i.along_wall_m
     if not math.isfinite(along):
         return math.nan
     if not math.isfinite(place):
         place = along
-    place += _stick(i.sticks.roll) * config.max_sideways_speed_mps * dt
-    place = min(max(place, along - PLACE_LEAD_M), along + PLACE_LEAD_M)
+    step = _stick(i.sticks.roll) * config.max_sideways_speed_mps * dt
+    if step > 0.0:
+        place = max(place, min(place + step, along + PLACE_LEAD_M))
+    elif step < 0.0:
+        place = min(place, max(place + step, along - PLACE_LEAD_M))
     lo, hi = i.along_limits_m
     return min(max(place, lo), hi)
 

@@ -565,3 +565,18 @@ def test_auto_horizontal_with_the_roll_stick_centred_holds_its_place_along_the_w
     out = f.tick(sticks=Sticks(), along_wall_m=0.1 + PLACE_LEAD_M)  # released there: held
     assert out.reference.velocity_mps[1] == pytest.approx(0.0)
     assert f.tick(along_wall_m=math.nan).reference.velocity_mps[1] == 0.0  # no position: 0 m/s
+
+
+def test_a_drift_along_the_wall_does_not_move_auto_horizontals_place():
+    f = auto_flight()  # entered at along_wall_m = 0
+    for along in (-0.02 * k for k in range(1, 51)):  # slid 1 m left, the stick centred ...
+        f.tick(along_wall_m=float(along))
+    assert f.state.place_along_m == 0.0  # ... the place stays where the stick left it
+    out = f.tick(along_wall_m=-1.0)
+    assert out.reference.velocity_mps[1] == pytest.approx(CFG.place_speed_mps)  # back, capped
+    for _ in range(10):  # the stick right, the vehicle still 1 m left: the place does not wind
+        f.tick(sticks=Sticks(roll=1.0), along_wall_m=-1.0)
+    assert f.state.place_along_m == 0.0
+    for _ in range(10):  # the stick left, towards the vehicle: the place follows the stick
+        f.tick(sticks=Sticks(roll=-1.0), along_wall_m=-1.0)
+    assert -1.0 - PLACE_LEAD_M <= f.state.place_along_m < 0.0
