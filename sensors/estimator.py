@@ -158,6 +158,19 @@ def body_to_ned(specific_force_frd, roll: float, pitch: float, yaw: float) -> tu
     return (cy * x - sy * y, sy * x + cy * y, down + GRAVITY_MPS2)
 
 
+# A yaw change between two attitude samples faster than this is the autopilot resetting its
+# heading estimate, not a turn: the real PX4 SIH's EKF2 jumped 0.89 rad in one sample on the
+# ground ("heading estimate not stable"), and the LIDAR fit, predicted on the old heading,
+# was gated out for the rest of the flight.
+HEADING_RESET_RATE_RAD_S = 10.0
+HEADING_RESET_MIN_RAD = 0.1
+
+
+def _heading_reset(previous: AttitudeSample, sample: AttitudeSample) -> bool:
+    jump = abs(wrap_angle(sample.yaw_rad - previous.yaw_rad))
+    return jump > max(HEADING_RESET_MIN_RAD, HEADING_RESET_RATE_RAD_S * (sample.t - previous.t))
+
+
 class Estimator:
     """Feeds of LidarSample / UwbFix / AttitudeSample in, NwpsEstimate out (see the module).
 
@@ -235,13 +248,19 @@ class Estimator:
             "lidar_gated": 0,
             "lidar_off_survey": 0,
             "uwb_gated": 0,
+            "heading_resets": 0,
         }
 
     # --- inputs -----------------------------------------------------------------------
 
     def on_attitude(self, sample: AttitudeSample) -> None:
-        if self._attitude is None:  # keep the heading learnt so far (against a yaw of 0)
+        previous = self._attitude
+        if previous is None:  # keep the heading learnt so far (against a yaw of 0)
             self._heading_offset = wrap_angle(self._heading_offset - sample.yaw_rad)
+        elif _heading_reset(previous, sample):  # the world heading stays where it was
+            jump = wrap_angle(sample.yaw_rad - previous.yaw_rad)
+            self._heading_offset = wrap_angle(self._heading_offset - jump)
+            self.counts["heading_resets"] += 1
         self._attitude = sample
         self._levelled = None
 

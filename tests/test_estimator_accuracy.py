@@ -16,7 +16,7 @@ import pytest
 
 from companion.config import load_config
 from sensors.estimator import Estimator, EstimatorSettings, parse_estimator_settings
-from sensors.readings import LidarSample, UwbFix
+from sensors.readings import AttitudeSample, LidarSample, UwbFix
 from sim import estimator_data
 
 CONFIG = load_config()
@@ -129,3 +129,33 @@ def test_after_every_lidar_fell_silent_the_first_cycle_waits_for_all_of_them():
             estimator.on_lidar(LidarSample(t, i, range_m, 100, True))
         wall = estimator.wall_estimate
         assert (wall.t, wall.distance_m) == pytest.approx((t, range_m), abs=1e-9), t
+
+
+@pytest.mark.parametrize("jump", [0.89, -2.5])
+def test_a_heading_reset_of_the_autopilot_keeps_the_world_heading_and_the_wall(jump):
+    # Square to the wall 2 m away, the autopilot's yaw at 0.1 rad, then in one 10 ms sample at
+    # 0.1 + jump (its EKF's heading reset; measured on the real PX4 SIH: 0.89 rad): the world
+    # heading stays, so the wall's prediction does too and every beam is still fitted.
+    estimator = Estimator(CONFIG)
+    for k in range(300):
+        t = k / 100
+        yaw = 0.1 + (jump if t >= 1.5 else 0.0)
+        estimator.on_attitude(AttitudeSample(t, 0.0, 0.0, yaw))
+        for i in range(4):
+            estimator.on_lidar(LidarSample(t, i, 2.0 + 0.005 * (k % 3), 100, True))
+        if k % 4 == 0:
+            estimator.on_uwb(UwbFix(t, (-2.0, 0.0, -1.65)))
+        if k == 149:
+            before = estimator.estimate(t).yaw_rad
+    final = estimator.estimate(3.0)
+    assert estimator.counts["heading_resets"] == 1
+    assert final.yaw_rad == pytest.approx(before, abs=0.01) and abs(final.yaw_rad) < 0.02
+    assert final.wall_valid and all(final.lidars_used)
+    assert final.wall_distance_m == pytest.approx(2.005, abs=0.01)
+
+
+def test_a_fast_turn_between_distant_samples_is_not_a_heading_reset():
+    estimator = Estimator(CONFIG)
+    estimator.on_attitude(AttitudeSample(0.0, 0.0, 0.0, 0.0))
+    estimator.on_attitude(AttitudeSample(0.5, 0.0, 0.0, 1.0))  # 2 rad/s over a 0.5 s gap
+    assert estimator.counts["heading_resets"] == 0
