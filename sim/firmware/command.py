@@ -63,7 +63,7 @@ HEARTBEAT_TIMEOUT_S = 30.0
 VISION_TIMEOUT_S = 45.0
 AUTOPILOT_COLUMNS = [
     "t_mono", "t", "mode", "armed", "landed_state", "system_status", "ekf_flags",
-    "pos_horiz_ratio", "vision_fused", "local_d",
+    "pos_horiz_ratio", "vision_fused", "local_d", "local_vn", "local_ve",
 ]  # fmt: skip
 
 
@@ -71,15 +71,18 @@ class RunError(Exception):
     """The run could not go on; the message says where, and what the autopilot said."""
 
 
-def _local_down(gcs: Gcs) -> float:
+def _local(gcs: Gcs) -> dict:
+    """The autopilot's local height and horizontal velocity (m, m/s; NED), NaN when stale."""
     local = gcs.newest("LOCAL_POSITION_NED", 0.5)
-    return math.nan if local is None else local.z
+    if local is None:
+        return {"local_d": math.nan, "local_vn": math.nan, "local_ve": math.nan}
+    return {"local_d": local.z, "local_vn": local.vx, "local_ve": local.vy}
 
 
 class AutopilotLog:
     """autopilot.csv: one row per estimator report (10 Hz asked), with the newest mode,
     armed, landed state, local height (the EKF's down, m: the companion's altitude hold flies
-    on it); and statustext.log, every STATUSTEXT as it comes."""
+    on it) and horizontal velocity (what the MPC's rates start from); and statustext.log, every STATUSTEXT as it comes."""
 
     def __init__(self, gcs: Gcs, autopilot, out: Path, scenario_time):
         self.gcs, self.autopilot, self.scenario_time = gcs, autopilot, scenario_time
@@ -98,7 +101,7 @@ class AutopilotLog:
             "armed": ap.armed(gcs), "landed_state": ap.landed_state(gcs),
             "system_status": -1 if hb is None else hb.system_status,
             "ekf_flags": message.flags, "pos_horiz_ratio": ap.horizontal_ratio(message),
-            "vision_fused": ap.vision_fused(message), "local_d": _local_down(gcs),
+            "vision_fused": ap.vision_fused(message), **_local(gcs),
         })  # fmt: skip
 
     def _on_text(self, message, t: float) -> None:
