@@ -26,12 +26,12 @@ import threading
 import time
 from pathlib import Path
 
-from companion.config import Config
 from companion.core import CompanionCore, LinkInputs, TickResult
 from companion.link import AutopilotLink, LinkError
 from companion.logger import EventLog, TickLog
 from companion.outputs import make_thruster_output
 from flight_modes.modes import Request
+from sensors.config import Config
 from sensors.readings import AccelSample, AttitudeSample
 from sensors.serial_readers import PozyxReader, TfminiReader
 

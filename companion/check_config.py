@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import argparse
 
-from companion.config import Config, ConfigError, load_config
+from companion.config import load_config
 from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output
 from flight_modes.settings import parse_flight_modes
 from mpc.settings import load_settings as load_mpc_settings
+from sensors.config import Config, ConfigError
 from sensors.estimator import parse_estimator_settings
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-from companion.config import ConfigError
+from sensors.config import ConfigError
 
 # name -> ("module" or "module:function" taking argv, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {

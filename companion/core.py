@@ -23,7 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.config import Config, ConfigError
 from companion.settings import parse_link_settings
 from companion.thruster_output import forces_to_commands, parse_thruster_output
 from flight_modes.altitude import start_altitude, step_altitude
@@ -50,6 +49,7 @@ from flight_modes.tilt import force_to_attitude, thrust_for_tilt
 from mpc.controller import MpcReference, MpcState, ThrusterMpc
 from mpc.delay import PREDICTION_STEPS, LaggedForces, predict
 from mpc.settings import load_settings as load_mpc_settings
+from sensors.config import Config, ConfigError
 from sensors.estimate import NwpsEstimate
 from sensors.estimator import Estimator, parse_estimator_settings
 from sensors.geometry import GRAVITY_MPS2, wrap_angle

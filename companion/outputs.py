@@ -16,12 +16,12 @@ import contextlib
 
 import serial
 
-from companion.config import Config
 from companion.thruster_board import FrameParser, encode_command
 from companion.thruster_output import (
     parse_thruster_output,
     px4_actuator_command,
 )
+from sensors.config import Config
 
 
 class LinkOutput:

@@ -26,7 +26,8 @@ from typing import NamedTuple
 import numpy as np
 
 from companion.cli import UsageError
-from companion.config import ConfigError, load_config
+from companion.config import load_config
+from sensors.config import ConfigError
 from sensors.estimator import OUTPUT_COLUMNS, Estimator, parse_estimator_settings, run_rows
 from sensors.fusion import FUSIONS
 

@@ -1,4 +1,4 @@
-"""The companion's own configuration sections, validated with companion.config.Section:
+"""The companion's own configuration sections, validated with sensors.config.Section:
 [link] (the autopilot connection and loop timing) and [log]; and the autopilot flavours.
 
 A flavour is what differs between PX4 and ArduPilot for the companion's mode logic: the mode
@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from companion import ardupilot, px4
-from companion.config import Config, ConfigError, Section
+from sensors.config import Config, ConfigError, Section
 from sensors.geometry import GRAVITY_MPS2
 
 

@@ -27,8 +27,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from companion.config import Config, ConfigError, Section, Thruster
 from companion.settings import FLAVOURS, LinkSettings
+from sensors.config import Config, ConfigError, Section, Thruster
 
 MAV_CMD_DO_SET_ACTUATOR = 187
 BACKENDS = ("px4_actuator", "ardupilot_lua", "board")

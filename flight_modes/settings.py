@@ -1,6 +1,6 @@
 """[modes], [modes.rc] and [modes.altitude] of the configuration, validated into dataclasses.
 
-Every problem names its key (companion.config.Section); defaults are the dataclasses' own.
+Every problem names its key (sensors.config.Section); defaults are the dataclasses' own.
 Files hold degrees and milliseconds where the key says so; the dataclasses hold SI.
 """
 
@@ -9,12 +9,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from companion.config import Config, ConfigError, Section
 from flight_modes.altitude import AltitudeConfig
 from flight_modes.modes import ModesConfig
 from flight_modes.rc import AXES, RcConfig
 from mpc.settings import MpcSettings
 from mpc.settings import load_settings as load_mpc_settings
+from sensors.config import Config, ConfigError, Section
 
 MAX_CHANNEL = 18  # RC_CHANNELS carries chan1..chan18
 

@@ -22,11 +22,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from companion.config import Config
 from mpc.fallback import allocate, allocation_inverse, pd_forces
 from mpc.model import S, ThrusterModel, rotation
 from mpc.qp import QpProblem, QpSolution, ThrusterQp
 from mpc.settings import MpcSettings, load_settings
+from sensors.config import Config
 
 MODES = ("hold", "velocity")
 FRAMES = ("wall", "body")

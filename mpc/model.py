@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from companion.config import Vehicle
+from sensors.config import Vehicle
 
 N_POS = 4  # d, y, d_rate, y_rate
 S = np.diag([-1.0, 1.0])  # wall-frame velocity <-> (d_rate, y_rate)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from companion.config import Config, ConfigError, Section
+from sensors.config import Config, ConfigError, Section
 
 SOLVERS = ("daqp", "qpoases", "osqp", "proxqp", "highs", "qrqp")
 

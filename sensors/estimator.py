@@ -39,8 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.config import Config, Section
 from sensors import wallfit
+from sensors.config import Config, Section
 from sensors.estimate import NwpsEstimate, WallEstimate
 from sensors.fusion import CHI2_3DOF_999, FUSIONS, WallPose, make_fusion
 from sensors.geometry import GRAVITY_MPS2, wrap_angle

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.config import Uwb
+from sensors.config import Uwb
 
 # Registers (pypozyx definitions/registers.py)
 WHO_AM_I = 0x00

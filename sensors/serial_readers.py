@@ -24,7 +24,7 @@ import termios
 
 import serial
 
-from companion.config import Uwb
+from sensors.config import Uwb
 from sensors.pozyx import PozyxClient, anchors_ned, pozyx_to_ned
 from sensors.readings import LidarSample, UwbFix, UwbRanges
 from sensors.tfmini import TfminiParser

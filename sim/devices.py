@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.config import Uwb
 from sensors import pozyx
+from sensors.config import Uwb
 from sensors.tfmini import MODELS, encode_frame
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.config import Config
+from sensors.config import Config
 from sensors.estimator import Estimator, run_rows
 from sensors.geometry import rotation_from_rpy
 from sensors.tfmini import MODELS, classify

@@ -35,7 +35,8 @@ from pathlib import Path
 import numpy as np
 
 from companion.cli import UsageError
-from companion.config import Config, load_config
+from companion.config import load_config
+from sensors.config import Config
 from sensors.estimator import Estimator, EstimatorSettings
 from sim import estimator_data
 from sim.aero import X930_AERO, AeroParams

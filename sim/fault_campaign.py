@@ -31,9 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.config import DEFAULT_CONFIG, Config, dump_toml, load_config
+from companion.config import DEFAULT_CONFIG, dump_toml, load_config
 from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output
+from sensors.config import Config
 from sim.scenario import Fault, load_scenario
 from sim.sitl_command import run_sitl
 from sim.summary import read_csv, under_offboard

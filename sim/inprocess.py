@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.config import Config
 from flight_modes.settings import parse_flight_modes
+from sensors.config import Config
 from sensors.geometry import GRAVITY_MPS2, wrap_angle
 from sim.aero import X930_AERO, AeroParams
 from sim.interfaces import RotorCommand, TruthState

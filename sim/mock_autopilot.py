@@ -31,7 +31,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.config import ConfigError, load_config
+from companion.config import load_config
+from sensors.config import ConfigError
 from sensors.geometry import GRAVITY_MPS2, rotation_from_rpy, wrap_angle
 from sim.interfaces import RotorCommand, TruthState
 from sim.px4_modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, Px4Mode

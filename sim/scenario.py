@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.config import Config, ConfigError, Section, load_config, read_toml
+from companion.config import load_config, read_toml
+from sensors.config import Config, ConfigError, Section
 from sensors.pozyx import anchors_ned
 from sim.aero import WindParams
 from sim.interfaces import TruthState

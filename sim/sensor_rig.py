@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from companion.config import Config
+from sensors.config import Config
 from sensors.geometry import rotation_from_rpy
 from sensors.pozyx import anchors_ned
 from sim.devices import PozyxDevice, TfminiDevice

@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from companion.config import Config
 from companion.core import CompanionCore, LinkInputs
 from flight_modes.modes import Request
+from sensors.config import Config
 from sensors.geometry import rotation_from_rpy
 from sensors.readings import AccelSample, AttitudeSample, UwbFix
 from sensors.tfmini import TfminiParser, encode_frame

@@ -21,11 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.config import Config, dump_toml
+from companion.config import dump_toml
 from companion.logger import TickLog
 from companion.param_files import load_param_file
 from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output
+from sensors.config import Config
 from sim.faults import FaultInjector
 from sim.ground_station import GroundStation
 from sim.interfaces import RotorCommand, TruthState

@@ -39,8 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.config import DEFAULT_CONFIG, Config, load_config
+from companion.config import DEFAULT_CONFIG, load_config
 from flight_modes.settings import parse_flight_modes
+from sensors.config import Config
 from sim.fault_campaign import (
     BACK_S,
     GAP_PERIODS,

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.config import Thruster, Vehicle
+from sensors.config import Thruster, Vehicle
 from sensors.geometry import GRAVITY_MPS2, rotation_from_rpy, rpy_from_rotation, wrap_angle
 from sim.aero import (
     CALM,

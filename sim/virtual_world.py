@@ -36,9 +36,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from companion.config import Config
 from companion.link import AutopilotLink
 from companion.logger import TickLog
+from sensors.config import Config
 from sim.scenario import Scenario
 from sim.sensor_rig import LIDAR_PERIOD_S, SensorRig
 

@@ -26,11 +26,12 @@ from test_mock_autopilot import TICK_S, Client, SimTime, vision_feed
 from test_sitl import FAULT_T, SLACK_S, fly
 
 from companion import ardupilot, px4
-from companion.config import ConfigError, load_config
+from companion.config import load_config
 from companion.core import CompanionCore
 from companion.link import AutopilotLink, LinkError, rc_receiver_health, receiver_verdict
 from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output, px4_actuator_command
+from sensors.config import ConfigError
 from sensors.geometry import GRAVITY_MPS2
 from sim.mock_ardupilot import (
     SCALED_IMU_NOISE_MPS2,

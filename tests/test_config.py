@@ -5,7 +5,8 @@ import tomllib
 import pytest
 
 from companion.check_config import main as check_config
-from companion.config import DEFAULT_CONFIG, ConfigError, dump_toml, load_config, parse_config
+from companion.config import DEFAULT_CONFIG, dump_toml, load_config
+from sensors.config import ConfigError, parse_config
 
 
 def _default() -> dict:

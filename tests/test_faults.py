@@ -20,8 +20,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from companion.config import ConfigError, load_config
+from companion.config import load_config
 from flight_modes.rc import RcConfig, SwitchPosition, debouncer
+from sensors.config import ConfigError
 from sensors.geometry import GRAVITY_MPS2
 from sensors.multilateration import multilaterate
 from sensors.pozyx import anchors_ned

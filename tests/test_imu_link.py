@@ -22,9 +22,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from companion.app import Companion
-from companion.config import DEFAULT_CONFIG, load_config, parse_config
+from companion.config import DEFAULT_CONFIG, load_config
 from companion.link import IMU_RATE_HZ, IMU_RETRY_S, AutopilotLink, accel_frd
 from companion.settings import FLAVOURS, LinkSettings, parse_link_settings
+from sensors.config import parse_config
 from sensors.geometry import GRAVITY_MPS2
 from sensors.readings import AccelSample
 from sim.mock_ardupilot import SCALED_IMU_NOISE_MPS2, MockArduPilot

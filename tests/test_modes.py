@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.config import ConfigError, load_config
+from companion.config import load_config
 from flight_modes.modes import (
     HORIZONTAL,
     PLACE_LEAD_M,
@@ -25,6 +25,7 @@ from flight_modes.modes import (
 )
 from flight_modes.rc import Sticks, SwitchPosition
 from flight_modes.settings import parse_flight_modes
+from sensors.config import ConfigError
 from sensors.estimate import NwpsEstimate
 
 CFG = ModesConfig()

@@ -19,12 +19,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bench.mpc_plant import PlantVariation, WallPlant
-from companion.config import ConfigError, load_config, parse_config
+from companion.config import load_config
 from mpc.controller import MpcReference, MpcState, ThrusterMpc
 from mpc.fallback import allocate, allocation_inverse, pd_forces, saturate
 from mpc.model import ThrusterModel
 from mpc.qp import QpSolution
 from mpc.settings import MpcSettings, load_settings
+from sensors.config import ConfigError, parse_config
 
 CONFIG = load_config()
 MODEL = ThrusterModel.from_vehicle(CONFIG.vehicle)

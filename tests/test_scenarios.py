@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from companion.config import ConfigError, load_config
+from companion.config import load_config
+from sensors.config import ConfigError
 from sensors.geometry import GRAVITY_MPS2
 from sim.aero import CALM
 from sim.inprocess import IDLE, ReferenceController, run_inprocess

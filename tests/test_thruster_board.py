@@ -11,7 +11,7 @@ import serial
 from hypothesis import given
 from hypothesis import strategies as st
 
-from companion.config import ConfigError, load_config
+from companion.config import load_config
 from companion.thruster_board import (
     Board,
     BoardState,
@@ -29,6 +29,7 @@ from companion.thruster_output import (
     parse_thruster_output,
     px4_actuator_command,
 )
+from sensors.config import ConfigError
 from sim.thruster_board_device import SimulatedThrusterBoard
 
 COUNTS = st.integers(-1000, 1000)

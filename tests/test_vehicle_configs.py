@@ -16,13 +16,14 @@ import numpy as np
 import pytest
 
 from bench.mpc_plant import PlantVariation, WallPlant
-from companion.config import Config, Vehicle, load_config
+from companion.config import load_config
 from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output
 from flight_modes.settings import parse_flight_modes
 from mpc.controller import MpcReference, ThrusterMpc
 from mpc.model import ThrusterModel
 from mpc.settings import load_settings
+from sensors.config import Config, Vehicle
 from sensors.estimator import parse_estimator_settings
 from sensors.geometry import GRAVITY_MPS2
 

@@ -25,8 +25,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from companion.config import Config
 from companion.logger import TickLog
+from sensors.config import Config
 from sim.interfaces import TruthState
 from sim.scenario import Scenario
 from sim.sensor_rig import LIDAR_PERIOD_S, SensorRig

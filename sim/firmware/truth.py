@@ -20,8 +20,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from companion.config import Config
 from companion.logger import TickLog
+from sensors.config import Config
 from sim.firmware.gcs import Gcs, GcsError
 from sim.scenario import Scenario
 from sim.sitl import TRUTH_COLUMNS

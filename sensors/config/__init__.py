@@ -1,0 +1,31 @@
+"""The configuration's schema and its validation: pure, standard library only, no I/O.
+
+Every package may import it (it imports nothing of the project); companion/config.py reads
+the files. A problem names its key (``[vehicle].mass_kg: expected a finite number > 0, got
+-1``) and a file's problems are reported at once (ConfigError).
+"""
+
+from sensors.config.schema import (
+    Config,
+    LidarMount,
+    Thruster,
+    Uwb,
+    UwbAnchor,
+    Vec3,
+    Vehicle,
+    parse_config,
+)
+from sensors.config.section import ConfigError, Section
+
+__all__ = [
+    "Config",
+    "ConfigError",
+    "LidarMount",
+    "Section",
+    "Thruster",
+    "Uwb",
+    "UwbAnchor",
+    "Vec3",
+    "Vehicle",
+    "parse_config",
+]
