@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sensors.config import Config, ConfigError, Section
+from sensors.config import Config, ConfigError, Section, read_settings, setting
 
 SOLVERS = ("daqp", "qpoases", "osqp", "proxqp", "highs", "qrqp")
 
@@ -13,31 +13,59 @@ SOLVERS = ("daqp", "qpoases", "osqp", "proxqp", "highs", "qrqp")
 class MpcSettings:
     """Controller settings (SI units). Distances are along the wall normal."""
 
-    rate_hz: float = 50.0  # control tick: step() is called at this rate
-    stage_dt_s: float = 0.04  # prediction interval
-    horizon_stages: int = 25  # stage_dt_s * horizon_stages = horizon (s)
-    move_blocks: int = 10  # distinct commands over the horizon (move blocking)
-    clearance_m: float = 0.15  # tool tip to wall, outside the contact sub-mode
-    contact_speed_mps: float = 0.1  # max approach speed of the tool at the wall (contact)
-    approach_gain_per_s: float = 1.0  # approach speed allowed per metre of remaining gap
-    max_speed_mps: float = 1.0  # horizontal speed limit
-    weight_distance: float = 40.0  # per m^2, hold mode
-    weight_velocity: float = 8.0  # per (m/s)^2
-    weight_force: float = 0.05  # per N^2, deviation from the steady-state forces
-    weight_force_rate: float = 0.5  # per N^2, change between consecutive stages
-    weight_terminal: float = 5.0  # multiplies the tracking weights at the last stage
-    weight_slack: float = 1e4  # soft state constraints: linear and quadratic penalty
-    observer_gain: float = 0.05  # disturbance observer, per tick (0..1)
+    rate_hz: float = setting(
+        50.0, unit="Hz", positive=True, help="control tick: step() is called at this rate"
+    )
+    stage_dt_s: float = setting(0.04, unit="s", positive=True, help="prediction interval")
+    horizon_stages: int = setting(25, min=2, help="stage_dt_s * horizon_stages = horizon (s)")
+    move_blocks: int = setting(
+        10, min=1, help="distinct commands over the horizon (move blocking), <= horizon_stages"
+    )
+    clearance_m: float = setting(
+        0.15, unit="m", min=0.0, help="tool tip to wall (not in contact); the modes' clearance too"
+    )
+    contact_speed_mps: float = setting(
+        0.1, unit="m/s", min=0.0, help="max approach speed of the tool at the wall (contact)"
+    )
+    approach_gain_per_s: float = setting(
+        1.0, unit="1/s", positive=True, help="approach speed allowed per metre of remaining gap"
+    )
+    max_speed_mps: float = setting(1.0, unit="m/s", positive=True, help="horizontal speed limit")
+    weight_distance: float = setting(40.0, unit="1/m^2", min=0.0, help="hold mode")
+    weight_velocity: float = setting(8.0, unit="1/(m/s)^2", min=0.0)
+    weight_force: float = setting(
+        0.05, unit="1/N^2", positive=True, help="deviation from the steady-state forces"
+    )
+    weight_force_rate: float = setting(
+        0.5, unit="1/N^2", min=0.0, help="change between consecutive stages"
+    )
+    weight_terminal: float = setting(
+        5.0, min=1.0, help="multiplies the tracking weights at the last stage"
+    )
+    weight_slack: float = setting(
+        1e4, positive=True, help="soft state constraints: linear and quadratic penalty"
+    )
+    observer_gain: float = setting(0.05, min=0.0, max=1.0, help="disturbance observer, per tick")
     # The rates the MPC acts on are the autopilot's velocity less its slow bias, which the
     # NWPS velocity measures over these time constants (s; companion/core.py VelocityBlend).
     # Along the wall normal the NWPS's own (the LIDARs') is the better one: a short time.
     # Along the wall it rests on the UWB, noisier than the autopilot's IMU-smoothed one.
-    rate_blend_normal_s: float = 0.5
-    rate_blend_along_s: float = 2.0
-    solver: str = "daqp"
-    deadline_s: float = 0.01  # a later solution is discarded for the PD fallback
-    fallback_kp_per_s2: float = 4.0  # PD fallback, acceleration per metre of error
-    fallback_kd_per_s: float = 4.0  # PD fallback, acceleration per m/s of error
+    rate_blend_normal_s: float = setting(
+        0.5, unit="s", positive=True, help="the NWPS velocity's time constant along the normal"
+    )
+    rate_blend_along_s: float = setting(
+        2.0, unit="s", positive=True, help="the NWPS velocity's time constant along the wall"
+    )
+    solver: str = setting("daqp", choices=SOLVERS, help="the QP solver")
+    deadline_s: float = setting(
+        0.01, unit="s", positive=True, help="a later solution is discarded for the PD fallback"
+    )
+    fallback_kp_per_s2: float = setting(
+        4.0, unit="1/s^2", min=0.0, help="PD fallback, acceleration per metre of error"
+    )
+    fallback_kd_per_s: float = setting(
+        4.0, unit="1/s", min=0.0, help="PD fallback, acceleration per m/s of error"
+    )
 
     @property
     def tick_s(self) -> float:
@@ -62,38 +90,9 @@ class MpcSettings:
         return (1,) * singles + tuple(1 + g for g in growth)
 
 
-def read_settings(section: Section) -> MpcSettings:
+def read_mpc_settings(section: Section) -> MpcSettings:
     """Validate a [mpc] table; problems are appended to the section's list (keys named)."""
-    d = MpcSettings()
-    settings = MpcSettings(
-        rate_hz=section.number("rate_hz", d.rate_hz, positive=True),
-        stage_dt_s=section.number("stage_dt_s", d.stage_dt_s, positive=True),
-        horizon_stages=section.integer("horizon_stages", d.horizon_stages, min=2),
-        move_blocks=section.integer("move_blocks", d.move_blocks, min=1),
-        clearance_m=section.number("clearance_m", d.clearance_m, min=0.0),
-        contact_speed_mps=section.number("contact_speed_mps", d.contact_speed_mps, min=0.0),
-        approach_gain_per_s=section.number(
-            "approach_gain_per_s", d.approach_gain_per_s, positive=True
-        ),
-        max_speed_mps=section.number("max_speed_mps", d.max_speed_mps, positive=True),
-        weight_distance=section.number("weight_distance", d.weight_distance, min=0.0),
-        weight_velocity=section.number("weight_velocity", d.weight_velocity, min=0.0),
-        weight_force=section.number("weight_force", d.weight_force, positive=True),
-        weight_force_rate=section.number("weight_force_rate", d.weight_force_rate, min=0.0),
-        weight_terminal=section.number("weight_terminal", d.weight_terminal, min=1.0),
-        weight_slack=section.number("weight_slack", d.weight_slack, positive=True),
-        observer_gain=section.number("observer_gain", d.observer_gain, min=0.0, max=1.0),
-        rate_blend_normal_s=section.number(
-            "rate_blend_normal_s", d.rate_blend_normal_s, positive=True
-        ),
-        rate_blend_along_s=section.number(
-            "rate_blend_along_s", d.rate_blend_along_s, positive=True
-        ),
-        solver=section.string("solver", d.solver, choices=SOLVERS),
-        deadline_s=section.number("deadline_s", d.deadline_s, positive=True),
-        fallback_kp_per_s2=section.number("fallback_kp_per_s2", d.fallback_kp_per_s2, min=0.0),
-        fallback_kd_per_s=section.number("fallback_kd_per_s", d.fallback_kd_per_s, min=0.0),
-    )
+    settings = read_settings(section, MpcSettings)
     if settings.move_blocks > settings.horizon_stages:
         section.fail("move_blocks", f"expected at most horizon_stages, got {settings.move_blocks}")
     section.finish()
@@ -103,7 +102,7 @@ def read_settings(section: Section) -> MpcSettings:
 def load_settings(config: Config) -> MpcSettings:
     """The [mpc] section of a loaded configuration (defaults where absent); ConfigError if bad."""
     problems: list[str] = []
-    settings = read_settings(Section(config.extra.get("mpc", {}), "mpc", problems))
+    settings = read_mpc_settings(Section(config.extra.get("mpc", {}), "mpc", problems))
     if problems:
         raise ConfigError(config.source, problems)
     return settings

@@ -16,8 +16,26 @@ from sensors.config.schema import (
     parse_config,
 )
 from sensors.config.section import ConfigError, Section
+from sensors.config.setting import (
+    DEGREES,
+    MILLISECONDS,
+    Conversion,
+    Declared,
+    Setting,
+    declared,
+    read_settings,
+    setting,
+)
 
 __all__ = [
+    "DEGREES",
+    "MILLISECONDS",
+    "Conversion",
+    "Declared",
+    "Setting",
+    "declared",
+    "read_settings",
+    "setting",
     "Config",
     "ConfigError",
     "LidarMount",

@@ -53,6 +53,11 @@ class Section:
     def has(self, key: str) -> bool:
         return key in self.data
 
+    def given(self, key: str) -> bool:
+        """Whether the table has the key, which counts as read (no "unknown key")."""
+        self._read.add(key)
+        return key in self.data
+
     def number(
         self,
         key: str,
@@ -130,6 +135,21 @@ class Section:
             norm = math.hypot(*values)
             values = tuple(v / norm for v in values)
         return values
+
+    def string_list(
+        self, key: str, default: Any = _MISSING, *, choices: tuple[str, ...] = ()
+    ) -> tuple[str, ...]:
+        value = self._get(key, default)
+        if value is _MISSING:
+            return ()
+        ok = isinstance(value, list | tuple) and all(
+            isinstance(v, str) and (not choices or v in choices) for v in value
+        )
+        if not ok:
+            expected = ", ".join(choices) if choices else "strings"
+            self.fail(key, f"expected a list of {expected}, got {value!r}")
+            return ()
+        return tuple(value)
 
     def table(self, key: str, *, optional: bool = False) -> Section:
         value = self._get(key, {} if optional else _MISSING)
