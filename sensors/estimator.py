@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sensors import wallfit
-from sensors.config import Config, Section
+from sensors.config import Config, Section, read_settings, setting
 from sensors.estimate import NwpsEstimate, WallEstimate
 from sensors.fusion import CHI2_3DOF_999, FUSIONS, WallPose, make_fusion
 from sensors.geometry import GRAVITY_MPS2, wrap_angle
@@ -64,84 +64,93 @@ _UNFITTED = object()  # no fit known in advance: Estimator._fit computes it
 class EstimatorSettings:
     """The [estimator] section (SI units)."""
 
-    fusion: str = "kalman"  # one of sensors.fusion.FUSIONS
-    fit: str = "levelled"  # "levelled" (vertical-wall prior) | "free" (the paper's 3-D fit)
-    sigma_range_m: float = 0.025  # TFMini: +/-6 cm ~ 3 sigma = 2 cm, plus whole-cm steps, bias
-    outlier_gate_m: float = 0.10  # 4 sigma_range: a beam farther from its prediction is dropped
-    max_incidence_deg: float = 60.0  # beyond it a TFMini gets no return: such a fit is wrong
-    stuck_cycles: int = 20
-    yaw_time_constant_s: float = 0.5
-    accel_noise: float = 0.1  # m^2/s^3: white-acceleration density of the Kalman filter
+    fusion: str = setting("kalman", choices=FUSIONS, help="the fusion of the wall fit and the UWB")
+    fit: str = setting(
+        "levelled",
+        choices=FITS,
+        help="levelled (vertical-wall prior) or free (the paper's 3-D fit)",
+    )
+    sigma_range_m: float = setting(
+        0.025,
+        unit="m",
+        positive=True,
+        help="TFMini range noise: +/-6 cm ~ 3 sigma = 2 cm, plus whole-cm steps, bias",
+    )
+    outlier_gate_m: float = setting(
+        0.10, unit="m", positive=True, help="a beam farther from its predicted range is dropped"
+    )
+    max_incidence_deg: float = setting(
+        60.0, unit="deg", min=1.0, max=89.0, help="beyond it a TFMini gets no return: a wrong fit"
+    )
+    stuck_cycles: int = setting(
+        20, min=2, help="cycles a valid reading may stay unchanged while another's changes"
+    )
+    yaw_time_constant_s: float = setting(
+        0.5, unit="s", min=0.0, help="the fit's relative yaw, filtered as a heading offset"
+    )
+    accel_noise: float = setting(
+        0.1, unit="m^2/s^3", positive=True, help="white-acceleration density of the Kalman filter"
+    )
     # ... and what is left of it when the autopilot's accelerometer gives the acceleration:
     # its white noise, vibration and timing (its bias is a state of the filter; see docs).
     # The real PX4 SIH's 50 Hz HIGHRES_IMU has 0.34-1.15 m/s^2 of white noise per message
     # (sigma^2 * 0.02 s = 0.002-0.026); 0.01 also keeps the IMU's hold on a UWB multipath burst.
-    imu_accel_noise: float = 0.01
-    imu_stale_s: float = 0.1  # an accelerometer sample older than this is not used
-    imu_bias_sigma_mps2: float = 0.2  # the accelerometer's bias in the world frame, at a start
-    # m^2/s^5: its random walk. Mostly the autopilot's attitude error: 1 deg is g sin(1 deg) =
+    imu_accel_noise: float = setting(
+        0.01, unit="m^2/s^3", positive=True, help="the same with the autopilot's accelerometer"
+    )
+    imu_stale_s: float = setting(
+        0.1, unit="s", positive=True, help="an accelerometer sample older than this is not used"
+    )
+    imu_bias_sigma_mps2: float = setting(
+        0.2, unit="m/s^2", positive=True, help="the accelerometer's bias (world frame) at a start"
+    )
+    # Its random walk. Mostly the autopilot's attitude error: 1 deg is g sin(1 deg) =
     # 0.17 m/s^2 in the world frame, and the real PX4 SIH's wanders over about 3 s.
-    imu_bias_drift: float = 3e-3
-    uwb_sigma_m: float = 0.10
-    uwb_gate_chi2: float = CHI2_3DOF_999
-    uwb_reset_after: int = 25
-    uwb_robust_k: float = 1.0  # a fix more sigma off than this counts less (0: off): multipath
-    lidar_stale_s: float = 0.2
-    uwb_stale_s: float = 0.5
-    attitude_stale_s: float = 0.2
-    wall_normal_ned: tuple[float, float, float] = (1.0, 0.0, 0.0)
-    wall_offset_m: float = 0.0
-    # The surveyed wall's ends along it (m, wall frame: + to the right facing the wall).
-    wall_extent_m: tuple[float, float] = (-math.inf, math.inf)
-    wall_edge_margin_m: float = 0.05  # along_limits_m keep the footprints this far inside
-    wall_lost_cycles: int = 5  # LIDAR cycles in a row without a fit: the wall is lost
+    imu_bias_drift: float = setting(
+        3e-3, unit="m^2/s^5", positive=True, help="the accelerometer bias's random walk"
+    )
+    uwb_sigma_m: float = setting(0.10, unit="m", positive=True, help="UWB fix noise")
+    uwb_gate_chi2: float = setting(
+        CHI2_3DOF_999, positive=True, help="a UWB fix farther (squared Mahalanobis) is gated out"
+    )
+    uwb_reset_after: int = setting(25, min=1, help="gated UWB fixes in a row: the filter restarts")
+    uwb_robust_k: float = setting(
+        1.0, min=0.0, help="a fix more sigma off than this counts less (0: off): multipath"
+    )
+    lidar_stale_s: float = setting(0.2, unit="s", positive=True, help="LIDAR silence: unhealthy")
+    uwb_stale_s: float = setting(0.5, unit="s", positive=True, help="UWB silence: unhealthy")
+    attitude_stale_s: float = setting(
+        0.2, unit="s", positive=True, help="attitude silence: unhealthy"
+    )
+    wall_normal_ned: tuple[float, float, float] = setting(
+        (1.0, 0.0, 0.0), normalise=True, help="the surveyed wall's normal, world NED, vertical"
+    )
+    wall_offset_m: float = setting(0.0, unit="m", help="the surveyed wall: n . p = offset (NED)")
+    wall_extent_m: tuple[float, float] = setting(
+        (-math.inf, math.inf),
+        unit="m",
+        help="the surveyed wall's ends along it, [lo, hi] (+ to the right facing the wall)",
+    )
+    wall_edge_margin_m: float = setting(
+        0.05, unit="m", min=0.0, help="along_limits_m keep the footprints this far inside"
+    )
+    wall_lost_cycles: int = setting(
+        5, min=1, help="LIDAR cycles in a row without a fit: the wall is lost"
+    )
 
 
 def parse_estimator_settings(raw: dict, problems: list[str]) -> EstimatorSettings:
     """Validate the raw [estimator] table (Config.extra["estimator"]); problems name the key."""
     s = Section(raw, "estimator", problems)
-    d = EstimatorSettings()
-    normal = s.vector("wall_normal_ned", d.wall_normal_ned, unit=True)
+    settings = read_settings(s, EstimatorSettings)
+    normal = settings.wall_normal_ned
     if math.isfinite(normal[2]) and abs(normal[2]) > 1e-6:
         s.fail("wall_normal_ned", f"the wall must be vertical (down component 0), got {normal!r}")
-    settings = EstimatorSettings(
-        fusion=s.string("fusion", d.fusion, choices=FUSIONS),
-        fit=s.string("fit", d.fit, choices=FITS),
-        sigma_range_m=s.number("sigma_range_m", d.sigma_range_m, positive=True),
-        outlier_gate_m=s.number("outlier_gate_m", d.outlier_gate_m, positive=True),
-        max_incidence_deg=s.number("max_incidence_deg", d.max_incidence_deg, min=1.0, max=89.0),
-        stuck_cycles=s.integer("stuck_cycles", d.stuck_cycles, min=2),
-        yaw_time_constant_s=s.number("yaw_time_constant_s", d.yaw_time_constant_s, min=0.0),
-        accel_noise=s.number("accel_noise", d.accel_noise, positive=True),
-        imu_accel_noise=s.number("imu_accel_noise", d.imu_accel_noise, positive=True),
-        imu_stale_s=s.number("imu_stale_s", d.imu_stale_s, positive=True),
-        imu_bias_sigma_mps2=s.number("imu_bias_sigma_mps2", d.imu_bias_sigma_mps2, positive=True),
-        imu_bias_drift=s.number("imu_bias_drift", d.imu_bias_drift, positive=True),
-        uwb_sigma_m=s.number("uwb_sigma_m", d.uwb_sigma_m, positive=True),
-        uwb_gate_chi2=s.number("uwb_gate_chi2", d.uwb_gate_chi2, positive=True),
-        uwb_reset_after=s.integer("uwb_reset_after", d.uwb_reset_after, min=1),
-        uwb_robust_k=s.number("uwb_robust_k", d.uwb_robust_k, min=0.0),
-        lidar_stale_s=s.number("lidar_stale_s", d.lidar_stale_s, positive=True),
-        uwb_stale_s=s.number("uwb_stale_s", d.uwb_stale_s, positive=True),
-        attitude_stale_s=s.number("attitude_stale_s", d.attitude_stale_s, positive=True),
-        wall_normal_ned=normal,
-        wall_offset_m=s.number("wall_offset_m", d.wall_offset_m),
-        wall_extent_m=_extent(s, d.wall_extent_m),
-        wall_edge_margin_m=s.number("wall_edge_margin_m", d.wall_edge_margin_m, min=0.0),
-        wall_lost_cycles=s.integer("wall_lost_cycles", d.wall_lost_cycles, min=1),
-    )
-    s.finish()
-    return settings
-
-
-def _extent(s: Section, default: tuple[float, float]) -> tuple[float, float]:
-    """[estimator].wall_extent_m = [lo, hi], lo < hi; absent: the wall has no ends."""
-    if not s.has("wall_extent_m"):
-        return default
-    lo, hi = s.vector("wall_extent_m", n=2)
+    lo, hi = settings.wall_extent_m
     if not lo < hi:
         s.fail("wall_extent_m", f"expected [lo, hi] with lo < hi, got {[lo, hi]!r}")
-    return lo, hi
+    s.finish()
+    return settings
 
 
 def body_to_ned(specific_force_frd, roll: float, pitch: float, yaw: float) -> tuple:
