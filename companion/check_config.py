@@ -9,9 +9,18 @@ from companion.config import load_config
 from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output
 from flight_modes.settings import parse_flight_modes
+from mpc.settings import MpcSettings
 from mpc.settings import load_settings as load_mpc_settings
 from sensors.config import Config, ConfigError
 from sensors.estimator import parse_estimator_settings
+
+
+def _flight_modes(config: Config) -> None:
+    try:
+        mpc = load_mpc_settings(config)
+    except ConfigError:
+        mpc = MpcSettings()  # [mpc]'s own problems are its parser's to report
+    parse_flight_modes(config, mpc)
 
 
 def _estimator(config: Config) -> None:
@@ -24,7 +33,7 @@ def _estimator(config: Config) -> None:
 SECTION_PARSERS = (
     _estimator,
     load_mpc_settings,
-    parse_flight_modes,
+    _flight_modes,
     parse_thruster_output,
     parse_link_settings,
 )

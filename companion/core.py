@@ -118,11 +118,11 @@ class CompanionCore:
         self.config = config
         self.vehicle = config.vehicle
         self.link = parse_link_settings(config)
-        self.flight = parse_flight_modes(config)
+        mpc_settings = load_mpc_settings(config)
+        self.flight = parse_flight_modes(config, mpc_settings)
         self.output = parse_thruster_output(config)
         self.estimator = Estimator(config, estimator_settings)
         self.tilt = config.vehicle.propulsion == "tilt"
-        mpc_settings = load_mpc_settings(config)
         if self.tilt:
             mpc_settings = dataclasses.replace(
                 mpc_settings, observer_gain=self.flight.tilt_observer_gain

@@ -13,22 +13,29 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from sensors.config import setting
 from sensors.geometry import GRAVITY_MPS2
 
 
 @dataclass(frozen=True)
 class AltitudeConfig:
-    hover_thrust: float = 0.5  # normalised thrust that carries the weight (0..1)
-    kp_per_s2: float = 4.0  # m/s^2 per m of height error
-    ki_per_s3: float = 1.0  # m/s^2 per m*s of accumulated error
-    kd_per_s: float = 3.5  # m/s^2 per m/s of climb-rate error
-    max_climb_mps: float = 0.5  # full throttle stick
-    max_error_m: float = 1.0  # the target never runs further than this from the vehicle
-    max_accel_mps2: float = 4.0
-    max_integral_mps2: float = 3.0
-    min_thrust: float = 0.1
-    max_thrust: float = 0.9
-    max_dt_s: float = 0.1
+    hover_thrust: float = setting(
+        0.5, min=0.0, max=1.0, help="normalised thrust that carries the weight (0..1)"
+    )
+    kp_per_s2: float = setting(4.0, unit="1/s^2", min=0.0, help="m/s^2 per m of height error")
+    ki_per_s3: float = setting(
+        1.0, unit="1/s^3", min=0.0, help="m/s^2 per m*s of accumulated error"
+    )
+    kd_per_s: float = setting(3.5, unit="1/s", min=0.0, help="m/s^2 per m/s of climb-rate error")
+    max_climb_mps: float = setting(0.5, unit="m/s", min=0.0, help="full throttle stick")
+    max_error_m: float = setting(
+        1.0, unit="m", min=0.0, help="the target never runs further than this from the vehicle"
+    )
+    max_accel_mps2: float = setting(4.0, unit="m/s^2", min=0.0, help="the demand's limit")
+    max_integral_mps2: float = setting(3.0, unit="m/s^2", min=0.0, help="the I term's limit")
+    min_thrust: float = setting(0.1, min=0.0, max=1.0, help="normalised, < hover_thrust")
+    max_thrust: float = setting(0.9, min=0.0, max=1.0, help="normalised, > hover_thrust")
+    max_dt_s: float = 0.1  # not a setting: longer gaps integrate as this
 
 
 @dataclass(frozen=True)

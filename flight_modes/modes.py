@@ -31,6 +31,7 @@ from dataclasses import dataclass, replace
 from enum import IntEnum, StrEnum
 
 from flight_modes.rc import Sticks, SwitchPosition
+from sensors.config import DEGREES, setting
 from sensors.estimate import NwpsEstimate
 from sensors.geometry import wrap_angle
 
@@ -71,25 +72,60 @@ class Request(StrEnum):
 class ModesConfig:
     """Speeds in m/s, distances in m from the body origin to the wall, angles in rad."""
 
-    max_speed_mps: float = 0.5  # manual-horizontal, full stick
-    velocity_frame: str = "body"  # manual-horizontal stick frame: "body" | "wall"
-    max_yaw_rate_rad_s: float = 0.5  # manual-horizontal yaw stick
-    max_sideways_speed_mps: float = 0.3  # auto-horizontal, full stick
-    distance_rate_mps: float = 0.2  # auto-horizontal: full stick moves the distance target
-    hold_min_m: float = 0.5
-    hold_max_m: float = 3.0
+    max_speed_mps: float = setting(
+        0.5, unit="m/s", positive=True, help="manual-horizontal, full stick"
+    )
+    velocity_frame: str = setting(
+        "body", choices=("body", "wall"), help="manual-horizontal stick frame"
+    )
+    max_yaw_rate_rad_s: float = setting(
+        0.5,
+        unit="deg/s",
+        min=0.0,
+        key="max_yaw_rate_deg_s",
+        conversion=DEGREES,
+        help="manual-horizontal yaw stick",
+    )
+    max_sideways_speed_mps: float = setting(
+        0.3, unit="m/s", min=0.0, help="auto-horizontal, full stick"
+    )
+    distance_rate_mps: float = setting(
+        0.2, unit="m/s", min=0.0, help="auto-horizontal: full stick moves the distance target"
+    )
+    hold_min_m: float = setting(
+        0.5, unit="m", positive=True, help="the closest hold distance (see min_hold_m)"
+    )
+    hold_max_m: float = setting(3.0, unit="m", positive=True, help="the farthest hold distance")
     tool_reach_m: float = 0.8  # body origin to tool tip along body x (vehicle.tool_tip_m)
     tool_clearance_m: float = 0.1  # the tip never closer than this unless contact is asked
-    clearance_margin_m: float = 0.05
-    brake_time_s: float = 2.0
-    offboard_timeout_s: float = 1.5
+    clearance_margin_m: float = setting(
+        0.05, unit="m", min=0.0, help="added to the tool reach and clearance"
+    )
+    brake_time_s: float = setting(
+        2.0, unit="s", min=0.0, help="Brake lasts this long (or until the switch reads Manual)"
+    )
+    offboard_timeout_s: float = setting(
+        1.5, unit="s", positive=True, help="OFFBOARD not reached within it: back to Manual"
+    )
     max_dt_s: float = 0.1  # longer gaps between ticks integrate as this (no jumps)
-    edge_decel_mps2: float = 0.3  # auto-horizontal slows at this to stop at the wall's end
-    place_gain_per_s: float = 1.0  # along-wall place error -> speed (brake, the end's limit)
+    edge_decel_mps2: float = setting(
+        0.3,
+        unit="m/s^2",
+        positive=True,
+        help="auto-horizontal slows at this to stop at the wall's end",
+    )
+    place_gain_per_s: float = setting(
+        1.0,
+        unit="1/s",
+        positive=True,
+        help="along-wall place error -> speed (brake, the end's limit)",
+    )
     # Auto-horizontal's place hold: its fastest correction (m/s; 0 = no place hold). It takes
     # back a slow drift and must not chase a UWB multipath burst (every fix 0.4 m along the
     # wall for 0.3 s), which at the full place gain flew the vehicle at 0.3 m/s and more.
-    place_speed_mps: float = 0.05
+    place_speed_mps: float = setting(
+        0.05, unit="m/s", min=0.0, help="the place hold's fastest correction (0: none)"
+    )
 
     @property
     def min_hold_m(self) -> float:

@@ -16,6 +16,8 @@ import math
 from dataclasses import dataclass, replace
 from enum import StrEnum
 
+from sensors.config import MILLISECONDS, setting
+
 VALID_US = (800, 2200)  # anything else is a receiver / autopilot "no value" code
 AXES = ("roll", "pitch", "throttle", "yaw")
 
@@ -30,23 +32,41 @@ class SwitchPosition(StrEnum):
 class RcConfig:
     """Channel numbers are 1-based as on the transmitter; 0 disables the contact channel."""
 
-    roll_channel: int = 1
-    pitch_channel: int = 2
-    throttle_channel: int = 3
-    yaw_channel: int = 4
-    mode_channel: int = 5
-    contact_channel: int = 0  # optional 2-position switch: high = contact requested
-    trims_us: tuple[float, float, float, float] = (1500.0, 1500.0, 1500.0, 1500.0)  # AXES order
-    min_us: float = 1000.0
-    max_us: float = 2000.0
-    reversed_axes: tuple[str, ...] = ()  # real transmitters often need ("pitch",): docs
-    deadband: float = 0.05  # fraction of full deflection
-    expo: float = 0.3  # 0 = linear, 1 = cubic
-    switch_low_us: float = 1300.0  # below: MANUAL
-    switch_high_us: float = 1700.0  # above: AUTO_HORIZONTAL (and contact requested)
-    debounce_samples: int = 3
-    debounce_s: float = 0.05
-    timeout_s: float = 0.5  # no RC_CHANNELS for longer than this = RC lost
+    roll_channel: int = setting(1, min=1, help="1..18")
+    pitch_channel: int = setting(2, min=1, help="1..18")
+    throttle_channel: int = setting(3, min=1, help="1..18")
+    yaw_channel: int = setting(4, min=1, help="1..18")
+    mode_channel: int = setting(5, min=1, help="the 3-position mode switch, 1..18")
+    contact_channel: int = setting(
+        0, min=0, help="optional 2-position switch: high = contact requested (0: none)"
+    )
+    trims_us: tuple[float, float, float, float] = setting(
+        (1500.0, 1500.0, 1500.0, 1500.0), unit="us", help="stick centres, in AXES order"
+    )
+    min_us: float = setting(1000.0, unit="us", min=800, max=2200, help="stick full low")
+    max_us: float = setting(2000.0, unit="us", min=800, max=2200, help="stick full high")
+    reversed_axes: tuple[str, ...] = setting(
+        (), choices=AXES, help='real transmitters often need ["pitch"]: docs'
+    )
+    deadband: float = setting(0.05, min=0.0, max=0.5, help="fraction of full deflection")
+    expo: float = setting(0.3, min=0.0, max=1.0, help="0 = linear, 1 = cubic")
+    switch_low_us: float = setting(1300.0, unit="us", min=800, max=2200, help="below: MANUAL")
+    switch_high_us: float = setting(
+        1700.0, unit="us", min=800, max=2200, help="above: AUTO_HORIZONTAL (and contact)"
+    )
+    debounce_samples: int = setting(3, min=1, help="a switch position must be read this often")
+    debounce_s: float = setting(
+        0.05,
+        unit="ms",
+        min=0.0,
+        max=2000.0,
+        key="debounce_ms",
+        conversion=MILLISECONDS,
+        help="... over at least this long",
+    )
+    timeout_s: float = setting(
+        0.5, unit="s", positive=True, help="no RC_CHANNELS for longer than this = RC lost"
+    )
 
 
 @dataclass(frozen=True)

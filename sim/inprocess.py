@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from flight_modes.settings import parse_flight_modes
+from mpc.settings import load_settings as load_mpc_settings
 from sensors.config import Config
 from sensors.geometry import GRAVITY_MPS2, wrap_angle
 from sim.aero import X930_AERO, AeroParams
@@ -221,7 +222,8 @@ class ReferenceController:
 
     def __init__(self, config: Config, world: World, channel_map: ChannelMap = DEFAULT_CHANNELS):
         self.vehicle = config.vehicle
-        self.closest_hold_m = parse_flight_modes(config).modes.min_hold_m
+        modes = parse_flight_modes(config, load_mpc_settings(config)).modes
+        self.closest_hold_m = modes.min_hold_m
         self.wall = world.find("wall")
         self.floors = [p for p in world.planes if p.normal[2] > 0.7]
         self.channel_map = channel_map

@@ -41,6 +41,7 @@ import numpy as np
 
 from companion.config import DEFAULT_CONFIG, load_config
 from flight_modes.settings import parse_flight_modes
+from mpc.settings import load_settings as load_mpc_settings
 from sensors.config import Config
 from sim.fault_campaign import (
     BACK_S,
@@ -259,7 +260,7 @@ def soak_scenario(
     """The soak flight: take-off, then cycles (module docstring) until duration_s, with a
     random fault of `kinds` in most holds; the same seed gives the same flight."""
     rng = np.random.default_rng(seed)
-    modes = parse_flight_modes(config).modes
+    modes = parse_flight_modes(config, load_mpc_settings(config)).modes
     base = load_scenario("auto_horizontal_near_wall", config)  # its room, start, take-off
     script = _Script()
     script.at(0.0, mode_switch="manual", throttle=0.5)  # centred: altitude hold

@@ -25,6 +25,7 @@ from flight_modes.modes import (
 )
 from flight_modes.rc import Sticks, SwitchPosition
 from flight_modes.settings import parse_flight_modes
+from mpc.settings import load_settings as load_mpc_settings
 from sensors.config import ConfigError
 from sensors.estimate import NwpsEstimate
 
@@ -342,7 +343,7 @@ def test_estimate_lost_before_offboard_is_confirmed_goes_straight_to_manual():
 
 def test_default_configuration_parses_with_the_tool_reach_from_the_vehicle():
     config = load_config()
-    parsed = parse_flight_modes(config)
+    parsed = parse_flight_modes(config, load_mpc_settings(config))
     assert parsed.modes.tool_reach_m == config.vehicle.tool_tip_m[0]
     # tool reach + the one tool clearance ([mpc].clearance_m) + the modes' margin
     clearance = config.extra["mpc"]["clearance_m"]
@@ -361,7 +362,9 @@ def test_configuration_errors_name_the_key():
         "altitude": {"hover_thrust": 0.95},
     }
     with pytest.raises(ConfigError) as e:
-        parse_flight_modes(replace(config, extra={**config.extra, "modes": modes}))
+        parse_flight_modes(
+            replace(config, extra={**config.extra, "modes": modes}), load_mpc_settings(config)
+        )
     text = str(e.value)
     for key in (
         "[modes].hold_max_m: must be >= 1.000",

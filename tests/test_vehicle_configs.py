@@ -71,9 +71,8 @@ def test_both_vehicles_are_there():
 @pytest.mark.parametrize("path", TOML_FILES, ids=lambda p: p.name)
 def test_every_section_parser_accepts_it(path):
     config = load_config(path)  # raises ConfigError naming the key otherwise
-    parse_flight_modes(config)
+    parse_flight_modes(config, load_settings(config))
     parse_thruster_output(config)
-    load_settings(config)
     parse_link_settings(config)
     problems: list[str] = []
     parse_estimator_settings(config.extra.get("estimator", {}), problems)
@@ -117,7 +116,8 @@ def test_x930_model_reproduces_the_papers_measured_speeds(x930):
 @pytest.mark.parametrize("path", TOML_FILES, ids=lambda p: p.name)
 def test_thrust_and_drag_are_plausible(path):
     config = load_config(path)
-    v, mpc, modes = config.vehicle, load_settings(config), parse_flight_modes(config)
+    v, mpc = config.vehicle, load_settings(config)
+    modes = parse_flight_modes(config, mpc)
     for axis in (0, 1):
         thrust = axis_thrust(v, axis)
         # Control authority: at the MPC's speed limit drag takes at most half the weaker
