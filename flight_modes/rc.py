@@ -32,11 +32,11 @@ class SwitchPosition(StrEnum):
 class RcConfig:
     """Channel numbers are 1-based as on the transmitter; 0 disables the contact channel."""
 
-    roll_channel: int = setting(1, min=1, help="1..18")
-    pitch_channel: int = setting(2, min=1, help="1..18")
-    throttle_channel: int = setting(3, min=1, help="1..18")
-    yaw_channel: int = setting(4, min=1, help="1..18")
-    mode_channel: int = setting(5, min=1, help="the 3-position mode switch, 1..18")
+    roll_channel: int = setting(1, min=1, help="the roll stick's channel")
+    pitch_channel: int = setting(2, min=1, help="the pitch stick's channel")
+    throttle_channel: int = setting(3, min=1, help="the throttle stick's channel")
+    yaw_channel: int = setting(4, min=1, help="the yaw stick's channel")
+    mode_channel: int = setting(5, min=1, help="the 3-position mode switch's channel")
     contact_channel: int = setting(
         0, min=0, help="optional 2-position switch: high = contact requested (0: none)"
     )
