@@ -15,6 +15,7 @@ from flight_modes.modes import ModesConfig
 from flight_modes.rc import RcConfig
 from flight_modes.settings import FlightModesConfig
 from mpc.settings import MpcSettings
+from sensors.config import LidarMount, Thruster, Uwb, UwbAnchor, Vehicle
 from sensors.config.docs import settings_table
 from sensors.estimator import EstimatorSettings
 
@@ -24,6 +25,11 @@ OUTPUT = DOCS / "configuration.md"
 
 # Each declared section and the dataclasses whose settings are its keys.
 SECTIONS: dict[str, tuple[type, ...]] = {
+    "vehicle": (Vehicle,),
+    "vehicle.thrusters": (Thruster,),
+    "lidars": (LidarMount,),
+    "uwb": (Uwb,),
+    "uwb.anchors": (UwbAnchor,),
     "estimator": (EstimatorSettings,),
     "mpc": (MpcSettings,),
     "modes": (ModesConfig, FlightModesConfig),

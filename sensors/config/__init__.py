@@ -19,6 +19,7 @@ from sensors.config.section import ConfigError, Section
 from sensors.config.setting import (
     DEGREES,
     MILLISECONDS,
+    REQUIRED,
     Conversion,
     Declared,
     Setting,
@@ -30,6 +31,7 @@ from sensors.config.setting import (
 __all__ = [
     "DEGREES",
     "MILLISECONDS",
+    "REQUIRED",
     "Conversion",
     "Declared",
     "Setting",

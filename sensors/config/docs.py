@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from sensors.config.setting import Declared, declared
+from sensors.config.setting import REQUIRED, Declared, declared
 
 HEADER = "| key | default | unit | allowed | meaning |\n|---|---|---|---|---|"
 
@@ -43,6 +43,8 @@ def _allowed(d: Declared) -> str:
 
 
 def _value(v: Any) -> str:
+    if v is REQUIRED:
+        return "required"
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):

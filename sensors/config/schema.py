@@ -9,20 +9,24 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from sensors.config.section import ConfigError, Section
+from sensors.config.setting import REQUIRED, read_settings, setting
 
 Vec3 = tuple[float, float, float]
+
+
+MODELS = ("tfmini", "tfmini-s", "tfmini-plus")  # their invalid-reading codes differ
 
 
 @dataclass(frozen=True)
 class LidarMount:
     """One single-point LIDAR. position_m and direction are in body FRD; direction is unit."""
 
-    name: str
-    position_m: Vec3
-    direction: Vec3
-    port: str
-    baudrate: int = 115200
-    model: str = "tfmini"  # tfmini | tfmini-s | tfmini-plus
+    name: str = setting(REQUIRED, help="its name in logs")
+    position_m: Vec3 = setting(REQUIRED, unit="m", help="body FRD")
+    direction: Vec3 = setting(REQUIRED, normalise=True, help="its beam, body FRD")
+    port: str = setting(REQUIRED, help="the UART")
+    baudrate: int = setting(115200, min=1200, help="the UART's")
+    model: str = setting("tfmini", choices=MODELS, help="their invalid-reading codes differ")
 
 
 @dataclass(frozen=True)
@@ -33,35 +37,49 @@ class Thruster:
     real propeller, hence two bounds.
     """
 
-    name: str
-    position_m: Vec3
-    axis: Vec3
-    max_forward_n: float
-    max_reverse_n: float
-    time_constant_s: float
-    max_rate_n_per_s: float
+    name: str = setting(REQUIRED, help="its name in logs")
+    position_m: Vec3 = setting(REQUIRED, unit="m", help="body FRD")
+    axis: Vec3 = setting(REQUIRED, normalise=True, help="which way positive thrust pushes")
+    max_forward_n: float = setting(REQUIRED, unit="N", positive=True, help="push along +axis")
+    max_reverse_n: float = setting(
+        REQUIRED, unit="N", positive=True, help="a propeller pushes less in reverse"
+    )
+    time_constant_s: float = setting(REQUIRED, unit="s", min=0.0, help="first-order lag")
+    max_rate_n_per_s: float = setting(REQUIRED, unit="N/s", positive=True, help="slew limit")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Vehicle:
     """Rigid-body numbers shared by the simulator (truth) and the MPC (its model)."""
 
-    name: str
-    mass_kg: float
-    drag_linear_n_s_per_m: tuple[float, float]  # body x, y
-    drag_quadratic_n_s2_per_m2: tuple[float, float]  # body x, y
-    tool_tip_m: Vec3  # body FRD
-    propulsion: str  # "thrusters" | "tilt"
-    thrusters: tuple[Thruster, ...]
+    name: str = setting("vehicle", help="free text")
+    mass_kg: float = setting(REQUIRED, unit="kg", positive=True, help="take-off mass")
+    drag_linear_n_s_per_m: tuple[float, float] = setting(
+        REQUIRED, unit="N s/m", help="body x, y: c in c v + q |v| v"
+    )
+    drag_quadratic_n_s2_per_m2: tuple[float, float] = setting(
+        REQUIRED, unit="N s^2/m^2", help="body x, y: q in c v + q |v| v"
+    )
+    tool_tip_m: Vec3 = setting(
+        REQUIRED, unit="m", help="the probe's tip, body FRD (the paper: 0.80 m ahead)"
+    )
+    propulsion: str = setting(
+        "thrusters",
+        choices=("thrusters", "tilt"),
+        help="the paper's side thrusters, or none: the horizontal force as roll/pitch setpoints",
+    )
+    thrusters: tuple[Thruster, ...]  # [[vehicle.thrusters]]
 
 
 @dataclass(frozen=True)
 class UwbAnchor:
-    id: int
-    position_mm: Vec3  # Pozyx frame (x, y horizontal, z up), millimetres: the survey
+    id: int = setting(REQUIRED, min=0, help="the anchor's Pozyx network id")
+    position_mm: Vec3 = setting(
+        REQUIRED, unit="mm", help="Pozyx frame (x, y horizontal, z up): the survey"
+    )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Uwb:
     """The Pozyx tag and the anchor survey that ties the Pozyx frame to world NED.
 
@@ -69,14 +87,26 @@ class Uwb:
     frame_heading_deg (clockwise from north) and its y axis 90 degrees anticlockwise of it.
     """
 
-    port: str
-    baudrate: int
-    mode: str  # "position" (the tag's own solution) | "ranges" (our multilateration)
-    rate_hz: float
-    tag_offset_m: Vec3  # body FRD
-    frame_origin_ned_m: Vec3
-    frame_heading_deg: float
-    anchors: tuple[UwbAnchor, ...]
+    port: str = setting(REQUIRED, help="the tag's USB serial port")
+    baudrate: int = setting(115200, min=1200, help="the serial port's")
+    mode: str = setting(
+        "position",
+        choices=("position", "ranges"),
+        help="the tag's own solution, or two-way ranges and our robust multilateration",
+    )
+    rate_hz: float = setting(25.0, unit="Hz", positive=True, help="polling rate")
+    tag_offset_m: Vec3 = setting((0.0, 0.0, 0.0), unit="m", help="the tag, body FRD")
+    frame_origin_ned_m: Vec3 = setting(
+        (0.0, 0.0, 0.0), unit="m", help="the Pozyx frame's origin in world NED"
+    )
+    frame_heading_deg: float = setting(
+        0.0,
+        unit="deg",
+        min=-360.0,
+        max=360.0,
+        help="the Pozyx x axis, clockwise from north (y 90 deg anticlockwise of it, z up)",
+    )
+    anchors: tuple[UwbAnchor, ...]  # [[uwb.anchors]]
 
 
 @dataclass(frozen=True)
@@ -88,69 +118,25 @@ class Config:
     extra: dict = field(default_factory=dict)  # sections owned by later stages, read raw
 
 
-def _thruster(t: Section) -> Thruster:
-    return Thruster(
-        name=t.string("name"),
-        position_m=t.vector("position_m"),
-        axis=t.vector("axis", unit=True),
-        max_forward_n=t.number("max_forward_n", positive=True),
-        max_reverse_n=t.number("max_reverse_n", positive=True),
-        time_constant_s=t.number("time_constant_s", min=0.0),
-        max_rate_n_per_s=t.number("max_rate_n_per_s", positive=True),
-    )
-
-
 def _vehicle(s: Section) -> Vehicle:
-    thrusters = tuple(_read_all(s.tables("thrusters"), _thruster))
-    propulsion = s.string("propulsion", "thrusters", choices=("thrusters", "tilt"))
-    if propulsion == "thrusters" and len(thrusters) < 3:
+    thrusters = tuple(_read_all(s.tables("thrusters"), Thruster))
+    vehicle = read_settings(s, Vehicle, thrusters=thrusters)
+    if vehicle.propulsion == "thrusters" and len(thrusters) < 3:
         s.fail("thrusters", f"propulsion = 'thrusters' needs at least 3, got {len(thrusters)}")
-    return Vehicle(
-        name=s.string("name", "vehicle"),
-        mass_kg=s.number("mass_kg", positive=True),
-        drag_linear_n_s_per_m=s.vector("drag_linear_n_s_per_m", n=2),
-        drag_quadratic_n_s2_per_m2=s.vector("drag_quadratic_n_s2_per_m2", n=2),
-        tool_tip_m=s.vector("tool_tip_m"),
-        propulsion=propulsion,
-        thrusters=thrusters,
-    )
-
-
-def _lidar(s: Section) -> LidarMount:
-    return LidarMount(
-        name=s.string("name"),
-        position_m=s.vector("position_m"),
-        direction=s.vector("direction", unit=True),
-        port=s.string("port"),
-        baudrate=s.integer("baudrate", 115200, min=1200),
-        model=s.string("model", "tfmini", choices=("tfmini", "tfmini-s", "tfmini-plus")),
-    )
-
-
-def _anchor(s: Section) -> UwbAnchor:
-    return UwbAnchor(id=s.integer("id", min=0), position_mm=s.vector("position_mm"))
+    return vehicle
 
 
 def _uwb(s: Section) -> Uwb:
-    anchors = tuple(_read_all(s.tables("anchors", min_count=3), _anchor))
+    anchors = tuple(_read_all(s.tables("anchors", min_count=3), UwbAnchor))
     if len({a.id for a in anchors}) != len(anchors):
         s.fail("anchors", "anchor ids must be unique")
-    return Uwb(
-        port=s.string("port"),
-        baudrate=s.integer("baudrate", 115200, min=1200),
-        mode=s.string("mode", "position", choices=("position", "ranges")),
-        rate_hz=s.number("rate_hz", 25.0, positive=True),
-        tag_offset_m=s.vector("tag_offset_m", (0.0, 0.0, 0.0)),
-        frame_origin_ned_m=s.vector("frame_origin_ned_m", (0.0, 0.0, 0.0)),
-        frame_heading_deg=s.number("frame_heading_deg", 0.0, min=-360.0, max=360.0),
-        anchors=anchors,
-    )
+    return read_settings(s, Uwb, anchors=anchors)
 
 
-def _read_all(sections: list[Section], parse):
+def _read_all(sections: list[Section], cls: type) -> list:
     items = []
     for section in sections:
-        items.append(parse(section))
+        items.append(read_settings(section, cls))
         section.finish()
     return items
 
@@ -158,6 +144,12 @@ def _read_all(sections: list[Section], parse):
 # Sections parsed here; others (estimator, mpc, modes, link, ...) are kept raw in Config.extra
 # for the stage that owns them, which validates them with its own Section reader.
 KNOWN_EXTRA_SECTIONS = ("estimator", "mpc", "modes", "link", "thruster_output", "log")
+
+
+def _finished(section: Section, parse):
+    value = parse(section)
+    section.finish()
+    return value
 
 
 def parse_config(data: dict, source: str = "<config>") -> Config:
@@ -169,9 +161,9 @@ def parse_config(data: dict, source: str = "<config>") -> Config:
     uwb_section = root.table("uwb")
     config = Config(
         source=source,
-        vehicle=_read_all([vehicle_section], _vehicle)[0],
-        lidars=tuple(_read_all(lidar_sections, _lidar)),
-        uwb=_read_all([uwb_section], _uwb)[0],
+        vehicle=_finished(vehicle_section, _vehicle),
+        lidars=tuple(_read_all(lidar_sections, LidarMount)),
+        uwb=_finished(uwb_section, _uwb),
         extra={k: root.table(k, optional=True).data for k in KNOWN_EXTRA_SECTIONS},
     )
     for key in data:

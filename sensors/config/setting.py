@@ -21,6 +21,7 @@ from typing import Any
 from sensors.config.section import Section
 
 SETTING = "setting"  # the metadata key of a declared field
+REQUIRED = dataclasses.MISSING  # a setting the file must give: no default
 
 
 @dataclass(frozen=True)
@@ -81,9 +82,11 @@ class Declared:
 
     @property
     def file_default(self) -> Any:
-        """The default as the file would hold it (degrees, milliseconds)."""
+        """The default as the file would hold it (degrees, milliseconds); REQUIRED if none."""
         conversion = self.setting.conversion
-        return self.default if conversion is None else conversion.from_si(self.default)
+        if conversion is None or self.default is REQUIRED:
+            return self.default
+        return conversion.from_si(self.default)
 
 
 @functools.cache
@@ -108,21 +111,21 @@ def read_settings(section: Section, cls: type, **given: Any) -> Any:
 def read_value(section: Section, d: Declared) -> Any:
     """One setting: read with the Section method of its type, converted to SI."""
     s = d.setting
-    if not section.given(d.key):
+    if d.default is not REQUIRED and not section.given(d.key):
         return d.default  # as declared: SI, not converted from the file's unit and back
-    default = d.file_default
+    # Given, or required and absent: Section reports "missing" for a key without a default.
     if d.type is float:
-        value = section.number(d.key, default, min=s.min, max=s.max, positive=s.positive)
+        value = section.number(d.key, min=s.min, max=s.max, positive=s.positive)
     elif d.type is int:
-        value = section.integer(d.key, default, min=s.min)
+        value = section.integer(d.key, min=s.min)
     elif d.type is bool:
-        value = section.boolean(d.key, default)
+        value = section.boolean(d.key)
     elif d.type is str:
-        value = section.string(d.key, default, choices=s.choices)
+        value = section.string(d.key, choices=s.choices)
     elif _is_vector(d.type):
-        value = section.vector(d.key, default, n=len(d.type.__args__), unit=s.normalise)
+        value = section.vector(d.key, n=len(d.type.__args__), unit=s.normalise)
     elif _is_str_list(d.type):
-        value = section.string_list(d.key, default, choices=s.choices)
+        value = section.string_list(d.key, choices=s.choices)
     else:
         raise TypeError(f"{d.name}: no reader for {d.type}")
     return value if s.conversion is None else s.conversion.to_si(value)
