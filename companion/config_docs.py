@@ -10,6 +10,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from companion.settings import LinkSettings
+from companion.thruster_output import ThrusterOutputConfig
 from flight_modes.altitude import AltitudeConfig
 from flight_modes.modes import ModesConfig
 from flight_modes.rc import RcConfig
@@ -35,6 +37,8 @@ SECTIONS: dict[str, tuple[type, ...]] = {
     "modes": (ModesConfig, FlightModesConfig),
     "modes.rc": (RcConfig,),
     "modes.altitude": (AltitudeConfig,),
+    "thruster_output": (ThrusterOutputConfig,),
+    "link": (LinkSettings,),
 }
 MARKER = re.compile(r"^<!-- settings: (\S+) -->$", re.MULTILINE)
 NOTE = (

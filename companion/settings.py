@@ -10,12 +10,13 @@ vision message and its thruster output live in the link (companion/link.py) and 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from companion import ardupilot, px4
-from sensors.config import Config, ConfigError, Section
+from sensors.config import Config, ConfigError, Section, read_settings, setting
 from sensors.geometry import GRAVITY_MPS2
 
 
@@ -77,22 +78,51 @@ FLAVOURS: dict[str, Flavour] = {
 
 @dataclass(frozen=True)
 class LinkSettings:
-    url: str = "serial:///dev/ttyAMA0:921600"  # a real vehicle: the autopilot's TELEM port
-    autopilot: str = "px4"
-    autopilot_system_id: int = 1  # the autopilot's MAV_SYS_ID (PX4 SITL instance i: i + 1)
+    url: str = setting(
+        "serial:///dev/ttyAMA0:921600",
+        help="MAVSDK connection URL (udpout://, udpin://, tcpout://, serial://); "
+        "a real vehicle: the autopilot's TELEM port",
+    )
+    autopilot: str = setting(
+        "px4", choices=tuple(FLAVOURS), help="the autopilot flavour ([ArduPilot](ardupilot.md))"
+    )
     # On ArduPilot the companion is a component of that system (MAV_COMP_ID_ONBOARD_COMPUTER,
     # 191), not a ground station: ArduPilot's GCS failsafe and MAV_GCS_SYSID (SYSID_MYGCS
     # before 4.7) stay the real ground station's.
-    connect_timeout_s: float = 10.0
-    heartbeat_timeout_s: float = 3.0  # as MAVSDK's is_connected
-    control_rate_hz: float = 50.0
-    poll_period_s: float = 0.002  # LIDAR UART polling; sets the frame-to-command latency floor
-    telemetry_rate_hz: float = 10.0  # DISTANCE_SENSOR and NAMED_VALUE_FLOAT to the GCS
+    autopilot_system_id: int = setting(
+        1,
+        min=1,
+        help="the autopilot's system id (MAV_SYS_ID, SYSID_THISMAV), 1..255; "
+        "on ArduPilot the companion is its component 191, not a ground station",
+    )
+    connect_timeout_s: float = setting(
+        10.0, unit="s", positive=True, help="wait for the autopilot's first HEARTBEAT"
+    )
+    heartbeat_timeout_s: float = setting(
+        3.0, unit="s", positive=True, help="no HEARTBEAT for this long = link lost (thrusters zero)"
+    )
+    control_rate_hz: float = setting(
+        50.0, unit="Hz", min=5.0, max=200.0, help="control ticks; the vision feed's rate"
+    )
+    poll_period_s: float = setting(
+        0.002,
+        unit="s",
+        min=0.0005,
+        max=0.02,
+        help="LIDAR UART polling; sets the frame-to-command latency floor",
+    )
+    telemetry_rate_hz: float = setting(
+        10.0,
+        unit="Hz",
+        min=0.5,
+        max=50.0,
+        help="DISTANCE_SENSOR x4 and NAMED_VALUE_FLOAT to the ground station",
+    )
     # The EKF origin (lat deg, lon deg, alt m AMSL) sent with SET_GPS_GLOBAL_ORIGIN: without
     # GNSS neither autopilot has a global position until it is set (ArduPilot: no local
     # position either; PX4: no Hold, no arming), and they take the compass declination from
     # it, so it is the site's real location. ArduPilot: required; PX4: when it has no GNSS.
-    ekf_origin: tuple[float, float, float] | None = None
+    ekf_origin: tuple[float, float, float] | None = None  # [lat_deg, lon_deg, alt_m]: below
 
     @property
     def flavour(self) -> Flavour:
@@ -102,34 +132,26 @@ class LinkSettings:
 def parse_link_settings(config: Config) -> LinkSettings:
     problems: list[str] = []
     s = Section(config.extra.get("link", {}), "link", problems)
-    d = LinkSettings()
-    autopilot = s.string("autopilot", d.autopilot, choices=tuple(FLAVOURS))
-    # ArduPilot must have it; PX4 needs it without GNSS (its Hold and arming want a global
-    # position), and with GNSS it must not be given (GNSS sets it).
-    origin = s.vector("ekf_origin") if autopilot == "ardupilot" or s.has("ekf_origin") else None
-    if origin is not None:
-        finite = all(math.isfinite(v) for v in origin)  # else vector() has said so
-        if finite and not (-90 <= origin[0] <= 90 and -180 <= origin[1] <= 180):
-            s.fail("ekf_origin", f"expected [lat_deg, lon_deg, alt_m], got {list(origin)}")
-    settings = LinkSettings(
-        url=s.string("url", d.url),
-        autopilot=autopilot,
-        autopilot_system_id=_system_id(s, "autopilot_system_id", d.autopilot_system_id),
-        connect_timeout_s=s.number("connect_timeout_s", d.connect_timeout_s, positive=True),
-        heartbeat_timeout_s=s.number("heartbeat_timeout_s", d.heartbeat_timeout_s, positive=True),
-        control_rate_hz=s.number("control_rate_hz", d.control_rate_hz, min=5.0, max=200.0),
-        poll_period_s=s.number("poll_period_s", d.poll_period_s, min=0.0005, max=0.02),
-        telemetry_rate_hz=s.number("telemetry_rate_hz", d.telemetry_rate_hz, min=0.5, max=50.0),
-        ekf_origin=origin,
-    )
+    settings = read_settings(s, LinkSettings, ekf_origin=None)
+    if settings.autopilot_system_id > 255:
+        s.fail(
+            "autopilot_system_id",
+            f"expected a MAVLink system id 1..255, got {settings.autopilot_system_id}",
+        )
+    origin = _ekf_origin(s, settings.autopilot)
     s.finish()
     if problems:
         raise ConfigError(config.source, problems)
-    return settings
+    return dataclasses.replace(settings, ekf_origin=origin)
 
 
-def _system_id(s: Section, key: str, default: int) -> int:
-    value = s.integer(key, default, min=1)
-    if value > 255:
-        s.fail(key, f"expected a MAVLink system id 1..255, got {value}")
-    return value
+def _ekf_origin(s: Section, autopilot: str) -> tuple[float, float, float] | None:
+    """ArduPilot must have it; PX4 needs it without GNSS (its Hold and arming want a global
+    position), and with GNSS it must not be given (GNSS sets it)."""
+    if autopilot != "ardupilot" and not s.has("ekf_origin"):
+        return None
+    origin = s.vector("ekf_origin")
+    finite = all(math.isfinite(v) for v in origin)  # else vector() has said so
+    if finite and not (-90 <= origin[0] <= 90 and -180 <= origin[1] <= 180):
+        s.fail("ekf_origin", f"expected [lat_deg, lon_deg, alt_m], got {list(origin)}")
+    return origin

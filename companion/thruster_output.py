@@ -28,7 +28,15 @@ import math
 from dataclasses import dataclass
 
 from companion.settings import FLAVOURS, LinkSettings
-from sensors.config import Config, ConfigError, Section, Thruster
+from sensors.config import (
+    MILLISECONDS,
+    Config,
+    ConfigError,
+    Section,
+    Thruster,
+    read_settings,
+    setting,
+)
 
 MAV_CMD_DO_SET_ACTUATOR = 187
 BACKENDS = ("px4_actuator", "ardupilot_lua", "board")
@@ -38,31 +46,33 @@ BACKEND_AUTOPILOT = {"px4_actuator": "px4", "ardupilot_lua": "ardupilot"}
 
 @dataclass(frozen=True)
 class ThrusterOutputConfig:
-    backend: str = "px4_actuator"
-    exponent: float = 2.0
-    deadband: float = 0.05  # command units
-    min_force_n: float = 0.02
-    px4_first_actuator: int = 1  # the four thrusters are Actuator Set N..N+3 (N in 1..3)
-    board_port: str = "/dev/ttyS1"
-    board_baudrate: int = 115200
-    board_watchdog_s: float = 0.2  # the board's setting; the simulated board uses it
+    backend: str = setting("px4_actuator", choices=BACKENDS, help="what the commands go to")
+    exponent: float = setting(2.0, min=1.0, max=4.0, help="the static curve's exponent")
+    deadband: float = setting(0.05, min=0.0, max=0.5, help="command units")
+    min_force_n: float = setting(
+        0.02, unit="N", min=0.0, help="a smaller request gives 0 (motor stopped)"
+    )
+    px4_first_actuator: int = setting(
+        1, min=1, help="the four thrusters are Actuator Set N..N+3 (N in 1..3)"
+    )
+    board_port: str = setting("/dev/ttyS1", help="the serial thruster board's port")
+    board_baudrate: int = setting(115200, min=1200)
+    board_watchdog_s: float = setting(
+        0.2,
+        unit="ms",
+        min=20.0,
+        max=5000.0,
+        key="board_watchdog_ms",
+        conversion=MILLISECONDS,
+        help="the board's setting; the simulated board uses it",
+    )
 
 
 def parse_thruster_output(config: Config) -> ThrusterOutputConfig:
     """Read [thruster_output]; ConfigError names every bad key."""
     problems: list[str] = []
     s = Section(config.extra.get("thruster_output", {}), "thruster_output", problems)
-    d = ThrusterOutputConfig()
-    out = ThrusterOutputConfig(
-        backend=s.string("backend", d.backend, choices=BACKENDS),
-        exponent=s.number("exponent", d.exponent, min=1.0, max=4.0),
-        deadband=s.number("deadband", d.deadband, min=0.0, max=0.5),
-        min_force_n=s.number("min_force_n", d.min_force_n, min=0.0),
-        px4_first_actuator=s.integer("px4_first_actuator", d.px4_first_actuator, min=1),
-        board_port=s.string("board_port", d.board_port),
-        board_baudrate=s.integer("board_baudrate", d.board_baudrate, min=1200),
-        board_watchdog_s=s.number("board_watchdog_ms", 200.0, min=20.0, max=5000.0) / 1000,
-    )
+    out = read_settings(s, ThrusterOutputConfig)
     if out.px4_first_actuator > 3:
         s.fail("px4_first_actuator", f"expected 1..3 (4 of 6 slots), got {out.px4_first_actuator}")
     needs = BACKEND_AUTOPILOT.get(out.backend)
