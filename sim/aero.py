@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sensors.config import setting
 from sim.world import Plane
 
 
@@ -126,12 +127,16 @@ class WindParams:
     lasting 2-4 s. Indoors all zero.
     """
 
-    steady_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    turbulence_sigma_mps: float = 0.0
-    turbulence_time_s: float = 2.0
-    gust_rate_per_s: float = 0.0  # mean number of gusts per second (Poisson)
-    gust_amplitude_mps: float = 0.0  # peak of the largest gust
-    gust_duration_s: float = 3.0
+    steady_ned_mps: tuple[float, float, float] = setting(
+        (0.0, 0.0, 0.0), unit="m/s", help="the mean wind, NED"
+    )
+    turbulence_sigma_mps: float = setting(0.0, unit="m/s", min=0.0)
+    turbulence_time_s: float = setting(2.0, unit="s", positive=True, help="its correlation time")
+    gust_rate_per_s: float = setting(
+        0.0, unit="1/s", min=0.0, help="mean number of gusts per second (Poisson)"
+    )
+    gust_amplitude_mps: float = setting(0.0, unit="m/s", min=0.0, help="peak of the largest gust")
+    gust_duration_s: float = setting(3.0, unit="s", positive=True)
 
     @property
     def calm(self) -> bool:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.config import load_config, read_toml
-from sensors.config import Config, ConfigError, Section
+from sensors.config import DEGREES, REQUIRED, Config, ConfigError, Section, read_settings, setting
 from sensors.pozyx import anchors_ned
 from sim.aero import WindParams
 from sim.interfaces import TruthState
@@ -40,14 +40,18 @@ class Conveyor:
     stands for hold_s, moves at speed_mps, then stands again. start == end is a stand.
     """
 
-    start_distance_m: float
-    end_distance_m: float
-    speed_mps: float
-    height_m: float
-    lateral_m: float
-    yaw_rad: float
-    direction_rad: float
-    hold_s: float
+    start_distance_m: float = setting(REQUIRED, unit="m", positive=True)
+    end_distance_m: float = setting(REQUIRED, unit="m", positive=True)
+    speed_mps: float = setting(0.0, unit="m/s", min=0.0)
+    height_m: float = setting(1.0, unit="m", positive=True)
+    lateral_m: float = setting(0.0, unit="m", help="along the wall, + to the right")
+    yaw_rad: float = setting(
+        0.0, unit="deg", min=-90.0, max=90.0, key="yaw_deg", conversion=DEGREES
+    )
+    direction_rad: float = setting(
+        0.0, unit="deg", min=-60.0, max=60.0, key="direction_deg", conversion=DEGREES
+    )
+    hold_s: float = setting(0.0, unit="s", min=0.0, help="standing, before and after")
 
     def truth_at(self, t: float, world: World, tool_tip_m: Vec3) -> TruthState:
         """The kinematic truth at t (s); level, thrusters off, no contact."""
@@ -328,14 +332,7 @@ def _world(s: Section, config: Config) -> World:
 
 
 def _wind(s: Section) -> WindParams:
-    wind = WindParams(
-        steady_ned_mps=s.vector("steady_ned_mps", (0.0, 0.0, 0.0)),
-        turbulence_sigma_mps=s.number("turbulence_sigma_mps", 0.0, min=0.0),
-        turbulence_time_s=s.number("turbulence_time_s", 2.0, positive=True),
-        gust_rate_per_s=s.number("gust_rate_per_s", 0.0, min=0.0),
-        gust_amplitude_mps=s.number("gust_amplitude_mps", 0.0, min=0.0),
-        gust_duration_s=s.number("gust_duration_s", 3.0, positive=True),
-    )
+    wind = read_settings(s, WindParams)
     s.finish()
     return wind
 
@@ -362,15 +359,6 @@ def _pilot(s: Section) -> RcScript | None:
 
 
 def _conveyor(s: Section) -> Conveyor:
-    conveyor = Conveyor(
-        start_distance_m=s.number("start_distance_m", positive=True),
-        end_distance_m=s.number("end_distance_m", positive=True),
-        speed_mps=s.number("speed_mps", 0.0, min=0.0),
-        height_m=s.number("height_m", 1.0, positive=True),
-        lateral_m=s.number("lateral_m", 0.0),
-        yaw_rad=math.radians(s.number("yaw_deg", 0.0, min=-90.0, max=90.0)),
-        direction_rad=math.radians(s.number("direction_deg", 0.0, min=-60.0, max=60.0)),
-        hold_s=s.number("hold_s", 0.0, min=0.0),
-    )
+    conveyor = read_settings(s, Conveyor)
     s.finish()
     return conveyor
