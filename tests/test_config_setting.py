@@ -65,3 +65,12 @@ def test_declared_settings_carry_the_files_key_and_default():
     assert "derived" not in by_name
     assert by_name["max_tilt_rad"].key == "max_tilt_deg"
     assert by_name["max_tilt_rad"].file_default == pytest.approx(math.degrees(0.1))
+
+
+def test_a_bound_the_reader_would_not_check_is_refused():
+    @dataclass(frozen=True)
+    class Wrong:
+        channel: int = setting(1, min=1, max=18)  # Section.integer checks a minimum only
+
+    with pytest.raises(TypeError, match="Wrong.channel"):
+        declared(Wrong)

@@ -3,6 +3,15 @@
 Every package may import it (it imports nothing of the project); companion/config.py reads
 the files. A problem names its key (``[vehicle].mass_kg: expected a finite number > 0, got
 -1``) and a file's problems are reported at once (ConfigError).
+
+- section: ``Section``, one TOML table read key by key, its problems collected;
+- setting: ``setting()``, a setting declared once as a dataclass field (default, unit,
+  bounds, help), and ``read_settings()``, the one reader of such dataclasses;
+- schema: the core sections ([vehicle], [[lidars]], [uwb]) and ``parse_config``;
+- docs: the declarations as Markdown tables (docs/configuration.md).
+
+Outside this package import from ``sensors.config``; each section's own settings dataclass
+lives with its owner (``EstimatorSettings``, ``MpcSettings``, ``ModesConfig``, ...).
 """
 
 from sensors.config.schema import (
@@ -21,8 +30,6 @@ from sensors.config.setting import (
     MILLISECONDS,
     REQUIRED,
     Conversion,
-    Declared,
-    Setting,
     declared,
     read_settings,
     setting,
@@ -33,8 +40,6 @@ __all__ = [
     "MILLISECONDS",
     "REQUIRED",
     "Conversion",
-    "Declared",
-    "Setting",
     "declared",
     "read_settings",
     "setting",

@@ -93,11 +93,24 @@ class Declared:
 def declared(cls: type) -> tuple[Declared, ...]:
     """The settings of a dataclass, in field order."""
     hints = typing.get_type_hints(cls)
-    return tuple(
+    settings = tuple(
         Declared(f.name, hints[f.name], f.default, f.metadata[SETTING])
         for f in dataclasses.fields(cls)
         if SETTING in f.metadata
     )
+    for d in settings:
+        _check_declaration(cls, d)
+    return settings
+
+
+def _check_declaration(cls: type, d: Declared) -> None:
+    """A bound the reader would not apply must not be declared (the docs would show it)."""
+    s = d.setting
+    bounded = s.min is not None or s.max is not None or s.positive
+    if (d.type is int and (s.max is not None or s.positive)) or (
+        d.type is not float and d.type is not int and bounded
+    ):
+        raise TypeError(f"{cls.__name__}.{d.name}: bounds its reader does not check")
 
 
 def read_settings(section: Section, cls: type, **given: Any) -> Any:
