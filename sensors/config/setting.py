@@ -106,10 +106,13 @@ def declared(cls: type) -> tuple[Declared, ...]:
 def _check_declaration(cls: type, d: Declared) -> None:
     """A bound the reader would not apply must not be declared (the docs would show it)."""
     s = d.setting
-    bounded = s.min is not None or s.max is not None or s.positive
-    if (d.type is int and (s.max is not None or s.positive)) or (
-        d.type is not float and d.type is not int and bounded
-    ):
+    if d.type is float:
+        return
+    if d.type is int:  # Section.integer checks a minimum only
+        unchecked = s.max is not None or s.positive
+    else:
+        unchecked = s.min is not None or s.max is not None or s.positive
+    if unchecked:
         raise TypeError(f"{cls.__name__}.{d.name}: bounds its reader does not check")
 
 
