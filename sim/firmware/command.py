@@ -82,7 +82,8 @@ def _local(gcs: Gcs) -> dict:
 class AutopilotLog:
     """autopilot.csv: one row per estimator report (10 Hz asked), with the newest mode,
     armed, landed state, local height (the EKF's down, m: the companion's altitude hold flies
-    on it) and horizontal velocity (what the MPC's rates start from); and statustext.log, every STATUSTEXT as it comes."""
+    on it) and horizontal velocity (what the MPC's rates start from); and statustext.log,
+    every STATUSTEXT as it comes."""
 
     def __init__(self, gcs: Gcs, autopilot, out: Path, scenario_time):
         self.gcs, self.autopilot, self.scenario_time = gcs, autopilot, scenario_time
