@@ -36,7 +36,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "pilot": ("sim.ground_station", "fly a scenario's RC and GCS actions against a SITL"),
     "faults": ("sim.fault_campaign", "the fault campaign in SITL: nwps faults --out DIR [--quick]"),
     "soak": ("sim.soak", "an hour of SITL flight with random faults, its logs checked"),
-    "evaluate": ("sim.evaluate", "reproduce the paper's section 5: nwps evaluate paper --out DIR"),
+    "evaluate": (
+        "sim.evaluate_command",
+        "reproduce the paper's section 5: nwps evaluate paper --out DIR",
+    ),
 }
 
 
