@@ -28,7 +28,8 @@ import numpy as np
 
 from companion import replay
 from companion.config import load_config
-from sensors.estimator import Estimator, EstimatorSettings, run_rows
+from sensors.estimator import Estimator, EstimatorSettings
+from sensors.estimator_batch import run_rows
 from sensors.readings import AttitudeSample, LidarSample, UwbFix
 from sim import estimator_data
 

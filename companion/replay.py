@@ -28,7 +28,8 @@ import numpy as np
 from companion.cli import UsageError
 from companion.config import load_config
 from sensors.config import ConfigError
-from sensors.estimator import OUTPUT_COLUMNS, Estimator, parse_estimator_settings, run_rows
+from sensors.estimator import Estimator, parse_estimator_settings
+from sensors.estimator_batch import OUTPUT_COLUMNS, run_rows
 from sensors.fusion import FUSIONS
 
 LIDAR_COLUMNS = ("lidar1_m", "lidar2_m", "lidar3_m", "lidar4_m")
@@ -39,7 +40,7 @@ _LIDARS, _UWB, _ATTITUDE = slice(1, 5), slice(5, 8), slice(8, 11)  # in INPUT_CO
 
 
 class Log(NamedTuple):
-    """A parsed input log: the arrays sensors.estimator.run_rows takes (NaN rows where a UWB
+    """A parsed input log: the arrays sensors.estimator_batch.run_rows takes (NaN rows where a UWB
     fix or attitude is absent or was dropped as non-finite), and what was dropped."""
 
     t: np.ndarray

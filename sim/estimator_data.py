@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sensors.config import Config
-from sensors.estimator import Estimator, run_rows
+from sensors.estimator import Estimator
+from sensors.estimator_batch import run_rows
 from sensors.geometry import rotation_from_rpy
 from sensors.tfmini import MODELS, classify
 from sim.sensor_models import TfminiModel, UwbModel

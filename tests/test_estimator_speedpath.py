@@ -5,7 +5,7 @@ wallfit solves the normal equations in closed form and takes the spread test fro
 invariants; the references below are the textbook versions (np.linalg.lstsq, eigvalsh on the
 across-beam scatter, explicit rotation matrices). Both are exact algebra, so they agree to
 rounding: 1e-9 is far above it (conditioning ~1e4 here) and far below any sensor effect. The
-batch replay (sensors.estimator.run_rows) computes the levelled frames and fits of many rows
+batch replay (sensors.estimator_batch.run_rows) computes the levelled frames and fits of many rows
 at once on NumPy columns, by the functions the online path calls on one cycle's floats: the
 same arithmetic, so the two agree to rounding as well.
 """
@@ -21,9 +21,9 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from companion.config import load_config
-from sensors import estimator as estimator_module
-from sensors import wallfit
-from sensors.estimator import Estimator, EstimatorSettings, run_rows
+from sensors import estimator_batch, wallfit
+from sensors.estimator import Estimator, EstimatorSettings
+from sensors.estimator_batch import run_rows
 from sensors.fusion import BlendFusion, KalmanFusion, WallPose, fuzzy_weight
 from sensors.readings import AttitudeSample, LidarSample, UwbFix
 from sim import estimator_data
@@ -292,7 +292,7 @@ def online_rows(estimator: Estimator, t, lidar_m, present, uwb_ned, attitude) ->
     [EstimatorSettings(), EstimatorSettings(fit="free"), EstimatorSettings(fusion="fuzzy")],
 )
 def test_batch_replay_equals_the_online_calls_row_by_row(settings_, monkeypatch):
-    monkeypatch.setattr(estimator_module, "_CHUNK_ROWS", 97)  # many chunk boundaries
+    monkeypatch.setattr(estimator_batch, "_CHUNK_ROWS", 97)  # many chunk boundaries
     log = irregular_log(seed=41)
     batch_estimator, online_estimator = Estimator(CONFIG, settings_), Estimator(CONFIG, settings_)
     batch = run_rows(batch_estimator, *log)

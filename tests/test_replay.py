@@ -13,7 +13,8 @@ from companion import cli
 from companion import replay as replay_module
 from companion.config import load_config
 from companion.replay import INPUT_COLUMNS, read_log
-from sensors.estimator import OUTPUT_COLUMNS, Estimator
+from sensors.estimator import Estimator
+from sensors.estimator_batch import OUTPUT_COLUMNS
 from sim import estimator_data
 
 CONFIG = load_config()

@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from companion.config import load_config
-from sensors.estimator import OUTPUT_COLUMNS, Estimator, parse_estimator_settings, run_rows
+from sensors.estimator import Estimator, parse_estimator_settings
+from sensors.estimator_batch import OUTPUT_COLUMNS, run_rows
 from sim import estimator_data
 from sim.scenario import load_scenario
 
