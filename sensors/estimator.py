@@ -51,7 +51,6 @@ WALL_OFF_SURVEY = "beams off the surveyed wall"
 WALL_INCONSISTENT = "inconsistent ranges"
 WALL_NO_RANGES = "no valid ranges"
 WALL_STALE = "no wall fit"
-_UNFITTED = object()  # no fit known in advance: Estimator._fit computes it
 
 
 @dataclass(frozen=True)
@@ -283,9 +282,26 @@ class Estimator:
 
     def on_uwb(self, fix: UwbFix) -> None:
         """A tag position (world NED): moved to the body origin, then fused."""
-        self._on_uwb(fix.t, fix.position_ned, self._frame().to_levelled(self.tag_offset))
+        self.on_uwb_levelled(fix.t, fix.position_ned, self._frame().to_levelled(self.tag_offset))
 
-    def _on_uwb(self, t: float, position_ned, tag_levelled) -> None:
+    def on_lidar(self, sample: LidarSample) -> None:
+        self.on_range(sample.t, sample.index, sample.range_m if sample.valid else math.nan)
+
+    # --- the batch replay's entries (sensors/estimator_batch.py) ----------------------
+    # The online inputs without their sample objects, with what does not depend on the
+    # estimator's state (the tag offset, a whole cycle's beams and fit) computed in advance.
+
+    @property
+    def attitude(self) -> AttitudeSample | None:
+        """The latest attitude sample, None before any."""
+        return self._attitude
+
+    @property
+    def levelled_fit(self) -> bool:
+        """Whether the wall is fitted as vertical in the levelled frame (else the free fit)."""
+        return self._levelled_fit
+
+    def on_uwb_levelled(self, t: float, position_ned, tag_levelled) -> None:
         """on_uwb with the tag offset in the levelled frame of the current attitude (m)."""
         x, y, z = tag_levelled
         heading = self._heading()
@@ -296,10 +312,7 @@ class Estimator:
             self.counts["uwb_gated"] += 1
         self._uwb_t = t
 
-    def on_lidar(self, sample: LidarSample) -> None:
-        self._on_range(sample.t, sample.index, sample.range_m if sample.valid else math.nan)
-
-    def _on_range(self, t: float, index: int, range_m: float) -> None:
+    def on_range(self, t: float, index: int, range_m: float) -> None:
         """on_lidar without the sample object: range_m NaN (or inf, <= 0) when invalid."""
         if not 0 <= index < self._m:
             return
@@ -325,24 +338,24 @@ class Estimator:
                 return
         self._fit_pending()
 
-    def _on_cycle(self, t: float, cycle) -> None:
-        """A sample of every sensor at t, as _on_range would take them one by one in sensor
-        order; cycle, computed in advance: the ranges (NaN for the invalid), how many are
-        invalid, and their beams and fit (see _fit_cycle)."""
+    def on_cycle(self, t: float, d: list[float], invalid: int, beams, fit_of=None) -> None:
+        """A sample of every sensor at t, as on_range would take them one by one in sensor
+        order, with what the cycle needs computed in advance: the ranges d (m, NaN for the
+        invalid, a list on_cycle may change), how many are invalid, their beams (as _beams
+        gives them) and fit_of(d), their fit (as _fit_of gives it; None: fitted here)."""
         m = self._m
-        d, invalid, prepared = cycle
         # One cycle when every prefix of the samples would wait for the last sensor.
         since = t - self.settings.lidar_stale_s
         if max(self._heard) < since:
             self._first_t = t
         if self._pending or not (m == 1 or self._first_t >= since or self._heard[-1] >= since):
             for i, r in enumerate(d):  # not one cycle: the general path
-                self._on_range(t, i, r)
+                self.on_range(t, i, r)
             return
         self._heard = [t] * m
         if invalid:
             self.counts["lidar_invalid"] += invalid
-        self._fit_cycle(t, d, prepared)
+        self._fit_cycle(t, d, beams, fit_of or self._fit_of)
 
     # --- the LIDAR cycle --------------------------------------------------------------
 
@@ -511,10 +524,10 @@ class Estimator:
             ranges.append(r - off if r == r else math.nan)
         return ranges
 
-    def _fit(self, d: list[float], beams, predicted, fitted):
-        """The believable fit of d (wallfit.LineFit or PlaneFit), None without one; fitted:
-        the fit of d when already known (else _UNFITTED)."""
-        fit = self._fit_of(d) if fitted is _UNFITTED else fitted
+    def _fit(self, d: list[float], beams, predicted, fit_of):
+        """The believable fit of d (wallfit.LineFit or PlaneFit), None without one; fit_of(d):
+        the fit of d (see _fit_cycle)."""
+        fit = fit_of(d)
         if fit is not None and not self._believable(fit):
             expected = self._predicted_ranges(d, beams, predicted)
             fit = wallfit.reject_one(self._fit_of, d, self._believable, expected)
@@ -588,13 +601,12 @@ class Estimator:
         t = self._pending_t
         self._pending.clear()
         self._pending_t = -math.inf
-        self._fit_cycle(t, d, None)
+        self._fit_cycle(t, d, self._beams(d), self._fit_of)
 
-    def _fit_cycle(self, t: float, d: list[float], cycle) -> None:
-        """Fit one cycle's ranges d (m, NaN invalid) at t (s). cycle: their beams (_beams)
-        and the levelled fit of their valid ranges (or _UNFITTED) when already computed (the
-        batch replay), else None; the fit is used unless a reading was dropped."""
-        beams, fitted = (self._beams(d), _UNFITTED) if cycle is None else cycle
+    def _fit_cycle(self, t: float, d: list[float], beams, fit_of) -> None:
+        """Fit one cycle's ranges d (m, NaN invalid) at t (s), with their beams (_beams) and
+        fit_of(d), their fit (_fit_of, or the batch replay's computed in advance): used unless
+        a reading is dropped, when the cycle refits with _fit_of."""
         dropped = self._drop_stuck(d)
         predicted = self.fusion.wall_distance(t)
         off = self._off_survey(t, d, beams)
@@ -614,7 +626,7 @@ class Estimator:
                 return
             self._edge_side = self._side(off + gated, predicted)
             dropped = True
-        fit = self._fit(d, beams, predicted, _UNFITTED if dropped else fitted)
+        fit = self._fit(d, beams, predicted, self._fit_of if dropped else fit_of)
         if fit is not None:
             levelled = isinstance(fit, wallfit.LineFit)
             self._update_yaw(t, fit.yaw if levelled else self._frame().yaw(fit.normal))
@@ -743,8 +755,8 @@ class Estimator:
         )
 
     def replay_row(self, t: float) -> tuple:
-        """estimate(t) as the OUTPUT_COLUMNS of nwps replay, without the fields it leaves out
-        (velocity, covariance): a third of the cost."""
+        """estimate(t) as the batch replay's OUTPUT_COLUMNS (sensors/estimator_batch.py),
+        without the fields it leaves out (velocity, covariance): a third of the cost."""
         located = self.fusion.position(t)
         position, distance = ((math.nan,) * 3, math.nan) if located is None else located
         wall_yaw = self._heading_now()[1]

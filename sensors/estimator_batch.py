@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from sensors import wallfit
-from sensors.estimator import _UNFITTED, Estimator
+from sensors.estimator import Estimator
 from sensors.readings import AttitudeSample
 
 OUTPUT_COLUMNS = (
@@ -77,8 +77,8 @@ def _run_chunk(estimator: Estimator, t, lidar_m, present, uwb_ned, attitude, out
         [(i, r) for i, (r, here) in enumerate(zip(ranges, row, strict=True)) if here]
         for ranges, row in zip(lidar_m[partial].tolist(), present[partial].tolist(), strict=True)
     )
-    on_attitude, on_uwb = estimator.on_attitude, estimator._on_uwb
-    on_range, on_cycle, replay_row = estimator._on_range, estimator._on_cycle, estimator.replay_row
+    on_attitude, on_uwb = estimator.on_attitude, estimator.on_uwb_levelled
+    on_range, on_cycle, replay_row = estimator.on_range, estimator.on_cycle, estimator.replay_row
     kinds = (with_attitude, with_uwb, complete, partial)
     rows = zip(t.tolist(), *(kind.tolist() for kind in kinds), strict=True)
     for k, (tk, has_attitude, has_uwb, whole, some) in enumerate(rows, first):
@@ -87,7 +87,7 @@ def _run_chunk(estimator: Estimator, t, lidar_m, present, uwb_ned, attitude, out
         if has_uwb:
             on_uwb(tk, *next(fixes))
         if whole:
-            on_cycle(tk, next(cycles))
+            on_cycle(tk, *next(cycles))
         elif some:
             for i, r in next(samples):
                 on_range(tk, i, r)
@@ -99,17 +99,16 @@ def _run_chunk(estimator: Estimator, t, lidar_m, present, uwb_ned, attitude, out
 def _row_attitudes(estimator: Estimator, attitude, known) -> tuple[np.ndarray, np.ndarray]:
     """The roll and pitch (rad) the estimator holds at each row: the latest given."""
     latest = np.maximum.accumulate(np.where(known, np.arange(len(known)), -1))
-    before = estimator._attitude
+    before = estimator.attitude
     start = (0.0, 0.0) if before is None else (before.roll_rad, before.pitch_rad)
     roll, pitch = (np.where(latest >= 0, attitude[latest, k], start[k]) for k in range(2))
     return roll, pitch
 
 
 def _complete_cycles(estimator: Estimator, complete, lidar_m, roll, pitch) -> list:
-    """What Estimator._on_cycle takes for each row with every sensor: the ranges with NaN for
-    the invalid, their number, and (beams, fit) for _fit_cycle, the beams (Estimator._beams)
-    and the levelled fit (wallfit.fit_lines; None: no fit, and _UNFITTED for the free fit,
-    which is fitted in the cycle)."""
+    """What Estimator.on_cycle takes after t for each row with every sensor: the ranges with
+    NaN for the invalid, their number, their beams, and fit_of: the levelled fit
+    (wallfit.fit_lines) computed here, or None for the free fit, which is fitted in the cycle."""
     rows = np.flatnonzero(complete)
     if not len(rows):
         return []
@@ -121,19 +120,23 @@ def _complete_cycles(estimator: Estimator, complete, lidar_m, roll, pitch) -> li
         columns = [c for beam in wallfit.levelled_beams(frames.horizontal, d) for c in beam]
     invalid = np.isnan(valid).sum(axis=1)
     beams = np.stack(np.broadcast_arrays(*columns), axis=1).reshape(len(rows), -1, 4).tolist()
-    fits = [_UNFITTED] * len(rows)
-    if estimator._levelled_fit:
+    fits_of = [None] * len(rows)
+    if estimator.levelled_fit:
         f = wallfit.fit_lines(frames.horizontal, d, np)
         used = np.array(f.used).T.tolist()
         values = (f.ok, f.nx, f.ny, f.distance_m, f.sigma_m, f.facing)
-        fits = [
-            wallfit.LineFit((nx, ny), distance, sigma, tuple(u), facing) if ok else None
+        fits_of = [
+            _known(wallfit.LineFit((nx, ny), distance, sigma, tuple(u), facing) if ok else None)
             for ok, nx, ny, distance, sigma, facing, u in zip(
                 *(np.asarray(c).tolist() for c in values), used, strict=True
             )
         ]
-    prepared = zip(beams, fits, strict=True)
-    return list(zip(valid.tolist(), invalid.tolist(), prepared, strict=True))
+    return list(zip(valid.tolist(), invalid.tolist(), beams, fits_of, strict=True))
+
+
+def _known(fit):
+    """A cycle's fit_of for its fit computed in advance (None: no fit)."""
+    return lambda _d: fit
 
 
 def _tag_offsets(estimator: Estimator, with_uwb, roll, pitch) -> list:
