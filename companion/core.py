@@ -446,7 +446,7 @@ def _with_log(result: TickResult, inputs: LinkInputs, out, mpc, uwb) -> TickResu
         )
     if mpc_command is not None:
         row.update(
-            mpc_status=mpc_command.status,
+            mpc_status=mpc_command.status_text,
             mpc_solve_ms=1000.0 * mpc_command.solve_time_s,
             mpc_fallback=mpc_command.fallback_used,
         )

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
@@ -77,6 +78,17 @@ class MpcReference:
             raise ValueError(f"MpcReference: expected finite numbers, got {self!r}")
 
 
+class MpcStatus(StrEnum):
+    """How a tick's command was made: the QP's plan, or the PD fallback and why (its text is
+    the log's mpc_status, with MpcCommand.status_detail)."""
+
+    SOLVED = "solved"
+    INVALID_STATE = "fallback: invalid state, thrusters off"
+    SOLVER_RAISED = "fallback: solver raised"
+    SOLVER_FAILED = "fallback: solver failed"
+    DEADLINE_MISSED = "fallback: deadline missed"
+
+
 @dataclass(frozen=True)
 class MpcCommand:
     """One tick's output. Forces in N per thruster (config order, + along its axis).
@@ -86,7 +98,8 @@ class MpcCommand:
     """
 
     forces_n: tuple[float, ...]
-    status: str
+    status: MpcStatus
+    status_detail: str  # the solver's error or status, or how late it was; "" without one
     solve_time_s: float
     fallback_used: bool
     deadline_missed: bool  # solved, but later than deadline_s: the fallback acted instead
@@ -96,6 +109,11 @@ class MpcCommand:
     predicted_dt_s: float
     predicted_states: np.ndarray = field(compare=False, repr=False)
     predicted_forces: np.ndarray = field(compare=False, repr=False)
+
+    @property
+    def status_text(self) -> str:
+        """The status with its detail, as logged: e.g. "fallback: deadline missed (2.10 ms)"."""
+        return f"{self.status} ({self.status_detail})" if self.status_detail else str(self.status)
 
 
 class DisturbanceObserver:
@@ -161,9 +179,8 @@ class ThrusterMpc:
                 f"MpcState.thruster_forces_n: expected {m} values, got {state.thruster_forces_n!r}"
             )
         if not state.finite():
-            return self._command(
-                np.zeros(m), "fallback: invalid state, thrusters off", 0.0, None, False, np.zeros(2)
-            )
+            status = (MpcStatus.INVALID_STATE, "")
+            return self._command(np.zeros(m), status, 0.0, None, False, np.zeros(2))
         psi = state.relative_yaw_rad
         rates = np.array([state.distance_rate_mps, state.along_rate_mps])
         forces = np.array(state.thruster_forces_n, dtype=float)
@@ -178,15 +195,14 @@ class ThrusterMpc:
         solve_time = time.perf_counter() - start
 
         if solution is not None and solution.success and solve_time <= self.settings.deadline_s:
-            return self._command(
-                solution.u[0], "solved", solve_time, solution, clipped, disturbance
-            )
+            status = (MpcStatus.SOLVED, "")
+            return self._command(solution.u[0], status, solve_time, solution, clipped, disturbance)
         if solution is None:
-            why = f"solver raised ({error})"
+            status = (MpcStatus.SOLVER_RAISED, error)
         elif not solution.success:
-            why = f"solver failed ({solution.status})"
+            status = (MpcStatus.SOLVER_FAILED, solution.status)
         else:
-            why = f"deadline missed ({solve_time * 1e3:.2f} ms)"
+            status = (MpcStatus.DEADLINE_MISSED, f"{solve_time * 1e3:.2f} ms")
         pd = pd_forces(
             self.model,
             distance_error=problem.d_ref - state.distance_m if reference.mode == "hold" else None,
@@ -202,7 +218,7 @@ class ThrusterMpc:
         )
         late = solution is not None and solution.success
         return self._command(
-            pd, f"fallback: {why}", solve_time, None, clipped, disturbance, deadline_missed=late
+            pd, status, solve_time, None, clipped, disturbance, deadline_missed=late
         )
 
     def _problem(self, state, reference, rates, forces, disturbance) -> tuple[QpProblem, bool]:
@@ -252,6 +268,7 @@ class ThrusterMpc:
     def _command(
         self, forces, status, solve_time, solution, clipped, disturbance, deadline_missed=False
     ) -> MpcCommand:
+        """The command of forces; status: (MpcStatus, its detail)."""
         forces = np.where(self.failed, 0.0, forces)
         fallback = solution is None
         self.fallback_count += fallback
@@ -262,7 +279,8 @@ class ThrusterMpc:
             states, planned = solution.x[:, :4].copy(), solution.u.copy()
         return MpcCommand(
             forces_n=tuple(float(f) for f in forces),
-            status=status,
+            status=status[0],
+            status_detail=status[1],
             solve_time_s=solve_time,
             fallback_used=fallback,
             deadline_missed=deadline_missed,

@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from bench.mpc_plant import PlantVariation, WallPlant
 from companion.config import load_config
-from mpc.controller import MpcReference, MpcState, ThrusterMpc
+from mpc.controller import MpcReference, MpcState, MpcStatus, ThrusterMpc
 from mpc.fallback import allocate, allocation_inverse, pd_forces, saturate
 from mpc.model import ThrusterModel
 from mpc.qp import QpSolution
@@ -176,7 +176,8 @@ def test_solver_failure_falls_back_and_is_counted(shared_qp):
     commands, states = run(mpc, plant, MpcReference("hold", 1.0), 10.0)
     failed = [c for c in commands if c.fallback_used]
     assert len(failed) == mpc.fallback_count == len(commands) // 3
-    assert all("injected failure" in c.status and c.predicted_states.size == 0 for c in failed)
+    assert all(c.status is MpcStatus.SOLVER_FAILED for c in failed)
+    assert all("injected failure" in c.status_text and c.predicted_states.size == 0 for c in failed)
     assert all(within_bounds(c.forces_n) for c in commands)
     assert abs(states[-1].distance_m - 1.0) < 5e-3
 
@@ -186,7 +187,8 @@ def test_deadline_miss_falls_back(shared_qp):
     plant = WallPlant(MODEL, PlantVariation(), 2.0)
     commands, _ = run(mpc, plant, MpcReference("hold", 1.5), 0.2)
     assert mpc.fallback_count == len(commands)
-    assert all(c.status.startswith("fallback: deadline missed") for c in commands)
+    assert all(c.status is MpcStatus.DEADLINE_MISSED for c in commands)
+    assert all(c.status_text.startswith("fallback: deadline missed (") for c in commands)
     assert all(c.deadline_missed and c.fallback_used for c in commands)
 
 

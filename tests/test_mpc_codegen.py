@@ -11,7 +11,7 @@ import pytest
 from bench.mpc_codegen import CompiledQp, build, generate
 from bench.mpc_plant import PlantVariation, WallPlant
 from companion.config import load_config
-from mpc.controller import MpcReference, ThrusterMpc
+from mpc.controller import MpcReference, MpcStatus, ThrusterMpc
 from mpc.model import ThrusterModel
 from mpc.qp import ThrusterQp
 from mpc.settings import MpcSettings, load_settings
@@ -32,7 +32,7 @@ def test_compiled_qp_matches_the_interpreted_one(tmp_path):
         state = plant.state()
         reference = MpcReference("hold", 1.0, along_speed_mps=0.2 if k > 50 else 0.0)
         a, b = interpreted.step(state, reference), compiled.step(state, reference)
-        assert a.status == b.status == "solved"
+        assert a.status is b.status is MpcStatus.SOLVED
         # Same arithmetic up to compiler reordering of floating-point sums.
         assert np.allclose(a.forces_n, b.forces_n, atol=1e-9)
         assert np.allclose(a.predicted_states, b.predicted_states, atol=1e-9)

@@ -149,7 +149,7 @@ def test_quad_mpc_builds_and_holds_against_a_wrong_plant(quad):
     for _ in range(round(10.0 / settings.tick_s)):
         state = plant.state()
         command = mpc.step(state, reference)
-        assert not command.fallback_used, command.status
+        assert not command.fallback_used, command.status_text
         forces = np.asarray(command.forces_n)
         assert np.all(forces <= model.max_forward_n + 1e-6)
         assert np.all(forces >= -model.max_reverse_n - 1e-6)
