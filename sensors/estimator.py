@@ -24,11 +24,7 @@ What it adds to the per-snapshot fits of sensors/wallfit.py is history:
 The cycle works in the levelled frame: beam i's hit point p_i = (x, y) and direction (ax, ay)
 there, and the filtered wall normal n = (c, s), so that n . p_i is beam i's own wall offset.
 
-Batch (``run_rows``, the replay): what does not depend on the estimator's state, the levelled
-frames, each complete row's beams and levelled fit, and the UWB tag offset, is computed for
-thousands of rows at once on NumPy columns, by the same wallfit functions the online path
-calls on one cycle's floats; the stateful rest (stuck test, gate, yaw filter, fusion) is the
-online code, row by row. tests/test_estimator_speedpath.py checks batch == online per row.
+The batch replay of logs (thousands of rows at once) is sensors/estimator_batch.py.
 """
 
 from __future__ import annotations
@@ -36,8 +32,6 @@ from __future__ import annotations
 import math
 import statistics
 from dataclasses import dataclass
-
-import numpy as np
 
 from sensors import wallfit
 from sensors.config import Config, Section, read_settings, setting
@@ -57,7 +51,6 @@ WALL_OFF_SURVEY = "beams off the surveyed wall"
 WALL_INCONSISTENT = "inconsistent ranges"
 WALL_NO_RANGES = "no valid ranges"
 WALL_STALE = "no wall fit"
-_UNFITTED = object()  # no fit known in advance: Estimator._fit computes it
 
 
 @dataclass(frozen=True)
@@ -289,9 +282,26 @@ class Estimator:
 
     def on_uwb(self, fix: UwbFix) -> None:
         """A tag position (world NED): moved to the body origin, then fused."""
-        self._on_uwb(fix.t, fix.position_ned, self._frame().to_levelled(self.tag_offset))
+        self.on_uwb_levelled(fix.t, fix.position_ned, self._frame().to_levelled(self.tag_offset))
 
-    def _on_uwb(self, t: float, position_ned, tag_levelled) -> None:
+    def on_lidar(self, sample: LidarSample) -> None:
+        self.on_range(sample.t, sample.index, sample.range_m if sample.valid else math.nan)
+
+    # --- the batch replay's entries (sensors/estimator_batch.py) ----------------------
+    # The online inputs without their sample objects, with what does not depend on the
+    # estimator's state (the tag offset, a whole cycle's beams and fit) computed in advance.
+
+    @property
+    def attitude(self) -> AttitudeSample | None:
+        """The latest attitude sample, None before any."""
+        return self._attitude
+
+    @property
+    def levelled_fit(self) -> bool:
+        """Whether the wall is fitted as vertical in the levelled frame (else the free fit)."""
+        return self._levelled_fit
+
+    def on_uwb_levelled(self, t: float, position_ned, tag_levelled) -> None:
         """on_uwb with the tag offset in the levelled frame of the current attitude (m)."""
         x, y, z = tag_levelled
         heading = self._heading()
@@ -302,10 +312,7 @@ class Estimator:
             self.counts["uwb_gated"] += 1
         self._uwb_t = t
 
-    def on_lidar(self, sample: LidarSample) -> None:
-        self._on_range(sample.t, sample.index, sample.range_m if sample.valid else math.nan)
-
-    def _on_range(self, t: float, index: int, range_m: float) -> None:
+    def on_range(self, t: float, index: int, range_m: float) -> None:
         """on_lidar without the sample object: range_m NaN (or inf, <= 0) when invalid."""
         if not 0 <= index < self._m:
             return
@@ -331,24 +338,24 @@ class Estimator:
                 return
         self._fit_pending()
 
-    def _on_cycle(self, t: float, cycle) -> None:
-        """A sample of every sensor at t, as _on_range would take them one by one in sensor
-        order; cycle, computed in advance: the ranges (NaN for the invalid), how many are
-        invalid, and their beams and fit (see _fit_cycle)."""
+    def on_cycle(self, t: float, d: list[float], invalid: int, beams, fit_of=None) -> None:
+        """A sample of every sensor at t, as on_range would take them one by one in sensor
+        order, with what the cycle needs computed in advance: the ranges d (m, NaN for the
+        invalid, a list on_cycle may change), how many are invalid, their beams (as _beams
+        gives them) and fit_of(d), their fit (as _fit_of gives it; None: fitted here)."""
         m = self._m
-        d, invalid, prepared = cycle
         # One cycle when every prefix of the samples would wait for the last sensor.
         since = t - self.settings.lidar_stale_s
         if max(self._heard) < since:
             self._first_t = t
         if self._pending or not (m == 1 or self._first_t >= since or self._heard[-1] >= since):
             for i, r in enumerate(d):  # not one cycle: the general path
-                self._on_range(t, i, r)
+                self.on_range(t, i, r)
             return
         self._heard = [t] * m
         if invalid:
             self.counts["lidar_invalid"] += invalid
-        self._fit_cycle(t, d, prepared)
+        self._fit_cycle(t, d, beams, fit_of or self._fit_of)
 
     # --- the LIDAR cycle --------------------------------------------------------------
 
@@ -517,10 +524,10 @@ class Estimator:
             ranges.append(r - off if r == r else math.nan)
         return ranges
 
-    def _fit(self, d: list[float], beams, predicted, fitted):
-        """The believable fit of d (wallfit.LineFit or PlaneFit), None without one; fitted:
-        the fit of d when already known (else _UNFITTED)."""
-        fit = self._fit_of(d) if fitted is _UNFITTED else fitted
+    def _fit(self, d: list[float], beams, predicted, fit_of):
+        """The believable fit of d (wallfit.LineFit or PlaneFit), None without one; fit_of(d):
+        the fit of d (see _fit_cycle)."""
+        fit = fit_of(d)
         if fit is not None and not self._believable(fit):
             expected = self._predicted_ranges(d, beams, predicted)
             fit = wallfit.reject_one(self._fit_of, d, self._believable, expected)
@@ -594,13 +601,12 @@ class Estimator:
         t = self._pending_t
         self._pending.clear()
         self._pending_t = -math.inf
-        self._fit_cycle(t, d, None)
+        self._fit_cycle(t, d, self._beams(d), self._fit_of)
 
-    def _fit_cycle(self, t: float, d: list[float], cycle) -> None:
-        """Fit one cycle's ranges d (m, NaN invalid) at t (s). cycle: their beams (_beams)
-        and the levelled fit of their valid ranges (or _UNFITTED) when already computed (the
-        batch replay), else None; the fit is used unless a reading was dropped."""
-        beams, fitted = (self._beams(d), _UNFITTED) if cycle is None else cycle
+    def _fit_cycle(self, t: float, d: list[float], beams, fit_of) -> None:
+        """Fit one cycle's ranges d (m, NaN invalid) at t (s), with their beams (_beams) and
+        fit_of(d), their fit (_fit_of, or the batch replay's computed in advance): used unless
+        a reading is dropped, when the cycle refits with _fit_of."""
         dropped = self._drop_stuck(d)
         predicted = self.fusion.wall_distance(t)
         off = self._off_survey(t, d, beams)
@@ -620,7 +626,7 @@ class Estimator:
                 return
             self._edge_side = self._side(off + gated, predicted)
             dropped = True
-        fit = self._fit(d, beams, predicted, _UNFITTED if dropped else fitted)
+        fit = self._fit(d, beams, predicted, self._fit_of if dropped else fit_of)
         if fit is not None:
             levelled = isinstance(fit, wallfit.LineFit)
             self._update_yaw(t, fit.yaw if levelled else self._frame().yaw(fit.normal))
@@ -749,138 +755,11 @@ class Estimator:
         )
 
     def replay_row(self, t: float) -> tuple:
-        """estimate(t) as the OUTPUT_COLUMNS of nwps replay, without the fields it leaves out
-        (velocity, covariance): a third of the cost."""
+        """estimate(t) as the batch replay's OUTPUT_COLUMNS (sensors/estimator_batch.py),
+        without the fields it leaves out (velocity, covariance): a third of the cost."""
         located = self.fusion.position(t)
         position, distance = ((math.nan,) * 3, math.nan) if located is None else located
         wall_yaw = self._heading_now()[1]
         healthy = located is not None and self.healthy(t)
         wall_valid = self.wall_status(t)[0]
         return (t, distance, wall_yaw, self._wall_sigma, *position, healthy, wall_valid)
-
-
-OUTPUT_COLUMNS = (
-    "t",
-    "wall_distance_m",
-    "wall_yaw_rad",
-    "sigma_m",
-    "pos_n_m",
-    "pos_e_m",
-    "pos_d_m",
-    "valid",
-    "wall_valid",
-)
-
-
-_CHUNK_ROWS = 4096  # rows prepared at once: few live objects keep Python's GC cheap
-
-
-def run_rows(
-    estimator: Estimator,
-    t: np.ndarray,
-    lidar_m: np.ndarray,
-    lidar_present: np.ndarray,
-    uwb_ned: np.ndarray,
-    attitude: np.ndarray,
-    progress=None,
-) -> np.ndarray:
-    """Feed replay rows to the estimator: one output row (OUTPUT_COLUMNS) per input row.
-
-    t (n,) s; lidar_m (n, m) ranges with NaN/inf/<= 0 an invalid sample; lidar_present (n, m)
-    whether the row carries a sample of that sensor; uwb_ned (n, 3) tag positions (world NED)
-    and attitude (n, 3) roll, pitch, yaw (rad), rows of NaN where absent. Within a row the
-    attitude comes first, then the UWB fix, then the LIDAR samples in sensor order, as the
-    online calls would. What does not depend on the estimator's state (the levelled frames,
-    the beams and the fits of the rows with every sensor, the UWB tag offset) is computed
-    for a chunk of rows at once, by the functions the online path calls on one sample.
-    progress(k) is called every 10000 rows.
-    """
-    out: list[tuple] = []
-    for start in range(0, len(t), _CHUNK_ROWS):
-        rows = slice(start, start + _CHUNK_ROWS)
-        chunk = (t[rows], lidar_m[rows], lidar_present[rows], uwb_ned[rows], attitude[rows])
-        _run_chunk(estimator, *chunk, out, start, progress)
-    return np.array(out, float).reshape(-1, len(OUTPUT_COLUMNS))
-
-
-def _run_chunk(estimator: Estimator, t, lidar_m, present, uwb_ned, attitude, out, first, progress):
-    """run_rows on rows first, first + 1, ... (appended to out)."""
-    complete = present.all(axis=1)
-    partial = present.any(axis=1) & ~complete
-    with_uwb = ~np.isnan(uwb_ned).any(axis=1)
-    with_attitude = ~np.isnan(attitude).any(axis=1)
-    roll, pitch = _row_attitudes(estimator, attitude, with_attitude)
-    # Each input as a queue of the rows that have one, taken in row order.
-    attitudes = iter(attitude[with_attitude].tolist())
-    tags = _tag_offsets(estimator, with_uwb, roll, pitch)
-    fixes = iter(zip(uwb_ned[with_uwb].tolist(), tags, strict=True))
-    cycles = iter(_complete_cycles(estimator, complete, lidar_m, roll, pitch))
-    samples = iter(
-        [(i, r) for i, (r, here) in enumerate(zip(ranges, row, strict=True)) if here]
-        for ranges, row in zip(lidar_m[partial].tolist(), present[partial].tolist(), strict=True)
-    )
-    on_attitude, on_uwb = estimator.on_attitude, estimator._on_uwb
-    on_range, on_cycle, replay_row = estimator._on_range, estimator._on_cycle, estimator.replay_row
-    kinds = (with_attitude, with_uwb, complete, partial)
-    rows = zip(t.tolist(), *(kind.tolist() for kind in kinds), strict=True)
-    for k, (tk, has_attitude, has_uwb, whole, some) in enumerate(rows, first):
-        if has_attitude:
-            on_attitude(AttitudeSample(tk, *next(attitudes)))
-        if has_uwb:
-            on_uwb(tk, *next(fixes))
-        if whole:
-            on_cycle(tk, next(cycles))
-        elif some:
-            for i, r in next(samples):
-                on_range(tk, i, r)
-        out.append(replay_row(tk))
-        if progress is not None and k % 10000 == 0:
-            progress(k)
-
-
-def _row_attitudes(estimator: Estimator, attitude, known) -> tuple[np.ndarray, np.ndarray]:
-    """The roll and pitch (rad) the estimator holds at each row: the latest given."""
-    latest = np.maximum.accumulate(np.where(known, np.arange(len(known)), -1))
-    before = estimator._attitude
-    start = (0.0, 0.0) if before is None else (before.roll_rad, before.pitch_rad)
-    roll, pitch = (np.where(latest >= 0, attitude[latest, k], start[k]) for k in range(2))
-    return roll, pitch
-
-
-def _complete_cycles(estimator: Estimator, complete, lidar_m, roll, pitch) -> list:
-    """What Estimator._on_cycle takes for each row with every sensor: the ranges with NaN for
-    the invalid, their number, and (beams, fit) for _fit_cycle, the beams (Estimator._beams)
-    and the levelled fit (wallfit.fit_lines; None: no fit, and _UNFITTED for the free fit,
-    which is fitted in the cycle)."""
-    rows = np.flatnonzero(complete)
-    if not len(rows):
-        return []
-    frames = estimator.mounts.levelled(roll[rows], pitch[rows], np)
-    ranges = lidar_m[rows]
-    d = list(ranges.T)
-    with np.errstate(invalid="ignore"):  # NaN compared; inf * 0 in invalid ranges' beams: unused
-        valid = np.where((ranges > 0.0) & (ranges < math.inf), ranges, math.nan)
-        columns = [c for beam in wallfit.levelled_beams(frames.horizontal, d) for c in beam]
-    invalid = np.isnan(valid).sum(axis=1)
-    beams = np.stack(np.broadcast_arrays(*columns), axis=1).reshape(len(rows), -1, 4).tolist()
-    fits = [_UNFITTED] * len(rows)
-    if estimator._levelled_fit:
-        f = wallfit.fit_lines(frames.horizontal, d, np)
-        used = np.array(f.used).T.tolist()
-        values = (f.ok, f.nx, f.ny, f.distance_m, f.sigma_m, f.facing)
-        fits = [
-            wallfit.LineFit((nx, ny), distance, sigma, tuple(u), facing) if ok else None
-            for ok, nx, ny, distance, sigma, facing, u in zip(
-                *(np.asarray(c).tolist() for c in values), used, strict=True
-            )
-        ]
-    prepared = zip(beams, fits, strict=True)
-    return list(zip(valid.tolist(), invalid.tolist(), prepared, strict=True))
-
-
-def _tag_offsets(estimator: Estimator, with_uwb, roll, pitch) -> list:
-    """The UWB tag's offset in the levelled frame (Estimator.on_uwb) at each UWB row."""
-    rows = np.flatnonzero(with_uwb)
-    frames = estimator.mounts.levelled(roll[rows], pitch[rows], np)
-    offset = frames.to_levelled(estimator.tag_offset)
-    return np.stack(np.broadcast_arrays(*offset), axis=1).tolist()
