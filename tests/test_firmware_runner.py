@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +17,7 @@ from hypothesis import strategies as st
 
 from companion.cli import UsageError
 from companion.param_files import Param
-from sim.firmware.command import parse_fault, run_firmware
+from sim.firmware.command import RunError, _wait_until_settled, parse_fault, run_firmware
 from sim.firmware.gcs import decode_param, encode_param
 from sim.firmware.params import load_params
 from sim.firmware.pilot import FirmwarePilot, PilotError
@@ -263,3 +265,30 @@ def test_a_physics_without_wall_contact_summarises_as_nan_quietly():
         warnings.simplefilter("error")
         assert math.isnan(_nanmax(np.array([math.nan, math.nan])))
         assert _nanmax(np.array([math.nan, 0.2, 0.1])) == 0.2
+
+
+def test_the_restart_waits_until_the_parameter_file_has_settled(tmp_path):
+    # PX4 saves again after a change: an empty file, then two writes 0.3 s apart. The wait
+    # returns only once the file is non-empty and unchanged for the quiet time after the last.
+    path = tmp_path / "parameters.bson"
+    path.write_bytes(b"")
+
+    def saves():
+        for data in (b"x" * 10, b"y" * 328):
+            time.sleep(0.3)
+            path.write_bytes(data)
+
+    writer = threading.Thread(target=saves)
+    started = time.monotonic()
+    writer.start()
+    _wait_until_settled(path, quiet_s=0.5, timeout_s=5.0)
+    waited = time.monotonic() - started
+    writer.join()
+    assert path.stat().st_size == 328 and waited >= 0.6 + 0.5
+
+
+def test_a_parameter_file_left_empty_is_an_error_naming_it(tmp_path):
+    path = tmp_path / "parameters.bson"
+    path.write_bytes(b"")
+    with pytest.raises(RunError, match="parameters.bson did not settle"):
+        _wait_until_settled(path, quiet_s=0.2, timeout_s=0.6)

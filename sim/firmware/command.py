@@ -205,6 +205,7 @@ def configure_firmware(firmware: Firmware, autopilot, out: Path):
         if autopilot.restart_after_params and load == 0:
             if autopilot.save_params_command:
                 _save_params(gcs)
+            _wait_until_settled(firmware.params_file)
             gcs.close()
             firmware.restart()
             gcs = _connect(firmware, autopilot)
@@ -222,6 +223,26 @@ def _save_params(gcs: Gcs) -> None:
     result = gcs.command(mavutil.mavlink.MAV_CMD_PREFLIGHT_STORAGE, 1, timeout_s=6.0)
     if result != 0:
         raise RunError(f"saving the parameters refused (MAV_RESULT {result})")
+
+
+def _wait_until_settled(path: Path, quiet_s: float = 2.5, timeout_s: float = 15.0) -> None:
+    """Until the parameter file is written and has not changed for quiet_s. PX4 also saves
+    on its own after changes (a short delay, at most one save every 2 s): stopped in such a
+    save (seen in CI, after PREFLIGHT_STORAGE was acknowledged) it left parameters.bson
+    empty, and restarted on its backup with every parameter at its default."""
+    deadline, last, since = time.monotonic() + timeout_s, None, time.monotonic()
+    while time.monotonic() < deadline:
+        try:
+            stat = path.stat()
+            state = (stat.st_size, stat.st_mtime_ns)
+        except FileNotFoundError:
+            state = None
+        if state != last:
+            last, since = state, time.monotonic()
+        elif state is not None and state[0] > 0 and time.monotonic() - since >= quiet_s:
+            return
+        time.sleep(0.1)
+    raise RunError(f"{path} did not settle within {timeout_s:.0f} s (parameters not saved)")
 
 
 def _not_holding(params: dict, reports) -> dict:

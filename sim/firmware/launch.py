@@ -75,6 +75,11 @@ class Firmware:
         return self.rundir / ("px4.log" if self.name == "px4" else "arducopter.out")
 
     @property
+    def params_file(self) -> Path:
+        """Where the firmware keeps its parameters across a restart (../shared/sitl/README.md)."""
+        return self.rundir / ("rootfs/parameters.bson" if self.name == "px4" else "eeprom.bin")
+
+    @property
     def script(self) -> Path:
         return self.sitl_dir / ("px4-sitl" if self.name == "px4" else "arducopter-sitl")
 
