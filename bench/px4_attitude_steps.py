@@ -11,7 +11,7 @@ the truth that followed (HIL_STATE_QUATERNION, asked for until it streams), PX4'
 its ATTITUDE_TARGET (the setpoint as PX4 took it), then fits per axis a dead time + second
 order (sim.attitude_response) and thrust -> climb rate as a dead time + lag + integrator.
 
-The same program is then flown against the mock PX4 (sim.mock_autopilot.MockPx4 flying
+The same program is then flown against the mock PX4 (sim.mocks.px4.MockPx4 flying
 sim.vehicle.VehicleSim) over MAVLink in simulated time, and fitted the same way.
 DIR gets px4_attitude_steps.json (figures, both), the recordings (*.csv) and a PNG.
 ``--mock-only`` skips the real firmware.
@@ -299,8 +299,8 @@ def fly_mock_px4(program, config_path=None, hover_height_m: float = 2.5) -> Reco
     armed in Stabilized at hover_height_m (hovering), OFFBOARD after a second of setpoints, each
     SET_ATTITUDE_TARGET (type_mask 7, as MAVSDK sends it) read by the mock's tick."""
     from companion.config import load_config
-    from sim.mock_autopilot import PX4_SIH_ATTITUDE_ERROR, euler_to_quaternion, for_vehicle
-    from sim.px4_modes import Px4Mode
+    from sim.mocks.px4 import PX4_SIH_ATTITUDE_ERROR, euler_to_quaternion, for_vehicle
+    from sim.mocks.px4_modes import Px4Mode
     from sim.vehicle import VehicleSim
     from sim.world import World
 

@@ -5,7 +5,7 @@ DO_SET_MODE param2 (param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED); the numbers are
 ArduCopter/mode.h `enum class Number` (ArduCopter 4.x). Only the modes a pilot or the
 companion uses next to a wall are named; the others read "UNKNOWN".
 
-The mock autopilot keeps its own table (sim/mock_ardupilot.py) on purpose, as for PX4: a wrong
+The mock autopilot keeps its own table (sim/mocks/ardupilot.py) on purpose, as for PX4: a wrong
 number here must show up as a refused or unknown mode in the tests.
 """
 

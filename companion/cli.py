@@ -24,9 +24,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("sim.sitl_command", "run the companion against the simulator in real time"),
     "demo": ("sim.sitl_command:demo", "the paper's final test in SITL, with a summary"),
     "plot": ("sim.plots", "PNG plots of a run directory or a companion ticks.csv"),
-    "mock-autopilot": ("sim.mock_autopilot", "the mock PX4 with the simulated vehicle on UDP"),
+    "mock-autopilot": ("sim.mocks.px4", "the mock PX4 with the simulated vehicle on UDP"),
     "mock-ardupilot": (
-        "sim.mock_ardupilot",
+        "sim.mocks.ardupilot",
         "the mock ArduCopter with the simulated vehicle on UDP",
     ),
     "sitl": (

@@ -2,7 +2,7 @@
 main mode, param3 = sub mode; PX4 src/modules/commander/px4_custom_mode.h: HEARTBEAT's
 custom_mode carries the main mode in byte 2 and the sub mode in byte 3).
 
-The mock autopilot keeps its own table (sim/px4_modes.py) on purpose: it stands for PX4, so a
+The mock autopilot keeps its own table (sim/mocks/px4_modes.py) on purpose: it stands for PX4, so a
 mistake here must show up as a refused mode in the tests, not be shared by both sides.
 """
 

@@ -3,7 +3,7 @@
 `nwps sim` runs the whole companion in real time, so on a loaded machine its figures carry
 the host's stalls (missed MPC deadlines, RC gaps). This runs the same core (companion.core.
 CompanionCore: estimator, modes, MPC, tilt conversion, altitude hold) against the mock PX4
-(sim.mock_autopilot, flying sim.vehicle) with the scenario's pilot and ground-station
+(sim.mocks.px4, flying sim.vehicle) with the scenario's pilot and ground-station
 actions, on one simulated clock, as fast as the host allows:
 
 - the sensors as the companion's drivers deliver them: TFMini frames (sim.sensor_models ->
@@ -35,14 +35,14 @@ from sensors.config import Config
 from sensors.geometry import rotation_from_rpy
 from sensors.readings import AccelSample, AttitudeSample, UwbFix
 from sensors.tfmini import TfminiParser, encode_frame
-from sim.mock_autopilot import (
+from sim.mocks.px4 import (
     PX4_SIH_ACCEL_NOISE_MPS2,
     PX4_SIH_ATTITUDE_ERROR,
     REF_ALT_M,
     euler_to_quaternion,
     for_vehicle,
 )
-from sim.px4_modes import Px4Mode
+from sim.mocks.px4_modes import Px4Mode
 from sim.scenario import Scenario
 from sim.sensor_models import TfminiModel, UwbModel
 from sim.vehicle import VehicleSim, rng_for

@@ -30,8 +30,8 @@ from sensors.config import Config
 from sim.faults import FaultInjector
 from sim.ground_station import GroundStation
 from sim.interfaces import RotorCommand, TruthState
-from sim.mock_ardupilot import MockArduPilot
-from sim.mock_autopilot import MockPx4
+from sim.mocks.ardupilot import MockArduPilot
+from sim.mocks.px4 import MockPx4
 from sim.scenario import Scenario
 from sim.sensor_rig import LIDAR_PERIOD_S, SensorRig
 from sim.thruster_board_device import SimulatedThrusterBoard

@@ -33,14 +33,14 @@ from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output, px4_actuator_command
 from sensors.config import ConfigError
 from sensors.geometry import GRAVITY_MPS2
-from sim.mock_ardupilot import (
+from sim.mocks.ardupilot import (
     SCALED_IMU_NOISE_MPS2,
     CopterMode,
     MockArduPilot,
     ardupilot_for_vehicle,
 )
-from sim.mock_autopilot import IMU_BIAS_MPS2
-from sim.px4_modes import Px4Mode
+from sim.mocks.px4 import IMU_BIAS_MPS2
+from sim.mocks.px4_modes import Px4Mode
 from sim.scenario import Fault
 from sim.vehicle import VehicleSim
 from sim.world import paper_lab
@@ -377,7 +377,7 @@ def test_any_script_command_gives_a_bounded_output(values):
 def test_scaled_imu_comes_only_when_asked_in_milli_g():
     """ArduCopter streams SCALED_IMU in no SRn_ group: SET_MESSAGE_INTERVAL starts it (here
     at 50 Hz) and stops it (-1). Level at rest it reads (0, 0, -1000) mG within 5 sigma of the
-    IMU's bias and of the mean's noise (sim/mock_ardupilot.py), plus 1 mG for the int16 cast."""
+    IMU's bias and of the mean's noise (sim/mocks/ardupilot.py), plus 1 mG for the int16 cast."""
     mock = MockArduPilot(vehicle_step=None, listen_port=0)
     client = Client(mock.port)
     client.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)

@@ -17,7 +17,7 @@ from companion.cli import main as nwps
 from companion.config import DEFAULT_CONFIG, dump_toml
 from companion.link import LinkError
 from sensors.config import parse_config
-from sim.mock_autopilot import MockPx4
+from sim.mocks.px4 import MockPx4
 
 RC_MANUAL = (1500, 1500, 1500, 1500, 1100) + (65535,) * 13
 

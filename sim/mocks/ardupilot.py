@@ -54,7 +54,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sensors.geometry import GRAVITY_MPS2
 from sim.interfaces import RotorCommand
-from sim.mock_autopilot import (
+from sim.mocks.px4 import (
     ACCEPTED,
     IMU_NOISE_MPS2,
     IMU_SAMPLE_S,
@@ -65,9 +65,9 @@ from sim.mock_autopilot import (
     for_vehicle,
     serve,
 )
-from sim.mock_autopilot import DEFAULT_PARAMS as PX4_PARAMS
-from sim.mock_autopilot import DEFAULT_RATES_HZ as PX4_RATES_HZ
-from sim.px4_modes import Px4Mode
+from sim.mocks.px4 import DEFAULT_PARAMS as PX4_PARAMS
+from sim.mocks.px4 import DEFAULT_RATES_HZ as PX4_RATES_HZ
+from sim.mocks.px4_modes import Px4Mode
 from sim.vehicle import VehicleSim
 
 FAILED = mavlink.MAV_RESULT_FAILED
@@ -436,7 +436,7 @@ def ardupilot_for_vehicle(
 
 def main(argv: list[str] | None = None) -> int:
     return serve(
-        argv, prog="python -m sim.mock_ardupilot", name="ArduCopter", make=ardupilot_for_vehicle
+        argv, prog="python -m sim.mocks.ardupilot", name="ArduCopter", make=ardupilot_for_vehicle
     )
 
 

@@ -35,7 +35,11 @@ from companion.config import load_config
 from sensors.config import ConfigError
 from sensors.geometry import GRAVITY_MPS2, rotation_from_rpy, wrap_angle
 from sim.interfaces import RotorCommand, TruthState
-from sim.px4_modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, Px4Mode
+from sim.mocks.px4_modes import (
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    Px4Mode,
+)
 from sim.vehicle import X930, VehicleSim, rng_for
 from sim.world import paper_lab
 
@@ -398,7 +402,7 @@ class MockPx4:
     ``actuator_commands`` (last DO_SET_ACTUATOR params 1-4), ``thruster_commands``,
     ``mode_history`` [(t, mode)], ``statustexts`` [(t, text)], ``acks`` [(t, command, result)].
 
-    Subclasses for other autopilots (sim/mock_ardupilot.py) override the class attributes and
+    Subclasses for other autopilots (sim/mocks/ardupilot.py) override the class attributes and
     the hooks marked "flavour hook": the identity on the wire, the mode encoding and rules, the
     parameter table, vision and RC handling, and the offboard-loss behaviour. ``mode`` is
     always the PX4 mode whose behaviour is flown; ``mode_name`` is what the autopilot calls it.
@@ -1438,7 +1442,7 @@ def serve(argv: list[str] | None, *, prog: str, name: str, make=for_vehicle) -> 
 
 
 def main(argv: list[str] | None = None) -> int:
-    return serve(argv, prog="python -m sim.mock_autopilot", name="PX4 autopilot")
+    return serve(argv, prog="python -m sim.mocks.px4", name="PX4 autopilot")
 
 
 if __name__ == "__main__":
