@@ -299,7 +299,9 @@ def fly_mock_px4(program, config_path=None, hover_height_m: float = 2.5) -> Reco
     armed in Stabilized at hover_height_m (hovering), OFFBOARD after a second of setpoints, each
     SET_ATTITUDE_TARGET (type_mask 7, as MAVSDK sends it) read by the mock's tick."""
     from companion.config import load_config
-    from sim.mocks.px4 import PX4_SIH_ATTITUDE_ERROR, euler_to_quaternion, for_vehicle
+    from sim.mocks.attitude_error import PX4_SIH_ATTITUDE_ERROR
+    from sim.mocks.link import euler_to_quaternion
+    from sim.mocks.px4 import for_vehicle
     from sim.mocks.px4_modes import Px4Mode
     from sim.vehicle import VehicleSim
     from sim.world import World

@@ -35,14 +35,11 @@ from sensors.config import Config
 from sensors.geometry import rotation_from_rpy
 from sensors.readings import AccelSample, AttitudeSample, UwbFix
 from sensors.tfmini import TfminiParser, encode_frame
-from sim.mocks.px4 import (
-    PX4_SIH_ACCEL_NOISE_MPS2,
-    PX4_SIH_ATTITUDE_ERROR,
-    REF_ALT_M,
-    euler_to_quaternion,
-    for_vehicle,
-)
+from sim.mocks.attitude_error import PX4_SIH_ATTITUDE_ERROR
+from sim.mocks.link import REF_ALT_M, euler_to_quaternion
+from sim.mocks.px4 import for_vehicle
 from sim.mocks.px4_modes import Px4Mode
+from sim.mocks.telemetry import PX4_SIH_ACCEL_NOISE_MPS2
 from sim.scenario import Scenario
 from sim.sensor_models import TfminiModel, UwbModel
 from sim.vehicle import VehicleSim, rng_for

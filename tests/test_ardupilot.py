@@ -39,7 +39,7 @@ from sim.mocks.ardupilot import (
     MockArduPilot,
     ardupilot_for_vehicle,
 )
-from sim.mocks.px4 import IMU_BIAS_MPS2
+from sim.mocks.estimation import IMU_BIAS_MPS2
 from sim.mocks.px4_modes import Px4Mode
 from sim.scenario import Fault
 from sim.vehicle import VehicleSim

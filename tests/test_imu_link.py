@@ -29,7 +29,9 @@ from sensors.config import parse_config
 from sensors.geometry import GRAVITY_MPS2
 from sensors.readings import AccelSample
 from sim.mocks.ardupilot import SCALED_IMU_NOISE_MPS2, MockArduPilot
-from sim.mocks.px4 import DEFAULT_RATES_HZ, HIGHRES_IMU_NOISE_MPS2, IMU_BIAS_MPS2, MockPx4
+from sim.mocks.estimation import IMU_BIAS_MPS2
+from sim.mocks.px4 import MockPx4
+from sim.mocks.telemetry import DEFAULT_RATES_HZ, HIGHRES_IMU_NOISE_MPS2
 
 ARDUPILOT_CONFIG = Path(__file__).resolve().parent.parent / "sitl_configs" / "x930_ardupilot.toml"
 int16 = st.integers(-32768, 32767)

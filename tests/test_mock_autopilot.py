@@ -3,7 +3,7 @@ in real time against the real MAVSDK 4.x binding (connect, arm, offboard, vision
 
 Simulated-time tests tick the mock at 100 Hz and wait for each datagram we send to arrive
 before ticking, so they are deterministic. Tolerances come from the sensor models: vision
-noise 2 cm (1 sigma) in these tests, baro 5 cm, rangefinder 2 cm (sim/mocks/px4.py).
+noise 2 cm (1 sigma) in these tests, baro 5 cm, rangefinder 2 cm (sim/mocks/estimation.py).
 """
 
 from __future__ import annotations
@@ -22,17 +22,11 @@ from pymavlink.dialects.v20 import common as mavlink
 from companion.config import load_config
 from sensors.geometry import GRAVITY_MPS2
 from sim.interfaces import TruthState
-from sim.mocks.px4 import (
-    DEFAULT_PARAMS,
-    HIGHRES_IMU_NOISE_MPS2,
-    IMU_BIAS_MPS2,
-    Estimator,
-    MockPx4,
-    for_vehicle,
-    int_to_param_float,
-    param_float_to_int,
-)
+from sim.mocks.estimation import IMU_BIAS_MPS2, Estimator
+from sim.mocks.parameters import DEFAULT_PARAMS, int_to_param_float, param_float_to_int
+from sim.mocks.px4 import MockPx4, for_vehicle
 from sim.mocks.px4_modes import Px4Mode
+from sim.mocks.telemetry import HIGHRES_IMU_NOISE_MPS2
 from sim.vehicle import VehicleSim
 from sim.world import paper_lab
 
@@ -575,7 +569,7 @@ def test_odometry_rc_override_and_command_int(link_only):
     c.mav.command_int_send(1, 1, 0, mavlink.MAV_CMD_DO_SET_MODE, 0, 0, 1, 2, 0, 0, 0, 0, 0.0)
     link_only.run(0.2)
     assert link_only.mock.estimator.xy_valid
-    # within what 0.2 s of IMU bias and noise integrate to (sim/mocks/px4.py IMU_*)
+    # within what 0.2 s of IMU bias and noise integrate to (sim/mocks/estimation.py IMU_*)
     assert link_only.mock.estimator.position[:2] == pytest.approx([1.0, 2.0], abs=5e-3)
     assert link_only.mock.dropped["ODOMETRY frame or estimator type"] == 1
     rc = c.of("RC_CHANNELS")[-1]

@@ -28,7 +28,7 @@ from companion.param_files import (
 from companion.settings import LinkSettings
 from companion.thruster_output import parse_thruster_output
 from sim.firmware.params import load_params
-from sim.mocks.px4 import DEFAULT_PARAMS as MOCK_PX4_PARAMS
+from sim.mocks.parameters import DEFAULT_PARAMS as MOCK_PX4_PARAMS
 
 CONFIGS = Path(__file__).resolve().parent.parent / "sitl_configs"
 KNOWN = {".params": "px4.txt", ".parm": "ardupilot.txt"}

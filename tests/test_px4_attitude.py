@@ -4,7 +4,7 @@ One short flight of bench/px4_attitude_steps.py (5 deg roll and pitch doublets, 
 the companion's own link as MAVSDK's SET_ATTITUDE_TARGET) on the real firmware, the same
 program on the mock PX4, both fitted with a dead time + second order. The fits are on the
 attitude each autopilot controls (ATTITUDE: its estimate), which the estimate's own wander
-(measured separately, sim.mocks.px4.PX4_SIH_ATTITUDE_ERROR) does not blur.
+(measured separately, sim.mocks.attitude_error.PX4_SIH_ATTITUDE_ERROR) does not blur.
 
 Tolerances: the spread of the real firmware's own figures over four flights of the full
 bench program on this 2-core machine (63 % at 186-201 ms, overshoot 10-14 %), doubled for

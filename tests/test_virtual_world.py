@@ -33,7 +33,8 @@ from pymavlink.quaternion import Quaternion
 from companion.config import DEFAULT_CONFIG, dump_toml, load_config
 from companion.link import AutopilotLink, LinkState
 from companion.logger import TickLog
-from sim.mocks.px4 import EARTH_RADIUS_M, REF_ALT_M, REF_LAT_DEG, REF_LON_DEG, MockPx4
+from sim.mocks.link import EARTH_RADIUS_M, REF_ALT_M, REF_LAT_DEG, REF_LON_DEG
+from sim.mocks.px4 import MockPx4
 from sim.scenario import load_scenario
 from sim.sitl_command import run_sitl
 from sim.summary import read_csv

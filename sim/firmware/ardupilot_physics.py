@@ -43,7 +43,7 @@ import numpy as np
 
 from sim.firmware.physics import LockstepPhysics
 from sim.interfaces import TruthState
-from sim.mocks.px4 import euler_to_quaternion
+from sim.mocks.link import euler_to_quaternion
 from sim.sensor_models import ImuModel
 from sim.sensor_rig import SensorRig
 from sim.vehicle import RotorLayout, VehicleSim, rng_for

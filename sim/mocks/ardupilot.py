@@ -54,20 +54,13 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sensors.geometry import GRAVITY_MPS2
 from sim.interfaces import RotorCommand
-from sim.mocks.px4 import (
-    ACCEPTED,
-    IMU_NOISE_MPS2,
-    IMU_SAMPLE_S,
-    SYSID,
-    AttitudeSetpoint,
-    MockPx4,
-    _setpoint,
-    for_vehicle,
-    serve,
-)
-from sim.mocks.px4 import DEFAULT_PARAMS as PX4_PARAMS
-from sim.mocks.px4 import DEFAULT_RATES_HZ as PX4_RATES_HZ
+from sim.mocks.control import AttitudeSetpoint, _setpoint
+from sim.mocks.estimation import IMU_NOISE_MPS2, IMU_SAMPLE_S
+from sim.mocks.link import ACCEPTED, SYSID
+from sim.mocks.parameters import DEFAULT_PARAMS as PX4_PARAMS
+from sim.mocks.px4 import MockPx4, for_vehicle, serve
 from sim.mocks.px4_modes import Px4Mode
+from sim.mocks.telemetry import DEFAULT_RATES_HZ as PX4_RATES_HZ
 from sim.vehicle import VehicleSim
 
 FAILED = mavlink.MAV_RESULT_FAILED
