@@ -120,14 +120,16 @@ def hold_figures(t_hold: np.ndarray, truth: dict, towards_wall) -> dict:
     offset = position - np.repeat(position[starts], np.diff(np.append(starts, t_hold.size)))
     yaw_error = np.degrees(np.remainder(yaw - math.atan2(n[1], n[0]) + math.pi, 2 * math.pi))
     tilt = np.degrees(np.hypot(at["roll"], at["pitch"]))
+    yaw_error -= 180.0
     return {
         "along_wall_error_m": _rms_max(offset),
-        "hold_yaw_error_deg": _rms_max(yaw_error - 180.0),
-        "hold_tilt_deg": {
-            "p95": float(np.percentile(tilt, 95)) if tilt.size else math.nan,
-            "max": float(tilt.max()) if tilt.size else math.nan,
-        },
+        "hold_yaw_error_deg": {**_rms_max(yaw_error), "p95": _p95(np.abs(yaw_error))},
+        "hold_tilt_deg": {"p95": _p95(tilt), "max": float(tilt.max()) if tilt.size else math.nan},
     }
+
+
+def _p95(values: np.ndarray) -> float:
+    return float(np.percentile(values, 95)) if values.size else math.nan
 
 
 def _thruster_usage(truth: dict, horizontal: np.ndarray) -> dict[str, float]:

@@ -198,6 +198,7 @@ def test_hold_figures_measure_along_wall_motion_yaw_and_tilt_from_each_holds_sta
     figures = hold_figures(hold, truth, (1.0, 0.0, 0.0))
     assert figures["along_wall_error_m"]["max"] == pytest.approx(0.04, abs=0.002)  # 4 s
     assert figures["hold_yaw_error_deg"]["max"] == pytest.approx(1.0)
+    assert figures["hold_yaw_error_deg"]["p95"] == pytest.approx(1.0)
     assert figures["hold_tilt_deg"]["p95"] == pytest.approx(3.0)
     facing_east = hold_figures(hold, {**truth, "yaw": np.radians(91.0) + 0 * t}, (0, 1, 0))
     assert facing_east["hold_yaw_error_deg"]["max"] == pytest.approx(1.0)
