@@ -280,12 +280,11 @@ def test_the_restart_waits_until_the_parameter_file_has_settled(tmp_path):
             path.write_bytes(data)
 
     writer = threading.Thread(target=saves)
-    started = time.monotonic()
     writer.start()
     _wait_until_settled(path, quiet_s=0.5, timeout_s=5.0)
-    waited = time.monotonic() - started
+    size_when_settled = path.stat().st_size  # before join: the last write had come
     writer.join()
-    assert path.stat().st_size == 328 and waited >= 0.6 + 0.5
+    assert size_when_settled == 328
 
 
 def test_a_parameter_file_left_empty_is_an_error_naming_it(tmp_path):
