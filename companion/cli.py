@@ -34,10 +34,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "fly a scenario on a real PX4 / ArduCopter SITL: nwps sitl px4|ardupilot --out DIR",
     ),
     "pilot": ("sim.ground_station", "fly a scenario's RC and GCS actions against a SITL"),
-    "faults": ("sim.fault_campaign", "the fault campaign in SITL: nwps faults --out DIR [--quick]"),
-    "soak": ("sim.soak", "an hour of SITL flight with random faults, its logs checked"),
+    "faults": (
+        "sim.campaigns.fault_campaign",
+        "the fault campaign in SITL: nwps faults --out DIR [--quick]",
+    ),
+    "soak": ("sim.campaigns.soak", "an hour of SITL flight with random faults, its logs checked"),
     "evaluate": (
-        "sim.evaluate_command",
+        "sim.campaigns.evaluate_command",
         "reproduce the paper's section 5: nwps evaluate paper --out DIR",
     ),
 }

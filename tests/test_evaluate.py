@@ -1,5 +1,6 @@
-"""The evaluation campaign (sim/evaluate.py, sim/report.py): the quick campaign end to end,
-its numbers against the truth and the physics, and the statistics helpers."""
+"""The evaluation campaign (sim/campaigns/evaluate.py, sim/campaigns/report.py): the quick
+campaign end to end, its numbers against the truth and the physics, and the statistics
+helpers."""
 
 from __future__ import annotations
 
@@ -15,8 +16,8 @@ from hypothesis import strategies as st
 from companion.cli import main as nwps
 from companion.config import load_config
 from sensors.geometry import GRAVITY_MPS2
-from sim import evaluate
 from sim.aero import X930_AERO
+from sim.campaigns import evaluate
 
 NWPS, PAPER_NWPS, UWB = evaluate.NWPS, evaluate.PAPER_NWPS, evaluate.UWB
 

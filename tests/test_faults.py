@@ -1,4 +1,4 @@
-"""The fault kinds of sim/faults.py, and the fault campaign (sim/fault_campaign.py).
+"""The fault kinds of sim/faults.py, and the fault campaign (sim/campaigns/fault_campaign.py).
 
 The pure tests check what each fault makes of a value against the driver or the mode logic
 that must cope with it. The SITL tests (marked ``sitl``) run the campaign's --quick mode
@@ -29,7 +29,7 @@ from sensors.pozyx import anchors_ned
 from sensors.readings import UwbRanges
 from sensors.serial_readers import TfminiReader
 from sensors.tfmini import TfminiParser, encode_frame
-from sim import fault_campaign
+from sim.campaigns import fault_campaign
 from sim.faults import (
     FLICKER_DWELL_S,
     FaultyTfmini,
@@ -377,7 +377,7 @@ def _skip_invalid(results: list[dict]) -> None:
 
 
 def test_standing_still_is_measured_up_to_the_last_row_whatever_the_window():
-    from sim.fault_campaign import BYSTANDER_PERIOD_S, _stood_still
+    from sim.campaigns.fault_campaign import BYSTANDER_PERIOD_S, _stood_still
 
     rows = np.array([0.0, 0.02, 0.04, 0.54, 0.56])  # one 0.5 s gap
     gap = 0.5 - BYSTANDER_PERIOD_S

@@ -1,4 +1,4 @@
-"""The soak (sim/soak.py): its generated flight, and a short one flown and judged in SITL.
+"""The soak (sim/campaigns/soak.py): its generated flight, and a short one flown and judged in SITL.
 
 The pure tests check the generated scenario against what the soak promises: the same seed
 gives the same flight, every fault lies in a hold with room for its answer, the pilot's
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from companion.config import load_config
-from sim import soak
+from sim.campaigns import soak
 from sim.pilot import STICKS
 
 CONFIG = load_config()

@@ -236,7 +236,7 @@ def assess(run_dir: Path, case: Case, config: Config, along_ned: np.ndarray) -> 
     return figures
 
 
-# --- shared with the soak (sim/soak.py) -----------------------------------------------------
+# --- shared with the soak (sim/campaigns/soak.py) -------------------------------------------
 
 
 def control_period_s(config: Config) -> float:

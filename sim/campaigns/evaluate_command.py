@@ -1,7 +1,7 @@
 """`nwps evaluate paper --out DIR [--quick] [--seeds N] [--jobs N] [--no-sitl]`: the command.
 
-It runs sim.evaluate's campaign and writes sim.report's report (matplotlib is imported here,
-in the command's process only, never in the campaign's workers).
+It runs sim.campaigns.evaluate's campaign and writes sim.campaigns.report's report (matplotlib
+is imported here, in the command's process only, never in the campaign's workers).
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from pathlib import Path
 
 from companion.cli import UsageError
 from companion.config import load_config
-from sim import evaluate, report
-from sim.evaluate import NWPS, PAPER_NWPS, QUICK, UWB, Plan, run_campaign, write_results
+from sim.campaigns import evaluate, report
+from sim.campaigns.evaluate import NWPS, PAPER_NWPS, QUICK, UWB, Plan, run_campaign, write_results
 from sim.sitl import SitlError
 
 

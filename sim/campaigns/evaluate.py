@@ -15,7 +15,7 @@ Every test of the paper's section 5, in simulated time, with the truth beside ea
 
 The sensor tests are sim/estimator_data.py recordings replayed through sensors.Estimator.
 Jobs run in a process pool (--jobs); the SITL run goes first, alone, as it runs in real
-time. DIR gets results.json, report.md (sim/report.py) and the figures.
+time. DIR gets results.json, report.md (sim/campaigns/report.py) and the figures.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from sim.evaluate import (
+from sim.campaigns.evaluate import (
     NWPS,
     PAPER,
     PAPER_NWPS,

@@ -43,7 +43,7 @@ from companion.config import DEFAULT_CONFIG, load_config
 from flight_modes.settings import parse_flight_modes
 from mpc.settings import load_settings as load_mpc_settings
 from sensors.config import Config
-from sim.fault_campaign import (
+from sim.campaigns.fault_campaign import (
     BACK_S,
     GAP_PERIODS,
     MAX_CONTACT_SPEED_MPS,
@@ -282,7 +282,7 @@ def soak_scenario(
     return Scenario(
         name="soak",
         description=f"soak: {duration_s:g} s of cycled modes with random faults, seed {seed}",
-        source="sim.soak",
+        source="sim.campaigns.soak",
         duration_s=duration_s,
         seed=seed,
         world=base.world,
