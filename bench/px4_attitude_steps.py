@@ -12,7 +12,7 @@ its ATTITUDE_TARGET (the setpoint as PX4 took it), then fits per axis a dead tim
 order (sim.attitude_response) and thrust -> climb rate as a dead time + lag + integrator.
 
 The same program is then flown against the mock PX4 (sim.mocks.px4.MockPx4 flying
-sim.vehicle.VehicleSim) over MAVLink in simulated time, and fitted the same way.
+sim.physics.vehicle.VehicleSim) over MAVLink in simulated time, and fitted the same way.
 DIR gets px4_attitude_steps.json (figures, both), the recordings (*.csv) and a PNG.
 ``--mock-only`` skips the real firmware.
 """
@@ -303,8 +303,8 @@ def fly_mock_px4(program, config_path=None, hover_height_m: float = 2.5) -> Reco
     from sim.mocks.link import euler_to_quaternion
     from sim.mocks.px4 import for_vehicle
     from sim.mocks.px4_modes import Px4Mode
-    from sim.vehicle import VehicleSim
-    from sim.world import World
+    from sim.physics.vehicle import VehicleSim
+    from sim.physics.world import World
 
     config = load_config(config_path)
     vehicle = VehicleSim(config.vehicle, World(()), seed=0,

@@ -2,8 +2,8 @@
 
 A ``Recording`` holds the rows of a replay CSV (``companion/replay.py``): one row per event,
 LIDAR cycles at 100 Hz (all sensors of a cycle in one row), UWB fixes at 25 Hz and attitude
-at 50 Hz, each at its own instant. Sensors follow sim/sensor_models.py, the geometry the
-configuration's LIDAR mounts and sim.world.paper_lab() (the wall north = 0). The vehicle
+at 50 Hz, each at its own instant. Sensors follow sim/physics/sensor_models.py, the geometry the
+configuration's LIDAR mounts and sim.physics.world.paper_lab() (the wall north = 0). The vehicle
 wobbles about 1 deg in roll and pitch, and the autopilot's heading is off by a constant
 ``heading_error_rad`` (an indoor magnetometer) that the estimator has to learn.
 """
@@ -21,8 +21,8 @@ from sensors.estimator import Estimator
 from sensors.estimator_batch import run_rows
 from sensors.geometry import rotation_from_rpy
 from sensors.tfmini import MODELS, classify
-from sim.sensor_models import TfminiModel, UwbModel
-from sim.world import Box, Feature, World, paper_lab
+from sim.physics.sensor_models import TfminiModel, UwbModel
+from sim.physics.world import Box, Feature, World, paper_lab
 
 CSV_COLUMNS = [
     "t",

@@ -22,10 +22,10 @@ import numpy as np
 from sensors.pozyx import anchors_ned
 from sensors.tfmini import FRAME_LEN, HEADER, checksum, encode_frame
 from sim.devices import PozyxDevice, TfminiDevice
+from sim.physics.vehicle import rng_for
+from sim.physics.world import along_wall
 from sim.pilot import DEFAULT_CHANNELS, ChannelMap
 from sim.scenario import Fault
-from sim.vehicle import rng_for
-from sim.world import along_wall
 
 FLICKER_PERIOD_S = 0.1  # mode_switch_glitch: one flicker every 0.1 s ...
 FLICKER_DWELL_S = 0.04  # ... two 50 Hz RC frames long, the switch at another position

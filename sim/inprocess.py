@@ -32,12 +32,12 @@ from flight_modes.settings import parse_flight_modes
 from mpc.settings import load_settings as load_mpc_settings
 from sensors.config import Config
 from sensors.geometry import GRAVITY_MPS2, wrap_angle
-from sim.aero import X930_AERO, AeroParams
 from sim.interfaces import RotorCommand, TruthState
+from sim.physics.aero import X930_AERO, AeroParams
+from sim.physics.vehicle import X930, VehicleSim, force_to_command
+from sim.physics.world import World, along_wall
 from sim.pilot import DEFAULT_CHANNELS, REST, ChannelMap, from_channels, to_channels
 from sim.scenario import Scenario
-from sim.vehicle import X930, VehicleSim, force_to_command
-from sim.world import World, along_wall
 
 Controller = Callable[[TruthState, tuple[int, ...], float], tuple]
 IDLE = RotorCommand(0.0, 0.0, 0.0, 0.0)

@@ -21,11 +21,11 @@ import numpy as np
 from companion.config import load_config, read_toml
 from sensors.config import DEGREES, REQUIRED, Config, ConfigError, Section, read_settings, setting
 from sensors.pozyx import anchors_ned
-from sim.aero import WindParams
 from sim.interfaces import TruthState
+from sim.physics.aero import WindParams
+from sim.physics.vehicle import X930
+from sim.physics.world import Box, Feature, World, outdoor, paper_lab
 from sim.pilot import MODES, STICKS, RcScript
-from sim.vehicle import X930
-from sim.world import Box, Feature, World, outdoor, paper_lab
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 Vec3 = tuple[float, float, float]

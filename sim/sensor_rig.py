@@ -3,7 +3,7 @@ pseudo-terminals, fed from a vehicle pose in a simulated world.
 
 Shared by the real-time SITL (``sim/sitl.py``: the pose is the simulator's truth) and the
 virtual-world bridge (``sim/virtual_world.py``: the pose is what an autopilot reports). The
-geometry is ``sim.world`` raycasting, the noise ``sim.sensor_models``, the bytes
+geometry is ``sim.physics.world`` raycasting, the noise ``sim.physics.sensor_models``, the bytes
 ``sim.devices``; the caller decides when to emit (100 Hz LIDAR, ``[uwb].rate_hz``).
 """
 
@@ -17,9 +17,9 @@ from sensors.config import Config
 from sensors.geometry import rotation_from_rpy
 from sensors.pozyx import anchors_ned
 from sim.devices import PozyxDevice, TfminiDevice
-from sim.sensor_models import TfminiModel, UwbModel
-from sim.vehicle import rng_for
-from sim.world import World
+from sim.physics.sensor_models import TfminiModel, UwbModel
+from sim.physics.vehicle import rng_for
+from sim.physics.world import World
 
 LIDAR_PERIOD_S = 0.01  # TFMini: 100 Hz
 

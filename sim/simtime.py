@@ -3,10 +3,10 @@
 `nwps sim` runs the whole companion in real time, so on a loaded machine its figures carry
 the host's stalls (missed MPC deadlines, RC gaps). This runs the same core (companion.core.
 CompanionCore: estimator, modes, MPC, tilt conversion, altitude hold) against the mock PX4
-(sim.mocks.px4, flying sim.vehicle) with the scenario's pilot and ground-station
+(sim.mocks.px4, flying sim.physics.vehicle) with the scenario's pilot and ground-station
 actions, on one simulated clock, as fast as the host allows:
 
-- the sensors as the companion's drivers deliver them: TFMini frames (sim.sensor_models ->
+- the sensors as the companion's drivers deliver them: TFMini frames (sim.physics.sensor_models ->
   sensors.tfmini's parser) at 100 Hz, the Pozyx solution at [uwb].rate_hz, the autopilot's
   ATTITUDE and accelerometer at 50 Hz (the mock's estimate, with its error);
 - the mock with the real PX4 SIH's attitude-estimate error and accelerometer noise
@@ -14,7 +14,7 @@ actions, on one simulated clock, as fast as the host allows:
 - the companion's sends as MAVLink to the mock's socket: SET_ATTITUDE_TARGET as MAVSDK's
   set_attitude (type_mask 7), VISION_POSITION_ESTIMATE, DO_SET_MODE; the scenario's
   arm / take-off as a ground station's COMMAND_LONG. Each datagram is read by the mock's next
-  tick, without link delay (the identified dead time is the autopilot's, sim.vehicle).
+  tick, without link delay (the identified dead time is the autopilot's, sim.physics.vehicle).
 
 Frames: world NED, body FRD, SI units. Returns per-tick rows: truth and the companion's own.
 """
@@ -40,9 +40,9 @@ from sim.mocks.link import REF_ALT_M, euler_to_quaternion
 from sim.mocks.px4 import for_vehicle
 from sim.mocks.px4_modes import Px4Mode
 from sim.mocks.telemetry import PX4_SIH_ACCEL_NOISE_MPS2
+from sim.physics.sensor_models import TfminiModel, UwbModel
+from sim.physics.vehicle import VehicleSim, rng_for
 from sim.scenario import Scenario
-from sim.sensor_models import TfminiModel, UwbModel
-from sim.vehicle import VehicleSim, rng_for
 
 mav = mavlink2
 LIDAR_PERIOD_S, TICK_S, ATTITUDE_PERIOD_S = 0.01, 0.02, 0.02

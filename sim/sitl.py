@@ -32,11 +32,11 @@ from sim.ground_station import GroundStation
 from sim.interfaces import RotorCommand, TruthState
 from sim.mocks.ardupilot import MockArduPilot
 from sim.mocks.px4 import MockPx4
+from sim.physics.vehicle import VehicleSim
+from sim.physics.world import Plane
 from sim.scenario import Scenario
 from sim.sensor_rig import LIDAR_PERIOD_S, SensorRig
 from sim.thruster_board_device import SimulatedThrusterBoard
-from sim.vehicle import VehicleSim
-from sim.world import Plane
 
 TRUTH_LOG_PERIOD_S = 0.02
 ARDUPILOT_PARM = Path(__file__).resolve().parent.parent / "sitl_configs" / "ardupilot_nwps.parm"

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.world import along_wall
+from sim.physics.world import along_wall
 
 HANDOVER_S = 0.5  # entering OFFBOARD, the tilt the autopilot's own mode left takes this to level
 

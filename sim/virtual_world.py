@@ -24,7 +24,7 @@ the kinds to silence, one per line, to FAULTS_FILE in the companion's log direct
 ``uwb_outage`` silences the Pozyx, ``lidar_dead`` every TFMini. The bridge reads it every
 FAULTS_POLL_S.
 
-Frames: world local NED (that of the scenario, ``sim/world.py``), body FRD; SI units.
+Frames: world local NED (that of the scenario, ``sim/physics/world.py``), body FRD; SI units.
 """
 
 from __future__ import annotations

@@ -9,7 +9,8 @@ import pytest
 
 from companion.config import load_config
 from sensors.geometry import GRAVITY_MPS2
-from sim.aero import (
+from sim.interfaces import RotorCommand
+from sim.physics.aero import (
     X930_AERO,
     Wind,
     WindParams,
@@ -19,9 +20,8 @@ from sim.aero import (
     wall_moment,
     wall_normal_force,
 )
-from sim.interfaces import RotorCommand
-from sim.vehicle import VehicleSim, rng_for
-from sim.world import Box, outdoor, paper_lab
+from sim.physics.vehicle import VehicleSim, rng_for
+from sim.physics.world import Box, outdoor, paper_lab
 
 VEHICLE = load_config().vehicle
 HOVER_N = VEHICLE.mass_kg * GRAVITY_MPS2

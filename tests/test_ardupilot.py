@@ -41,9 +41,9 @@ from sim.mocks.ardupilot import (
 )
 from sim.mocks.estimation import IMU_BIAS_MPS2
 from sim.mocks.px4_modes import Px4Mode
+from sim.physics.vehicle import VehicleSim
+from sim.physics.world import paper_lab
 from sim.scenario import Fault
-from sim.vehicle import VehicleSim
-from sim.world import paper_lab
 
 CONFIGS = Path(__file__).resolve().parent.parent / "sitl_configs"
 ARDUPILOT_CONFIG = CONFIGS / "x930_ardupilot.toml"

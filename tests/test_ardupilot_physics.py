@@ -41,9 +41,9 @@ from sim.firmware.ardupilot_physics import (
 from sim.firmware.autopilots import ArduPilotNwpsPhysics
 from sim.firmware.command import run_firmware
 from sim.firmware.physics import x930_quad
+from sim.physics.vehicle import VehicleSim
+from sim.physics.world import paper_lab
 from sim.summary import read_csv
-from sim.vehicle import VehicleSim
-from sim.world import paper_lab
 
 CONFIGS = Path(__file__).resolve().parent.parent / "sitl_configs"
 CONFIG = load_config(CONFIGS / "x930_ardupilot.toml")

@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from companion.cli import main as nwps
 from companion.config import load_config
 from sensors.geometry import GRAVITY_MPS2
-from sim.aero import X930_AERO
 from sim.campaigns import evaluate
+from sim.physics.aero import X930_AERO
 
 NWPS, PAPER_NWPS, UWB = evaluate.NWPS, evaluate.PAPER_NWPS, evaluate.UWB
 

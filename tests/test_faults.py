@@ -42,11 +42,11 @@ from sim.faults import (
     uwb_ranges,
 )
 from sim.interfaces import RotorCommand
+from sim.physics.vehicle import VehicleSim, rng_for
+from sim.physics.world import along_wall, paper_lab
 from sim.pilot import DEFAULT_CHANNELS, RcScript
 from sim.scenario import Fault, load_scenario
 from sim.summary import read_csv
-from sim.vehicle import VehicleSim, rng_for
-from sim.world import along_wall, paper_lab
 
 CONFIG = load_config()
 CLEARANCE_M = CONFIG.extra["mpc"]["clearance_m"]

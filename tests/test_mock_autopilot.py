@@ -27,8 +27,8 @@ from sim.mocks.parameters import DEFAULT_PARAMS, int_to_param_float, param_float
 from sim.mocks.px4 import MockPx4, for_vehicle
 from sim.mocks.px4_modes import Px4Mode
 from sim.mocks.telemetry import HIGHRES_IMU_NOISE_MPS2
-from sim.vehicle import VehicleSim
-from sim.world import paper_lab
+from sim.physics.vehicle import VehicleSim
+from sim.physics.world import paper_lab
 
 TICK_S = 0.01
 VISION_NOISE_M = 0.02

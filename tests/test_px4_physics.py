@@ -28,9 +28,9 @@ from sim.firmware.px4_physics import (
     split_controls,
     x930_quad,
 )
-from sim.sensor_models import ImuModel
-from sim.vehicle import VehicleSim, command_to_force, rng_for
-from sim.world import paper_lab
+from sim.physics.sensor_models import ImuModel
+from sim.physics.vehicle import VehicleSim, command_to_force, rng_for
+from sim.physics.world import paper_lab
 
 CONFIG = load_config()
 INSTANCE, FLIGHT_INSTANCE = 8, 9

@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from companion.config import load_config
 from sensors.config import ConfigError
 from sensors.geometry import GRAVITY_MPS2
-from sim.aero import CALM
 from sim.inprocess import IDLE, ReferenceController, run_inprocess
+from sim.physics.aero import CALM
 from sim.pilot import (
     DEFAULT_CHANNELS,
     MODES,

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.sensor_models import WEAK_CODE_CM, TfminiModel, UwbModel
-from sim.world import paper_lab
+from sim.physics.sensor_models import WEAK_CODE_CM, TfminiModel, UwbModel
+from sim.physics.world import paper_lab
 
 WALL = paper_lab().wall()  # north = 0, room south of it
 

@@ -229,7 +229,7 @@ def test_auto_horizontal_is_refused_without_a_wall_estimate(tmp_path):
 
 BEAM_HALF_SPAN_M = 0.20  # the LIDARs' lateral offset (x930.toml): footprints at +/-0.2 m
 PLACE_TOLERANCE_M = 0.15  # issue 12 item 4: the place along the wall held within +/-0.15 m
-UWB_BIAS_M = 0.16  # sim/sensor_models.py: the UWB's multipath bias towards the wall, at most
+UWB_BIAS_M = 0.16  # sim/physics/sensor_models.py: the UWB's multipath bias to the wall, at most
 
 
 def test_auto_horizontal_towards_the_wall_end_stops_before_it(tmp_path):

@@ -1,6 +1,6 @@
 """The tilt hold of issue 12 against the realistic mock PX4, in simulated time (bench/tilt_hold).
 
-The mock responds as the real PX4 v1.16 SIH was identified to (sim/vehicle.py's attitude
+The mock responds as the real PX4 v1.16 SIH was identified to (sim/physics/vehicle.py's attitude
 loop, sim/mocks/attitude_error.py's attitude-estimate error, docs/px4_sih.md), so this is the
 flight that drifted off square and rode the tilt limit on the real firmware (issue 12: RMS
 6.4 cm, max 14 cm, yaw -15 deg). Simulated time: no host load in the figures.

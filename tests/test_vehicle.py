@@ -11,10 +11,10 @@ from hypothesis import strategies as st
 
 from companion.config import load_config
 from sensors.geometry import GRAVITY_MPS2
-from sim.aero import wall_normal_force
 from sim.interfaces import RotorCommand
-from sim.vehicle import VehicleSim, command_to_force, force_to_command
-from sim.world import outdoor, paper_lab
+from sim.physics.aero import wall_normal_force
+from sim.physics.vehicle import VehicleSim, command_to_force, force_to_command
+from sim.physics.world import outdoor, paper_lab
 
 CONFIG = load_config()
 VEHICLE = CONFIG.vehicle

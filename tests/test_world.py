@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.world import Box, paper_lab
+from sim.physics.world import Box, paper_lab
 
 
 def test_square_beam_hits_the_wall_at_the_perpendicular_distance():

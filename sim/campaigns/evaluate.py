@@ -35,11 +35,11 @@ import numpy as np
 from sensors.config import Config
 from sensors.estimator import Estimator, EstimatorSettings
 from sim import estimator_data
-from sim.aero import X930_AERO, AeroParams
 from sim.estimator_data import Recording, SensorModels
 from sim.inprocess import ReferenceController, run_inprocess
+from sim.physics.aero import X930_AERO, AeroParams
+from sim.physics.sensor_models import TfminiModel, UwbModel
 from sim.scenario import load_scenario
-from sim.sensor_models import TfminiModel, UwbModel
 from sim.summary import read_csv
 
 # The paper's numbers (section 5), for the tables beside ours.
@@ -249,7 +249,8 @@ FLIGHT_COLUMNS = (
 
 
 def wall_effect(factor: float, base: AeroParams = X930_AERO) -> AeroParams:
-    """The wall-effect coefficients of sim.aero scaled by factor (ground effect unchanged)."""
+    """The wall-effect coefficients of sim.physics.aero scaled by factor (ground effect
+    unchanged)."""
     return replace(
         base,
         wall_attraction=base.wall_attraction * factor,

@@ -35,10 +35,10 @@ from companion.config import DEFAULT_CONFIG, dump_toml, load_config
 from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output
 from sensors.config import Config
+from sim.physics.world import along_wall
 from sim.scenario import Fault, load_scenario
 from sim.sitl_command import run_sitl
 from sim.summary import read_csv, under_offboard
-from sim.world import along_wall
 
 FAULT_T = 12.0  # s of scenario time: the hold at 1.2 m has settled
 GAP_PERIODS = 3  # a tick log gap longer than this many control periods is a lost row

@@ -431,9 +431,10 @@ def write_report(c: Campaign, out: Path, meta: dict) -> Path:
     text = f"""# Reproduction of Orjales et al. 2021, section 5
 
 Command: `{meta["command"]}`, {meta["elapsed_s"]:.0f} s with {meta["jobs"]} processes.
-Everything is simulated (sim/): the sensors of sim/sensor_models.py, the vehicle and wall
-aerodynamics of sim/vehicle.py and sim/aero.py, the truth known exactly. Monte Carlo over
-{plan.seeds} seeds; 95 % confidence intervals (Student t over the per-seed means) in brackets.
+Everything is simulated (sim/): the sensors of sim/physics/sensor_models.py, the vehicle and
+wall aerodynamics of sim/physics/vehicle.py and sim/physics/aero.py, the truth known exactly.
+Monte Carlo over {plan.seeds} seeds; 95 % confidence intervals (Student t over the per-seed
+means) in brackets.
 Estimators are named fusion/fit: **{NWPS}** is this project's NWPS (the default
 configuration), **{PAPER_NWPS}** the paper's method (fuzzy fusion of the free 3-D fit),
 **uwb** the UWB alone. Errors are |estimated - true| distance from the body origin to the
@@ -515,7 +516,7 @@ Cells: static mean / approach p95 |error| (mm).
 
 {sensitivity_table(r)}
 
-The wall effect (attraction, repulsion, tilt gain and moment of sim.aero, scaled) on the
+The wall effect (attraction, repulsion, tilt gain and moment of sim.physics.aero, scaled) on the
 in-process final test's hold, flown by the reference controller from the truth:
 
 {wall_table(r)}

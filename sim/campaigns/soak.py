@@ -61,11 +61,11 @@ from sim.campaigns.fault_campaign import (
     simulator_max_gap_s,
     tick_log,
 )
+from sim.physics.world import along_wall
 from sim.pilot import PilotInputs, RcScript, to_channels
 from sim.scenario import FAULT_KINDS, Fault, Scenario, load_scenario
 from sim.sitl_command import run_sitl
 from sim.summary import read_csv
-from sim.world import along_wall
 
 SOAK_KINDS = tuple(k for k in FAULT_KINDS if not k.startswith("companion_"))
 # In Manual the autopilot's hold needs the companion's vision, which stops without the UWB or

@@ -13,15 +13,15 @@ d], "velocity": [vn, ve, vd], "quaternion": [w, x, y, z]}``, body FRD, world NED
 home (--home). SITL's own parser is a strstr/sscanf one: the keys are found by name and each
 value must follow ``"key":`` at once, so the line is compact JSON (no spaces).
 
-One frame, one vehicle step (``sim.vehicle.VehicleSim.step_motors``) of 1/SIM_RATE_HZ
+One frame, one vehicle step (``sim.physics.vehicle.VehicleSim.step_motors``) of 1/SIM_RATE_HZ
 (2.5 ms at the 400 Hz of sitl_configs/ardupilot_nwps_physics.parm, two frames a 200 Hz
 main loop): SERVO1-4 are the rotors,
 ArduCopter's quad X (FRAME_TYPE 1: 1 front right CCW, 2 rear left CCW, 3 front left CW, 4
 rear right CW, the order of ``x930_quad``), 1000-2000 us as 0..1 of each rotor's thrust;
 SERVO9-12 are the thrusters (the companion's Lua script sitl_configs/scripts/nwps_thrusters.lua,
 1500 us +- 500 us x command) in [[vehicle.thrusters]] order. The accelerometer and gyroscope
-sent are ``sim.sensor_models.ImuModel``'s (the datasheets' noise on the truth); SITL makes its
-barometer, magnetometer (and GNSS, off here) from the position and attitude itself.
+sent are ``sim.physics.sensor_models.ImuModel``'s (the datasheets' noise on the truth); SITL
+makes its barometer, magnetometer (and GNSS, off here) from the position and attitude itself.
 SITL paces itself to the wall clock (``--speedup 1``), so this side only measures its lag.
 
 A datagram that is not a servo frame (another magic, or a size other than its magic's) is
@@ -44,9 +44,9 @@ import numpy as np
 from sim.firmware.physics import LockstepPhysics
 from sim.interfaces import TruthState
 from sim.mocks.link import euler_to_quaternion
-from sim.sensor_models import ImuModel
+from sim.physics.sensor_models import ImuModel
+from sim.physics.vehicle import RotorLayout, VehicleSim, rng_for
 from sim.sensor_rig import SensorRig
-from sim.vehicle import RotorLayout, VehicleSim, rng_for
 
 JSON_PORT = 9002  # + 10 * INSTANCE
 MAGIC_16, MAGIC_32 = 18458, 29569

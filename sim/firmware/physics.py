@@ -3,7 +3,7 @@ answers on (PX4's simulator_mavlink: sim/firmware/px4_physics.py; ArduPilot SITL
 backend: sim/firmware/ardupilot_physics.py).
 
 ``LockstepPhysics`` is one lockstep on a thread: the interface's loop steps the vehicle
-(``sim.vehicle.VehicleSim.step_motors``: walls, wall aerodynamics, ground effect, contacts,
+(``sim.physics.vehicle.VehicleSim.step_motors``: walls, wall aerodynamics, ground effect, contacts,
 the thrusters) under the firmware's newest outputs, then calls ``_after_step``, which feeds
 the companion's own sensors (four TFMinis, the Pozyx tag: ``sim.sensor_rig.SensorRig``
 pseudo-terminals, at their rates of simulated time), calls ``on_step(truth)`` and, where the
@@ -28,16 +28,16 @@ from dataclasses import dataclass, field
 from companion.logger import TickLog
 from sensors.config import Config
 from sim.interfaces import TruthState
+from sim.physics.vehicle import X930, Airframe, RotorLayout, VehicleSim
 from sim.scenario import Scenario
 from sim.sensor_rig import LIDAR_PERIOD_S, SensorRig
 from sim.sitl import TRUTH_COLUMNS, TRUTH_LOG_PERIOD_S, truth_row
-from sim.vehicle import X930, Airframe, RotorLayout, VehicleSim
 
 # Behind the wall clock, the loop runs flat out until it has caught up: the firmware's clock
 # (the simulated time) must keep its offset to the companion's. Only this far behind does it
 # give up.
 MAX_LAG_S = 1.0
-X930_QUAD_ARM_M = 0.4475  # the X930's motor radius (sim/vehicle.py Airframe), as a quad X
+X930_QUAD_ARM_M = 0.4475  # the X930's motor radius (sim/physics/vehicle.py Airframe), as a quad X
 
 
 def x930_quad(airframe: Airframe = X930) -> RotorLayout:

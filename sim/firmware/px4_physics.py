@@ -6,13 +6,13 @@ and answers with HIL_ACTUATOR_CONTROLS. ``Px4Physics`` listens there (before PX4
 its start-up waits for the connection) and runs the lockstep, every 4 ms of simulated time
 (250 Hz, PX4's IMU_INTEG_RATE in SITL):
 
-1. the vehicle (``sim.vehicle.VehicleSim.step_motors``, steps of its dt: walls, wall
+1. the vehicle (``sim.physics.vehicle.VehicleSim.step_motors``, steps of its dt: walls, wall
    aerodynamics, ground effect, contacts, the thrusters) advances under the newest
    HIL_ACTUATOR_CONTROLS: controls 0-3 are the rotors (0..1, PWM_MAIN_FUNC1-4 = Motor 1-4),
    controls 4-7 the thrusters (PWM_MAIN_FUNC5-8 = 301-304, "Offboard Actuator Set 1-4",
    which MAV_CMD_DO_SET_ACTUATOR drives: pwm_out_sim's 1000-2000 us back to -1..1 is the
    command's value itself, measured on PX4 v1.16);
-2. HIL_SENSOR (accelerometer, gyroscope, magnetometer, barometer; ``sim.sensor_models.
+2. HIL_SENSOR (accelerometer, gyroscope, magnetometer, barometer; ``sim.physics.sensor_models.
    ImuModel``) stamped with the simulated time, which is PX4's clock in lockstep; HIL_GPS at
    10 Hz when GNSS is on;
 3. it waits for the HIL_ACTUATOR_CONTROLS PX4 computes from that sample (stamped with the
@@ -22,7 +22,8 @@ its start-up waits for the connection) and runs the lockstep, every 4 ms of simu
 The companion's own sensors (four TFMinis, the Pozyx tag) come from the same vehicle through
 ``sim.sensor_rig.SensorRig`` pseudo-terminals, at their rates of simulated time.
 
-Frames: body FRD, world local NED with its origin at ``HOME`` (the wall's world, sim/world.py).
+Frames: body FRD, world local NED with its origin at ``HOME`` (the wall's world,
+sim/physics/world.py).
 """
 
 from __future__ import annotations
@@ -39,9 +40,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from sensors.geometry import GRAVITY_MPS2
 from sim.firmware.physics import LinkStats, LockstepPhysics, PhysicsWorld, x930_quad
 from sim.interfaces import TruthState
-from sim.sensor_models import ImuModel
+from sim.physics.sensor_models import ImuModel
+from sim.physics.vehicle import RotorLayout, VehicleSim, rng_for
 from sim.sensor_rig import SensorRig
-from sim.vehicle import RotorLayout, VehicleSim, rng_for
 
 __all__ = ["LinkStats", "PhysicsWorld", "Px4Physics", "x930_quad"]  # shared: physics.py
 

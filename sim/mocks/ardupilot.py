@@ -61,7 +61,7 @@ from sim.mocks.parameters import DEFAULT_PARAMS as PX4_PARAMS
 from sim.mocks.px4 import MockPx4, for_vehicle, serve
 from sim.mocks.px4_modes import Px4Mode
 from sim.mocks.telemetry import DEFAULT_RATES_HZ as PX4_RATES_HZ
-from sim.vehicle import VehicleSim
+from sim.physics.vehicle import VehicleSim
 
 FAILED = mavlink.MAV_RESULT_FAILED
 RC_UNSET, RC_RELEASE_HIGH = 65535, 65534

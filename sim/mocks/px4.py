@@ -52,8 +52,8 @@ from sim.mocks.telemetry import (
     HIGHRES_IMU_NOISE_MPS2,
     TelemetryMixin,
 )
-from sim.vehicle import X930, VehicleSim, rng_for
-from sim.world import paper_lab
+from sim.physics.vehicle import X930, VehicleSim, rng_for
+from sim.physics.world import paper_lab
 
 
 class MockPx4(

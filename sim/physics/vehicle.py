@@ -33,7 +33,8 @@ import numpy as np
 
 from sensors.config import Thruster, Vehicle
 from sensors.geometry import GRAVITY_MPS2, rotation_from_rpy, rpy_from_rotation, wrap_angle
-from sim.aero import (
+from sim.interfaces import RotorCommand, TruthState
+from sim.physics.aero import (
     CALM,
     X930_AERO,
     AeroParams,
@@ -42,8 +43,7 @@ from sim.aero import (
     ground_effect_ratio,
     wall_effects,
 )
-from sim.interfaces import RotorCommand, TruthState
-from sim.world import World
+from sim.physics.world import World
 
 
 @dataclass(frozen=True)

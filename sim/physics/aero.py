@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sensors.config import setting
-from sim.world import Plane
+from sim.physics.world import Plane
 
 
 @dataclass(frozen=True)

@@ -2,9 +2,9 @@
 
 Pure apart from their seeded ``numpy.random.Generator`` (and the UWB spike state, advanced by
 the timestamps passed in): the same seed gives the same stream. Geometry is the caller's: the
-LIDAR model takes the true range and the incidence of its beam (``sim.world.World.raycast``),
-the UWB model the true tag position and the wall it is near (world NED, m). Rates are the
-caller's business too (100 Hz LIDAR, 25 Hz UWB in the paper).
+LIDAR model takes the true range and the incidence of its beam
+(``sim.physics.world.World.raycast``), the UWB model the true tag position and the wall it is
+near (world NED, m). Rates are the caller's business too (100 Hz LIDAR, 25 Hz UWB in the paper).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.world import Plane
+from sim.physics.world import Plane
 
 WEAK_CODE_CM = 0xFFFF  # the original TFMini's distance field when the return is too weak
 
