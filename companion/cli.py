@@ -33,7 +33,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "sim.firmware.command",
         "fly a scenario on a real PX4 / ArduCopter SITL: nwps sitl px4|ardupilot --out DIR",
     ),
-    "pilot": ("sim.ground_station", "fly a scenario's RC and GCS actions against a SITL"),
+    "pilot": ("sim.firmware.pilot", "fly a scenario's RC and GCS actions against a SITL"),
     "faults": (
         "sim.campaigns.fault_campaign",
         "the fault campaign in SITL: nwps faults --out DIR [--quick]",

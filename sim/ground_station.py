@@ -2,22 +2,19 @@
 an autopilot outside this process, the scenario's transmitter as RC_CHANNELS_OVERRIDE.
 
 ``sim/sitl.py`` uses it beside the mock PX4 (whose RC it sets in process). `nwps pilot`
-plays a whole scenario to an autopilot outside this process (a real SITL, or the mock over
-the network) with sim/firmware/pilot.py, which waits for what the autopilot reports.
+(sim/firmware/pilot.py) plays a whole scenario to an autopilot outside this process (a real
+SITL, or the mock over the network), waiting for what the autopilot reports.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 
 from pymavlink import mavutil
 
-from companion.cli import UsageError
-from sim.scenario import GcsAction, load_scenario, scenario_names
+from sim.scenario import GcsAction
 
 RC_PERIOD_S = 0.05  # 20 Hz of RC_CHANNELS_OVERRIDE
-PX4_GCS_URL = "udpout:127.0.0.1:18570"  # PX4 SITL's ground-station link (it sends to 14550)
 
 
 class GroundStation:
@@ -56,40 +53,3 @@ class GroundStation:
 
     def close(self) -> None:
         self.connection.close()
-
-
-def main(argv: list[str]) -> int:
-    """`nwps pilot SCENARIO [--url URL] [--autopilot px4|ardupilot]`: a scenario's
-    transmitter and ground-station actions to an autopilot SITL, with `nwps run
-    --virtual-world SCENARIO` beside it; timed by what the autopilot reports
-    (sim/firmware/pilot.py), then it lands and waits for the disarm."""
-    from sim.firmware.autopilots import AUTOPILOTS
-    from sim.firmware.gcs import Gcs, GcsError
-    from sim.firmware.pilot import FirmwarePilot, PilotError
-
-    parser = argparse.ArgumentParser(
-        prog="nwps pilot",
-        description="fly a scenario's transmitter (RC_CHANNELS_OVERRIDE) and ground-station "
-        "actions against an autopilot SITL, with `nwps run --virtual-world SCENARIO` beside it",
-    )
-    parser.add_argument("scenario", help=f"one of: {', '.join(scenario_names())}, or a file")
-    parser.add_argument("--url", default=PX4_GCS_URL, help=f"pymavlink URL (default {PX4_GCS_URL})")
-    parser.add_argument("--autopilot", choices=sorted(AUTOPILOTS), default="px4")
-    parser.add_argument("--system-id", type=int, default=1, help="the autopilot's MAV_SYS_ID")
-    args = parser.parse_args(argv)
-    scenario = load_scenario(args.scenario)
-    autopilot = AUTOPILOTS[args.autopilot]()
-    gcs = Gcs(args.url, bytewise_params=autopilot.bytewise_params, target_system=args.system_id)
-    print(f"nwps pilot: {scenario.name}, {scenario.duration_s:.0f} s, to {args.url}")
-    try:
-        gcs.wait_for(lambda: gcs.newest("HEARTBEAT") is not None, 30.0, "autopilot heartbeat")
-        types = {name: kind for name, (_, kind) in gcs.fetch_params().items()}
-        pilot = FirmwarePilot(scenario, gcs, autopilot, types)
-        pilot.play()
-        disarmed = pilot.land_and_disarm()
-    except (GcsError, PilotError) as e:
-        raise UsageError(str(e)) from None
-    finally:
-        gcs.close()
-    print(f"nwps pilot: {len(pilot.log)} actions, " + ("disarmed" if disarmed else "still armed"))
-    return 0

@@ -15,11 +15,13 @@ from the start until the take-off has finished, whatever the scenario's stick sa
 
 from __future__ import annotations
 
+import argparse
 import threading
 import time
 
+from companion.cli import UsageError
 from sim.firmware.gcs import Gcs, GcsError
-from sim.scenario import GcsAction, Scenario
+from sim.scenario import GcsAction, Scenario, load_scenario, scenario_names
 
 RC_PERIOD_S = 0.05
 ARM_TIMEOUT_S = 20.0
@@ -27,6 +29,7 @@ ARM_RETRY_S = 1.0
 TAKEOFF_TIMEOUT_S = 30.0
 ARMING_SETTLE_S = {"px4": 0.0, "ardupilot": 2.0}  # ArduPilot ignores a take-off sooner
 THROTTLE_CENTRE_US = 1500
+PX4_GCS_URL = "udpout:127.0.0.1:18570"  # PX4 SITL's ground-station link (it sends to 14550)
 
 
 class PilotError(Exception):
@@ -163,3 +166,38 @@ class FirmwarePilot:
         while ap.armed(gcs) and gcs.clock() < deadline:
             self.hold_sticks(0.2)
         return not ap.armed(gcs)
+
+
+def main(argv: list[str]) -> int:
+    """`nwps pilot SCENARIO [--url URL] [--autopilot px4|ardupilot]`: a scenario's
+    transmitter and ground-station actions to an autopilot SITL, with `nwps run
+    --virtual-world SCENARIO` beside it; timed by what the autopilot reports
+    (FirmwarePilot), then it lands and waits for the disarm."""
+    from sim.firmware.autopilots import AUTOPILOTS
+
+    parser = argparse.ArgumentParser(
+        prog="nwps pilot",
+        description="fly a scenario's transmitter (RC_CHANNELS_OVERRIDE) and ground-station "
+        "actions against an autopilot SITL, with `nwps run --virtual-world SCENARIO` beside it",
+    )
+    parser.add_argument("scenario", help=f"one of: {', '.join(scenario_names())}, or a file")
+    parser.add_argument("--url", default=PX4_GCS_URL, help=f"pymavlink URL (default {PX4_GCS_URL})")
+    parser.add_argument("--autopilot", choices=sorted(AUTOPILOTS), default="px4")
+    parser.add_argument("--system-id", type=int, default=1, help="the autopilot's MAV_SYS_ID")
+    args = parser.parse_args(argv)
+    scenario = load_scenario(args.scenario)
+    autopilot = AUTOPILOTS[args.autopilot]()
+    gcs = Gcs(args.url, bytewise_params=autopilot.bytewise_params, target_system=args.system_id)
+    print(f"nwps pilot: {scenario.name}, {scenario.duration_s:.0f} s, to {args.url}")
+    try:
+        gcs.wait_for(lambda: gcs.newest("HEARTBEAT") is not None, 30.0, "autopilot heartbeat")
+        types = {name: kind for name, (_, kind) in gcs.fetch_params().items()}
+        pilot = FirmwarePilot(scenario, gcs, autopilot, types)
+        pilot.play()
+        disarmed = pilot.land_and_disarm()
+    except (GcsError, PilotError) as e:
+        raise UsageError(str(e)) from None
+    finally:
+        gcs.close()
+    print(f"nwps pilot: {len(pilot.log)} actions, " + ("disarmed" if disarmed else "still armed"))
+    return 0
