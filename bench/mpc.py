@@ -26,7 +26,7 @@ import numpy as np
 
 from bench.mpc_plant import PlantVariation, WallPlant
 from companion.config import load_config
-from mpc.controller import MpcReference, MpcState, ThrusterMpc
+from mpc.controller import MpcMode, MpcReference, MpcState, ThrusterMpc
 from mpc.settings import SOLVERS, MpcSettings, load_settings
 
 START_M, HOLD_M, TRAVERSE_MPS = 2.5, 1.0, 0.3
@@ -36,7 +36,7 @@ VARIATION = PlantVariation(wall_attraction_n=0.3)
 
 def reference(t: float) -> MpcReference:
     speed = next((v for until, v in SCHEDULE if t < until), 0.0)
-    return MpcReference("hold", HOLD_M, along_speed_mps=speed)
+    return MpcReference(MpcMode.HOLD, HOLD_M, along_speed_mps=speed)
 
 
 def closed_loop(controller: ThrusterMpc, label: str) -> dict:

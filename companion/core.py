@@ -31,6 +31,7 @@ from flight_modes.modes import (
     ModeInputs,
     ModeState,
     Reference,
+    ReferenceKind,
     Request,
     StatusText,
     estimate_fields,
@@ -46,13 +47,13 @@ from flight_modes.rc import (
 )
 from flight_modes.settings import parse_flight_modes
 from flight_modes.tilt import force_to_attitude, thrust_for_tilt
-from mpc.controller import MpcReference, MpcState, ThrusterMpc
+from mpc.controller import MpcMode, MpcReference, MpcState, ThrusterMpc
 from mpc.delay import PREDICTION_STEPS, LaggedForces, predict
 from mpc.settings import load_settings as load_mpc_settings
 from sensors.config import Config, ConfigError
 from sensors.estimate import NwpsEstimate
 from sensors.estimator import Estimator, parse_estimator_settings
-from sensors.geometry import GRAVITY_MPS2, wrap_angle
+from sensors.geometry import GRAVITY_MPS2, Frame, wrap_angle
 from sensors.multilateration import multilaterate
 from sensors.pozyx import anchors_ned
 from sensors.readings import AccelSample, AttitudeSample, LidarSample, UwbFix, UwbRanges
@@ -403,11 +404,13 @@ def _vision_ok(e: NwpsEstimate) -> bool:
 def _mpc_reference(ref: Reference) -> MpcReference:
     """The mode's reference in the MPC's terms. The modes' wall-frame x points at the wall;
     the MPC's wall-frame velocity is (d_rate, y_rate), d_rate negative towards the wall."""
-    if ref.kind == "hold":
-        return MpcReference("hold", ref.distance_m, ref.velocity_mps[1], contact=ref.contact)
+    if ref.kind == ReferenceKind.HOLD:
+        return MpcReference(MpcMode.HOLD, ref.distance_m, ref.velocity_mps[1], contact=ref.contact)
     vx, vy = ref.velocity_mps
-    velocity = (-vx, vy) if ref.frame == "wall" else (vx, vy)
-    return MpcReference("velocity", velocity_mps=velocity, frame=ref.frame, contact=ref.contact)
+    velocity = (-vx, vy) if ref.frame == Frame.WALL else (vx, vy)
+    return MpcReference(
+        MpcMode.VELOCITY, velocity_mps=velocity, frame=ref.frame, contact=ref.contact
+    )
 
 
 def _with_log(result: TickResult, inputs: LinkInputs, out, mpc, uwb) -> TickResult:

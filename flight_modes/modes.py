@@ -33,7 +33,7 @@ from enum import IntEnum, StrEnum
 from flight_modes.rc import Sticks, SwitchPosition
 from sensors.config import DEGREES, setting
 from sensors.estimate import NwpsEstimate
-from sensors.geometry import wrap_angle
+from sensors.geometry import Frame, wrap_angle
 
 
 class Mode(StrEnum):
@@ -49,6 +49,13 @@ SWITCH_MODE = {
     SwitchPosition.MANUAL_HORIZONTAL: Mode.MANUAL_HORIZONTAL,
     SwitchPosition.AUTO_HORIZONTAL: Mode.AUTO_HORIZONTAL,
 }
+
+
+class ReferenceKind(StrEnum):
+    """What a Reference asks of the MPC (its text is the log's ref_kind)."""
+
+    HOLD = "hold"  # a distance from the wall, a speed along it
+    VELOCITY = "velocity"  # a velocity
 
 
 class Severity(IntEnum):
@@ -76,7 +83,7 @@ class ModesConfig:
         0.5, unit="m/s", positive=True, help="manual-horizontal, full stick"
     )
     velocity_frame: str = setting(
-        "body", choices=("body", "wall"), help="manual-horizontal stick frame"
+        "body", choices=tuple(f.value for f in Frame), help="manual-horizontal stick frame"
     )
     max_yaw_rate_rad_s: float = setting(
         0.5,
@@ -179,14 +186,14 @@ class ModeInputs:
 class Reference:
     """What the MPC should track.
 
-    kind "velocity": velocity_mps = (x, y) in `frame`; kind "hold": hold distance_m to the wall
-    with velocity_mps = (0, sideways speed) in the wall frame. Frames: "body" = body FRD x, y;
-    "wall" = x along the wall normal n (towards the wall), y along the wall, to the right when
+    kind VELOCITY: velocity_mps = (x, y) in `frame`; kind HOLD: hold distance_m to the wall
+    with velocity_mps = (0, sideways speed) in the wall frame. Frames: BODY = body FRD x, y;
+    WALL = x along the wall normal n (towards the wall), y along the wall, to the right when
     facing it. contact: the tool is asked to touch (distance_m is then the tool reach).
     """
 
-    kind: str
-    frame: str
+    kind: ReferenceKind
+    frame: Frame
     velocity_mps: tuple[float, float]
     distance_m: float = math.nan
     contact: bool = False
@@ -275,7 +282,7 @@ def estimate_fields(est: NwpsEstimate | None, now: float, max_age_s: float) -> d
 
 def _needs_wall(config: ModesConfig, mode: Mode) -> bool:
     return mode == Mode.AUTO_HORIZONTAL or (
-        mode == Mode.MANUAL_HORIZONTAL and config.velocity_frame == "wall"
+        mode == Mode.MANUAL_HORIZONTAL and config.velocity_frame == Frame.WALL
     )
 
 
@@ -466,22 +473,23 @@ def _brake(config: ModesConfig, s: ModeState, i: ModeInputs) -> Reference:
     the position is not known."""
     error = i.along_wall_m - s.place_along_m
     if not math.isfinite(error):
-        return Reference("velocity", "body", (0.0, 0.0))
+        return Reference(ReferenceKind.VELOCITY, Frame.BODY, (0.0, 0.0))
     limit = config.max_sideways_speed_mps
     speed = min(max(-config.place_gain_per_s * error, -limit), limit)
     if math.isfinite(s.hold_distance_m) and math.isfinite(i.wall_distance_m):
-        return Reference("hold", "wall", (0.0, speed), s.hold_distance_m)
-    return Reference("velocity", "wall", (0.0, speed))
+        return Reference(ReferenceKind.HOLD, Frame.WALL, (0.0, speed), s.hold_distance_m)
+    return Reference(ReferenceKind.VELOCITY, Frame.WALL, (0.0, speed))
 
 
 def _reference(config: ModesConfig, s: ModeState, i: ModeInputs) -> Reference:
     if s.mode == Mode.MANUAL_HORIZONTAL:
         v = config.max_speed_mps
         velocity = (_stick(i.sticks.pitch) * v, _stick(i.sticks.roll) * v)
-        return Reference("velocity", config.velocity_frame, velocity)
+        return Reference(ReferenceKind.VELOCITY, Frame(config.velocity_frame), velocity)
     if s.mode == Mode.AUTO_HORIZONTAL:
         distance = config.tool_reach_m if i.contact else s.hold_distance_m
-        return Reference("hold", "wall", (0.0, _sideways(config, s, i)), distance, i.contact)
+        sideways = (0.0, _sideways(config, s, i))
+        return Reference(ReferenceKind.HOLD, Frame.WALL, sideways, distance, i.contact)
     return _brake(config, s, i)
 
 

@@ -28,9 +28,14 @@ from mpc.model import S, ThrusterModel, rotation
 from mpc.qp import QpProblem, QpSolution, ThrusterQp
 from mpc.settings import MpcSettings, load_settings
 from sensors.config import Config
+from sensors.geometry import Frame
 
-MODES = ("hold", "velocity")
-FRAMES = ("wall", "body")
+
+class MpcMode(StrEnum):
+    """What the MPC tracks (MpcReference)."""
+
+    HOLD = "hold"  # a distance from the wall and a speed along it
+    VELOCITY = "velocity"  # a velocity, in MpcReference.frame
 
 
 @dataclass(frozen=True)
@@ -55,24 +60,27 @@ class MpcState:
 class MpcReference:
     """What the flight mode asks for.
 
-    mode "hold": keep ``distance_m`` from the wall and move along it at ``along_speed_mps``.
-    mode "velocity": follow ``velocity_mps`` (stick command) given in ``frame`` "wall"
-    (d_rate, y_rate) or "body" (FRD x, y). ``contact`` selects the contact sub-mode: the tool
+    mode HOLD: keep ``distance_m`` from the wall and move along it at ``along_speed_mps``.
+    mode VELOCITY: follow ``velocity_mps`` (stick command) given in ``frame`` WALL
+    (d_rate, y_rate) or BODY (FRD x, y). ``contact`` selects the contact sub-mode: the tool
     may touch the wall at a bounded approach speed instead of keeping the clearance.
+    A mode or frame given as its text is taken as the enum member.
     """
 
-    mode: str = "hold"
+    mode: MpcMode = MpcMode.HOLD
     distance_m: float = 1.0
     along_speed_mps: float = 0.0
     velocity_mps: tuple[float, float] = (0.0, 0.0)
-    frame: str = "wall"
+    frame: Frame = Frame.WALL
     contact: bool = False
 
     def __post_init__(self):
-        if self.mode not in MODES:
-            raise ValueError(f"MpcReference.mode: expected one of {MODES}, got {self.mode!r}")
-        if self.frame not in FRAMES:
-            raise ValueError(f"MpcReference.frame: expected one of {FRAMES}, got {self.frame!r}")
+        for name, kind in (("mode", MpcMode), ("frame", Frame)):
+            value = getattr(self, name)
+            if value not in tuple(kind):
+                expected = tuple(k.value for k in kind)
+                raise ValueError(f"MpcReference.{name}: expected one of {expected}, got {value!r}")
+            object.__setattr__(self, name, kind(value))
         numbers = (self.distance_m, self.along_speed_mps, *self.velocity_mps)
         if len(self.velocity_mps) != 2 or not all(math.isfinite(v) for v in numbers):
             raise ValueError(f"MpcReference: expected finite numbers, got {self!r}")
@@ -203,9 +211,10 @@ class ThrusterMpc:
             status = (MpcStatus.SOLVER_FAILED, solution.status)
         else:
             status = (MpcStatus.DEADLINE_MISSED, f"{solve_time * 1e3:.2f} ms")
+        hold = reference.mode == MpcMode.HOLD
         pd = pd_forces(
             self.model,
-            distance_error=problem.d_ref - state.distance_m if reference.mode == "hold" else None,
+            distance_error=problem.d_ref - state.distance_m if hold else None,
             rates=rates,
             rate_ref=problem.rate_ref,
             psi=psi,
@@ -225,20 +234,20 @@ class ThrusterMpc:
         s, model, psi = self.settings, self.model, state.relative_yaw_rad
         reach = model.tool_reach(psi)
         boundary = reach if reference.contact else reach + s.clearance_m
-        if reference.mode == "hold":
+        if reference.mode == MpcMode.HOLD:
             d_ref = max(reference.distance_m, boundary)
             wanted = np.array([0.0, reference.along_speed_mps])
             tracking = np.array([s.weight_distance, s.weight_velocity, s.weight_velocity])
         else:
             d_ref = boundary  # unused: the distance weight is zero
             wanted = np.array(reference.velocity_mps, dtype=float)
-            if reference.frame == "body":
+            if reference.frame == Frame.BODY:
                 wanted = S @ (rotation(psi) @ wanted)
             tracking = np.array([0.0, s.weight_velocity, s.weight_velocity])
         speed = float(np.hypot(*wanted))
         rate_ref = wanted * min(1.0, s.max_speed_mps / speed) if speed > 0 else wanted
         clipped = (
-            reference.mode == "hold" and d_ref != reference.distance_m
+            reference.mode == MpcMode.HOLD and d_ref != reference.distance_m
         ) or speed > s.max_speed_mps
         r = rotation(psi)
         hold_force_w = -(r @ model.drag_body(r.T @ (S @ rate_ref))) - disturbance

@@ -7,10 +7,19 @@ pitch, yaw of the body w.r.t. NED. Pure functions, NumPy only for the 3x3 matric
 from __future__ import annotations
 
 import math
+from enum import StrEnum
 
 import numpy as np
 
 GRAVITY_MPS2 = 9.80665  # standard gravity: the accelerometer's unit g (mG on ArduPilot)
+
+
+class Frame(StrEnum):
+    """The frame a horizontal velocity request is given in (its text is the configuration's):
+    body FRD x, y, or the wall frame (x along the wall normal, y along the wall)."""
+
+    BODY = "body"
+    WALL = "wall"
 
 
 def wrap_angle(a):

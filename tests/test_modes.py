@@ -19,6 +19,7 @@ from flight_modes.modes import (
     ModesConfig,
     ModeState,
     Reference,
+    ReferenceKind,
     Request,
     estimate_fields,
     step_modes,
@@ -28,6 +29,7 @@ from flight_modes.settings import parse_flight_modes
 from mpc.settings import load_settings as load_mpc_settings
 from sensors.config import ConfigError
 from sensors.estimate import NwpsEstimate
+from sensors.geometry import Frame
 
 CFG = ModesConfig()
 T = 100.0
@@ -241,7 +243,7 @@ def test_a_flight_through_every_mode_and_the_estimate_failsafe():
     assert out.request == Request.ENTER_OFFBOARD and out.stream_setpoints
     assert not out.thrusters_enabled  # not level-controlled until OFFBOARD is confirmed
     out = f.tick(sticks=FULL)
-    assert out.thrusters_enabled and out.reference.kind == "velocity"
+    assert out.thrusters_enabled and out.reference.kind == ReferenceKind.VELOCITY
     assert out.reference.velocity_mps == (-CFG.max_speed_mps, CFG.max_speed_mps)
     yaw0 = out.yaw_target_rad
     out = f.tick()
@@ -249,7 +251,8 @@ def test_a_flight_through_every_mode_and_the_estimate_failsafe():
 
     out = f.tick(switch=SwitchPosition.AUTO_HORIZONTAL, sticks=Sticks(), wall_distance_m=1.4)
     assert out.mode == Mode.AUTO_HORIZONTAL and out.request == Request.NONE
-    assert out.reference.kind == "hold" and out.reference.distance_m == pytest.approx(1.4)
+    assert out.reference.kind == ReferenceKind.HOLD
+    assert out.reference.distance_m == pytest.approx(1.4)
     assert out.yaw_target_rad == pytest.approx(0.3 + 0.1)  # yaw + relative wall yaw
     for _ in range(200):  # stick towards the wall for 4 s: stops at the clearance limit
         out = f.tick(sticks=TOWARDS)
@@ -491,7 +494,8 @@ def test_wall_lost_in_auto_brakes_and_holds_the_place_along_the_wall():
     out = f.tick(wall_ok=False, along_wall_m=0.05)  # the beams left the wall; the pose is fine
     assert out.mode == Mode.BRAKE and out.failsafes == ("wall_lost",)
     assert out.statustexts[0].text == "NWPS: BRAKE, wall lost"
-    assert out.reference.kind == "hold" and out.reference.distance_m == pytest.approx(1.2)
+    assert out.reference.kind == ReferenceKind.HOLD
+    assert out.reference.distance_m == pytest.approx(1.2)
     assert out.reference.velocity_mps == (0.0, 0.0)  # at the place where it was lost
     out = f.tick(along_wall_m=0.15)  # slid 0.1 m right on: back to the left
     assert out.reference.velocity_mps[1] == pytest.approx(-CFG.place_gain_per_s * 0.1)
@@ -502,7 +506,8 @@ def test_wall_lost_in_auto_brakes_and_holds_the_place_along_the_wall():
 def test_brake_without_a_position_holds_a_zero_velocity():
     f = auto_flight()
     out = f.tick(wall_ok=False, along_wall_m=math.nan)
-    assert out.mode == Mode.BRAKE and out.reference == Reference("velocity", "body", (0.0, 0.0))
+    assert out.mode == Mode.BRAKE
+    assert out.reference == Reference(ReferenceKind.VELOCITY, Frame.BODY, (0.0, 0.0))
 
 
 @pytest.mark.parametrize(

@@ -20,12 +20,13 @@ from hypothesis import strategies as st
 
 from bench.mpc_plant import PlantVariation, WallPlant
 from companion.config import load_config
-from mpc.controller import MpcReference, MpcState, MpcStatus, ThrusterMpc
+from mpc.controller import MpcMode, MpcReference, MpcState, MpcStatus, ThrusterMpc
 from mpc.fallback import allocate, allocation_inverse, pd_forces, saturate
 from mpc.model import ThrusterModel
 from mpc.qp import QpSolution
 from mpc.settings import MpcSettings, load_settings
 from sensors.config import ConfigError, parse_config
+from sensors.geometry import Frame
 
 CONFIG = load_config()
 MODEL = ThrusterModel.from_vehicle(CONFIG.vehicle)
@@ -79,7 +80,7 @@ def test_approach_and_hold_against_a_wrong_plant(shared_qp, mass_scale, yaw_deg)
     mpc = controller(shared_qp)
     plant = WallPlant(MODEL, replace(WRONG, mass_scale=mass_scale), 2.5, 0.0, math.radians(yaw_deg))
     clearance = MpcSettings().clearance_m
-    commands, states = run(mpc, plant, MpcReference("hold", 1.0), 12.0)
+    commands, states = run(mpc, plant, MpcReference(MpcMode.HOLD, 1.0), 12.0)
     gaps = [s.distance_m - MODEL.tool_reach(s.relative_yaw_rad) for s in states]
     assert all(within_bounds(c.forces_n) for c in commands)
     assert min(gaps) >= clearance - 1e-3  # soft constraint: at most 1 mm inside under a gust
@@ -94,7 +95,7 @@ def test_approach_and_hold_against_a_wrong_plant(shared_qp, mass_scale, yaw_deg)
 def test_sideways_traverse_holds_speed_and_distance(shared_qp):
     mpc = controller(shared_qp)
     plant = WallPlant(MODEL, replace(WRONG, gust_start_s=math.inf), 1.0)
-    _, states = run(mpc, plant, MpcReference("hold", 1.0, along_speed_mps=0.3), 8.0)
+    _, states = run(mpc, plant, MpcReference(MpcMode.HOLD, 1.0, along_speed_mps=0.3), 8.0)
     final = states[-50:]
     assert all(abs(s.along_rate_mps - 0.3) < 5e-3 for s in final)
     assert all(abs(s.distance_m - 1.0) < 1e-3 for s in final)
@@ -105,7 +106,7 @@ def test_velocity_mode_in_body_frame_stops_at_the_clearance(shared_qp):
     mpc = controller(shared_qp)
     yaw = math.radians(20.0)
     plant = WallPlant(MODEL, WRONG, 3.0, 0.0, yaw)
-    ref = MpcReference("velocity", velocity_mps=(0.5, 0.0), frame="body")
+    ref = MpcReference(MpcMode.VELOCITY, velocity_mps=(0.5, 0.0), frame=Frame.BODY)
     commands, states = run(mpc, plant, ref, 10.0)
     gaps = [s.distance_m - MODEL.tool_reach(yaw) for s in states]
     assert min(gaps) >= MpcSettings().clearance_m - 1e-3
@@ -119,7 +120,7 @@ def test_velocity_mode_in_body_frame_stops_at_the_clearance(shared_qp):
 def test_contact_sub_mode_touches_slowly(shared_qp):
     mpc = controller(shared_qp)
     plant = WallPlant(MODEL, PlantVariation(wall_attraction_n=0.5), 1.2)
-    ref = MpcReference("hold", 0.0, contact=True)  # inside the wall: clipped to touching
+    ref = MpcReference(MpcMode.HOLD, 0.0, contact=True)  # inside the wall: clipped to touching
     touch_speeds = []
 
     def watch(k, command):
@@ -137,7 +138,7 @@ def test_failed_thruster_uses_the_other_three(shared_qp):
     mpc = controller(shared_qp)
     mpc.set_thruster_failed(0)
     plant = WallPlant(MODEL, replace(WRONG, stuck_thrusters=(0,)), 2.0)
-    commands, states = run(mpc, plant, MpcReference("hold", 1.2, along_speed_mps=0.1), 12.0)
+    commands, states = run(mpc, plant, MpcReference(MpcMode.HOLD, 1.2, along_speed_mps=0.1), 12.0)
     assert all(c.forces_n[0] == 0.0 and c.failed_thrusters == (0,) for c in commands)
     assert all(within_bounds(c.forces_n) for c in commands)
     final = states[-25:]
@@ -150,7 +151,7 @@ def test_failed_thruster_uses_the_other_three(shared_qp):
 def test_infeasible_references_are_clipped(shared_qp):
     mpc = controller(shared_qp)
     plant = WallPlant(MODEL, PlantVariation(), 1.5)
-    inside = MpcReference("hold", 0.5, along_speed_mps=5.0)  # tool 0.3 m inside the wall
+    inside = MpcReference(MpcMode.HOLD, 0.5, along_speed_mps=5.0)  # tool 0.3 m inside the wall
     commands, states = run(mpc, plant, inside, 8.0)
     assert all(c.reference_clipped for c in commands)
     boundary = MODEL.tool_reach(0.0) + MpcSettings().clearance_m
@@ -173,7 +174,7 @@ class FailingQp:
 def test_solver_failure_falls_back_and_is_counted(shared_qp):
     mpc = ThrusterMpc(MODEL, UNTIMED, qp=FailingQp(shared_qp, fail_every=3))
     plant = WallPlant(MODEL, replace(WRONG, gust_start_s=math.inf), 2.5)
-    commands, states = run(mpc, plant, MpcReference("hold", 1.0), 10.0)
+    commands, states = run(mpc, plant, MpcReference(MpcMode.HOLD, 1.0), 10.0)
     failed = [c for c in commands if c.fallback_used]
     assert len(failed) == mpc.fallback_count == len(commands) // 3
     assert all(c.status is MpcStatus.SOLVER_FAILED for c in failed)
@@ -185,7 +186,7 @@ def test_solver_failure_falls_back_and_is_counted(shared_qp):
 def test_deadline_miss_falls_back(shared_qp):
     mpc = controller(shared_qp, deadline_s=1e-9)  # no solve is ever this fast
     plant = WallPlant(MODEL, PlantVariation(), 2.0)
-    commands, _ = run(mpc, plant, MpcReference("hold", 1.5), 0.2)
+    commands, _ = run(mpc, plant, MpcReference(MpcMode.HOLD, 1.5), 0.2)
     assert mpc.fallback_count == len(commands)
     assert all(c.status is MpcStatus.DEADLINE_MISSED for c in commands)
     assert all(c.status_text.startswith("fallback: deadline missed (") for c in commands)
@@ -206,7 +207,7 @@ def test_invalid_state_turns_thrusters_off(shared_qp):
 def test_predicted_trajectory_follows_the_model(shared_qp):
     mpc = controller(shared_qp)
     state = MpcState(2.0, 0.0, -0.3, 0.1, 0.2, (0.5, 0.5, 0.0, 0.0))
-    command = mpc.step(state, MpcReference("hold", 1.0))
+    command = mpc.step(state, MpcReference(MpcMode.HOLD, 1.0))
     settings = MpcSettings()
     assert command.predicted_states.shape == (settings.horizon_stages + 1, 4)
     assert command.predicted_forces.shape == (settings.horizon_stages, 4)

@@ -11,7 +11,7 @@ import pytest
 from bench.mpc_codegen import CompiledQp, build, generate
 from bench.mpc_plant import PlantVariation, WallPlant
 from companion.config import load_config
-from mpc.controller import MpcReference, MpcStatus, ThrusterMpc
+from mpc.controller import MpcMode, MpcReference, MpcStatus, ThrusterMpc
 from mpc.model import ThrusterModel
 from mpc.qp import ThrusterQp
 from mpc.settings import MpcSettings, load_settings
@@ -30,7 +30,7 @@ def test_compiled_qp_matches_the_interpreted_one(tmp_path):
     plant = WallPlant(interpreted.model, PlantVariation(wall_attraction_n=0.3), 2.5, 0.0, 0.2)
     for k in range(150):  # 3 s of the approach, with a sideways request from 1 s
         state = plant.state()
-        reference = MpcReference("hold", 1.0, along_speed_mps=0.2 if k > 50 else 0.0)
+        reference = MpcReference(MpcMode.HOLD, 1.0, along_speed_mps=0.2 if k > 50 else 0.0)
         a, b = interpreted.step(state, reference), compiled.step(state, reference)
         assert a.status is b.status is MpcStatus.SOLVED
         # Same arithmetic up to compiler reordering of floating-point sums.

@@ -20,7 +20,7 @@ from companion.config import load_config
 from companion.settings import parse_link_settings
 from companion.thruster_output import parse_thruster_output
 from flight_modes.settings import parse_flight_modes
-from mpc.controller import MpcReference, ThrusterMpc
+from mpc.controller import MpcMode, MpcReference, ThrusterMpc
 from mpc.model import ThrusterModel
 from mpc.settings import load_settings
 from sensors.config import Config, Vehicle
@@ -144,7 +144,7 @@ def test_quad_mpc_builds_and_holds_against_a_wrong_plant(quad):
     model = ThrusterModel.from_vehicle(quad.vehicle)
     variation = PlantVariation(mass_scale=1.2, drag_scale=2.0, wall_attraction_n=0.2)
     plant = WallPlant(model, variation, 2.0, 0.0, math.radians(10.0))
-    reference = MpcReference("hold", 0.9)
+    reference = MpcReference(MpcMode.HOLD, 0.9)
     gaps, distances = [], []
     for _ in range(round(10.0 / settings.tick_s)):
         state = plant.state()
