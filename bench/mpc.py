@@ -40,7 +40,7 @@ def reference(t: float) -> MpcReference:
 
 
 def closed_loop(controller: ThrusterMpc, label: str) -> dict:
-    """Run the scenario; returns per-tick times (s), states (d, y, d_rate, y_rate), forces."""
+    """Run the scenario; returns per-tick times (s), states (d, y, v_x, v_y), forces."""
     plant = WallPlant(controller.model, VARIATION, START_M)
     tick = controller.settings.tick_s
     n = round(SCHEDULE[-1][0] / tick)
@@ -51,9 +51,7 @@ def closed_loop(controller: ThrusterMpc, label: str) -> dict:
         command = controller.step(state, reference(k * tick))
         times.append(time.perf_counter() - start)
         plant.advance(command.forces_n, tick)
-        states.append(
-            [state.distance_m, state.along_m, state.distance_rate_mps, state.along_rate_mps]
-        )
+        states.append([state.distance_m, state.along_m, state.vx_mps, state.vy_mps])
         forces.append(command.forces_n)
         if k % 50 == 0 or k == n - 1:
             print(
@@ -76,8 +74,8 @@ def solver_medians(config, settings: MpcSettings, states: np.ndarray) -> dict[st
             config, replace(settings, solver=solver, deadline_s=1.0)
         )
         times = []
-        for k, (d, y, dr, yr) in enumerate(states[::5]):
-            state = MpcState(d, y, dr, yr, 0.0, (0.0,) * controller.model.n_thrusters)
+        for k, (d, y, vx, vy) in enumerate(states[::5]):
+            state = MpcState(d, y, vx, vy, 0.0, (0.0,) * controller.model.n_thrusters)
             start = time.perf_counter()
             controller.step(state, reference(5 * k * settings.tick_s))
             times.append(time.perf_counter() - start)

@@ -45,7 +45,7 @@ class DoMpcQp:
         tvp = {
             name: dm.set_variable("_tvp", name, shape=(size, 1))
             for name, size in [
-                ("psi", 1), ("v_lin", 2), ("dist", 2), ("d_ref", 1), ("rate_ref", 2),
+                ("psi", 1), ("v_lin", 2), ("dist", 2), ("d_ref", 1), ("velocity_ref", 2),
                 ("tracking", 3), ("u_ss", m), ("d_min", 1), ("brake_bound", 1),
                 ("rate_limit", m),
             ]
@@ -59,7 +59,7 @@ class DoMpcQp:
         x_next = step(x, u, tvp["psi"], tvp["v_lin"], tvp["dist"])
 
         def tracking(state):
-            error = ca.vertcat(state[0] - tvp["d_ref"], state[2:4] - tvp["rate_ref"])
+            error = ca.vertcat(state[0] - tvp["d_ref"], state[2:4] - tvp["velocity_ref"])
             return ca.dot(tvp["tracking"], error**2)
 
         mpc = do_mpc.controller.MPC(dm)
@@ -77,12 +77,12 @@ class DoMpcQp:
         mpc.set_nl_cons("moment_neg", -moment, ub=0.0)
         mpc.set_nl_cons("rate_pos", u - u_last - tvp["rate_limit"], ub=0.0)
         mpc.set_nl_cons("rate_neg", u_last - u - tvp["rate_limit"], ub=0.0)
-        d_next, rates_next = x_next[0], x_next[2:4]
+        d_next, velocity_next = x_next[0], x_next[2:4]
         soft = {"soft_constraint": True, "penalty_term_cons": s.weight_slack}
         mpc.set_nl_cons("clearance", tvp["d_min"] - d_next, ub=0.0, **soft)
-        brake = tvp["brake_bound"] - rates_next[0] - s.approach_gain_per_s * d_next
+        brake = tvp["brake_bound"] + velocity_next[0] - s.approach_gain_per_s * d_next
         mpc.set_nl_cons("brake", brake, ub=0.0, **soft)
-        speed = ca.DM(SPEED_DIRECTIONS) @ rates_next
+        speed = ca.DM(SPEED_DIRECTIONS) @ velocity_next
         mpc.set_nl_cons("speed_pos", speed, ub=s.max_speed_mps, **soft)
         mpc.set_nl_cons("speed_neg", -speed, ub=s.max_speed_mps, **soft)
 
@@ -103,8 +103,8 @@ class DoMpcQp:
         brake = self.settings.approach_gain_per_s * q.brake_boundary - q.brake_floor
         values = {
             "psi": q.psi, "v_lin": q.v_lin_body, "dist": q.disturbance, "d_ref": q.d_ref,
-            "rate_ref": q.rate_ref, "tracking": q.tracking, "u_ss": q.u_ss, "d_min": q.d_min,
-            "brake_bound": brake,
+            "velocity_ref": q.velocity_ref, "tracking": q.tracking, "u_ss": q.u_ss,
+            "d_min": q.d_min, "brake_bound": brake,
         }  # fmt: skip
         for k in range(self.horizon + 1):
             for name, value in values.items():

@@ -2,8 +2,9 @@
 
 Deliberately not the MPC's model: its mass and drag may be scaled, it has an unmodelled wall
 attraction growing near the wall, a step gust, thrusters that are rate-limited then lag, may
-be stuck at zero, and a stiff wall the tool can touch. Frames as in mpc.model (wall frame,
-relative yaw held constant by the autopilot), explicit Euler in 1 ms substeps.
+be stuck at zero, and a stiff wall the tool can touch. Frames as in mpc.model (the wall frame
+and relative yaw of sensors.geometry, the yaw held constant by the autopilot), explicit Euler
+in 1 ms substeps.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mpc.controller import MpcState
-from mpc.model import S, ThrusterModel, rotation
+from mpc.model import ThrusterModel, position_rates, rotation
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,7 @@ class WallPlant:
     t: float = 0.0
 
     def __post_init__(self):
-        self.rates = np.zeros(2)  # d_rate, y_rate
+        self.velocity = np.zeros(2)  # v_x (towards the wall), v_y; wall frame
         self.forces = np.zeros(self.model.n_thrusters)
 
     def tool_gap_m(self) -> float:
@@ -51,8 +52,8 @@ class WallPlant:
         return MpcState(
             distance_m=self.distance_m,
             along_m=self.along_m,
-            distance_rate_mps=float(self.rates[0]),
-            along_rate_mps=float(self.rates[1]),
+            vx_mps=float(self.velocity[0]),
+            vy_mps=float(self.velocity[1]),
             relative_yaw_rad=self.relative_yaw_rad,
             thruster_forces_n=tuple(float(f) for f in self.forces),
         )
@@ -68,12 +69,13 @@ class WallPlant:
             target = self.forces + (commands - self.forces) * substep_s / tau
             limit = model.max_rate_n_per_s * substep_s
             self.forces += np.clip(target - self.forces, -limit, limit)
-            v_body = r.T @ (S @ self.rates)
+            v_body = r.T @ self.velocity
             drag = v.drag_scale * model.drag_body(v_body)
             force_w = r @ (model.allocation @ self.forces + drag) + self._external()
-            self.rates = self.rates + substep_s * (S @ force_w) / (v.mass_scale * model.mass_kg)
-            self.distance_m += substep_s * self.rates[0]
-            self.along_m += substep_s * self.rates[1]
+            self.velocity = self.velocity + substep_s * force_w / (v.mass_scale * model.mass_kg)
+            d_rate, y_rate = position_rates(self.velocity)
+            self.distance_m += substep_s * d_rate
+            self.along_m += substep_s * y_rate
             self.t += substep_s
 
     def _external(self) -> np.ndarray:
@@ -83,5 +85,5 @@ class WallPlant:
         if self.t >= v.gust_start_s:
             force += np.array(v.gust_n)
         if gap < 0:  # the wall pushes back on the tool, with some damping
-            force[0] -= v.wall_stiffness_n_per_m * -gap + 20.0 * max(-self.rates[0], 0.0)
+            force[0] -= v.wall_stiffness_n_per_m * -gap + 20.0 * max(self.velocity[0], 0.0)
         return force

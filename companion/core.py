@@ -53,7 +53,7 @@ from mpc.settings import load_settings as load_mpc_settings
 from sensors.config import Config, ConfigError
 from sensors.estimate import NwpsEstimate
 from sensors.estimator import Estimator, parse_estimator_settings
-from sensors.geometry import GRAVITY_MPS2, Frame, wrap_angle
+from sensors.geometry import GRAVITY_MPS2, wrap_angle
 from sensors.multilateration import multilaterate
 from sensors.pozyx import anchors_ned
 from sensors.readings import AccelSample, AttitudeSample, LidarSample, UwbFix, UwbRanges
@@ -70,7 +70,8 @@ LOG_COLUMNS = [
     "f1", "f2", "f3", "f4", "u1", "u2", "u3", "u4",
     "sp_roll", "sp_pitch", "sp_yaw", "sp_thrust",
     "mpc_status", "mpc_solve_ms", "mpc_fallback", "loop_latency_ms",
-    # the state the MPC acted on (wall frame; with propulsion = "tilt", over the dead time)
+    # the state the MPC acted on (wall frame; with propulsion = "tilt", over the dead time):
+    # d, y and their rates (mpc_d_rate_mps = -v_x, negative when approaching)
     "mpc_d_m", "mpc_y_m", "mpc_d_rate_mps", "mpc_y_rate_mps",
 ]  # fmt: skip
 
@@ -261,11 +262,11 @@ class CompanionCore:
         return force_body, command, state
 
     def _mpc_state(self, e: NwpsEstimate, local) -> MpcState:
-        """The estimate in the MPC's wall frame (mpc/model.py): d, along-wall y (right when
-        facing the wall), their rates (d falls when approaching), and psi, which the MPC counts
-        clockwise of the wall frame: the estimator's relative yaw with the opposite sign.
+        """The estimate as the MPC's state, in the one wall frame (sensors.geometry): d, the
+        along-wall y (right when facing the wall), the velocity (v_x towards the wall, v_y)
+        and the relative yaw, the estimator's own numbers.
 
-        The rates come from the velocity blend (the autopilot's IMU-smoothed velocity, its bias
+        The velocity comes from the velocity blend (the autopilot's IMU-smoothed velocity, its bias
         taken out with the NWPS's, per wall axis), or from the NWPS alone when the autopilot's
         is stale."""
         frame = self._wall_frame
@@ -277,9 +278,9 @@ class CompanionCore:
         return MpcState(
             distance_m=e.wall_distance_m if seen else NO_WALL_DISTANCE_M,
             along_m=float(right @ p),
-            distance_rate_mps=-float(normal @ v),
-            along_rate_mps=float(right @ v),
-            relative_yaw_rad=-e.wall_yaw_rad if seen else 0.0,
+            vx_mps=float(normal @ v),
+            vy_mps=float(right @ v),
+            relative_yaw_rad=e.wall_yaw_rad if seen else 0.0,
             thruster_forces_n=self._tilt_lag.advance(e.t) if self.tilt else self._forces,
         )
 
@@ -402,14 +403,11 @@ def _vision_ok(e: NwpsEstimate) -> bool:
 
 
 def _mpc_reference(ref: Reference) -> MpcReference:
-    """The mode's reference in the MPC's terms. The modes' wall-frame x points at the wall;
-    the MPC's wall-frame velocity is (d_rate, y_rate), d_rate negative towards the wall."""
+    """The mode's reference in the MPC's terms (both in the frames of sensors.geometry)."""
     if ref.kind == ReferenceKind.HOLD:
         return MpcReference(MpcMode.HOLD, ref.distance_m, ref.velocity_mps[1], contact=ref.contact)
-    vx, vy = ref.velocity_mps
-    velocity = (-vx, vy) if ref.frame == Frame.WALL else (vx, vy)
     return MpcReference(
-        MpcMode.VELOCITY, velocity_mps=velocity, frame=ref.frame, contact=ref.contact
+        MpcMode.VELOCITY, velocity_mps=ref.velocity_mps, frame=ref.frame, contact=ref.contact
     )
 
 
@@ -445,7 +443,7 @@ def _with_log(result: TickResult, inputs: LinkInputs, out, mpc, uwb) -> TickResu
             mpc_d_m=mpc_state.distance_m,
             mpc_y_m=mpc_state.along_m,
             mpc_d_rate_mps=mpc_state.distance_rate_mps,
-            mpc_y_rate_mps=mpc_state.along_rate_mps,
+            mpc_y_rate_mps=mpc_state.vy_mps,
         )
     if mpc_command is not None:
         row.update(

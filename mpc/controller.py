@@ -1,7 +1,9 @@
 """ThrusterMpc: state and reference in, four thruster forces out, once per control tick.
 
-Frames: the wall frame of mpc.model (d = distance from the body origin to the wall along its
-normal, y = position along the wall, relative yaw psi of the body w.r.t. the wall frame).
+Frames: the wall frame and relative yaw of sensors.geometry, as mpc.model uses them (d =
+distance from the body origin to the wall along its normal, y = position along the wall,
+(v_x, v_y) the velocity in the wall frame, v_x towards the wall; relative yaw psi = the
+estimator's wall_yaw_rad).
 
 Per tick: update the disturbance observer (offset-free tracking), clip the reference to what
 is feasible, solve the QP (mpc.qp), and fall back to a saturated PD allocation (mpc.fallback)
@@ -24,7 +26,7 @@ from enum import StrEnum
 import numpy as np
 
 from mpc.fallback import allocate, allocation_inverse, pd_forces
-from mpc.model import S, ThrusterModel, rotation
+from mpc.model import ThrusterModel, position_rates, rotation
 from mpc.qp import QpProblem, QpSolution, ThrusterQp
 from mpc.settings import MpcSettings, load_settings
 from sensors.config import Config
@@ -44,13 +46,18 @@ class MpcState:
 
     distance_m: float  # d, body origin to the wall along its normal
     along_m: float  # y, along the wall (right when facing it)
-    distance_rate_mps: float  # dd/dt (negative when approaching)
-    along_rate_mps: float  # dy/dt
-    relative_yaw_rad: float  # psi, body w.r.t. the wall frame (0 = facing it squarely)
+    vx_mps: float  # v_x, velocity along the wall normal (positive towards the wall)
+    vy_mps: float  # v_y = dy/dt, velocity along the wall
+    relative_yaw_rad: float  # psi as wall_yaw_rad: the normal's bearing, + right (0 = square)
     thruster_forces_n: tuple[float, ...]  # actual (or modelled) force of each, config order
 
+    @property
+    def distance_rate_mps(self) -> float:
+        """dd/dt (m/s, negative when approaching): mpc.model.position_rates."""
+        return float(position_rates(np.array([self.vx_mps, self.vy_mps]))[0])
+
     def finite(self) -> bool:
-        values = (self.distance_m, self.along_m, self.distance_rate_mps, self.along_rate_mps)
+        values = (self.distance_m, self.along_m, self.vx_mps, self.vy_mps)
         return all(
             math.isfinite(v) for v in (*values, self.relative_yaw_rad, *self.thruster_forces_n)
         )
@@ -61,9 +68,9 @@ class MpcReference:
     """What the flight mode asks for.
 
     mode HOLD: keep ``distance_m`` from the wall and move along it at ``along_speed_mps``.
-    mode VELOCITY: follow ``velocity_mps`` (stick command) given in ``frame`` WALL
-    (d_rate, y_rate) or BODY (FRD x, y). ``contact`` selects the contact sub-mode: the tool
-    may touch the wall at a bounded approach speed instead of keeping the clearance.
+    mode VELOCITY: follow ``velocity_mps`` (stick command) given in ``frame`` WALL (v_x
+    towards the wall, v_y) or BODY (FRD x, y). ``contact`` selects the contact sub-mode: the
+    tool may touch the wall at a bounded approach speed instead of keeping the clearance.
     A mode or frame given as its text is taken as the enum member.
     """
 
@@ -101,7 +108,7 @@ class MpcStatus(StrEnum):
 class MpcCommand:
     """One tick's output. Forces in N per thruster (config order, + along its axis).
 
-    predicted_states: (N + 1, 4) d, y, d_rate, y_rate at 0, dt, 2 dt, ... (wall frame);
+    predicted_states: (N + 1, 4) d, y, v_x, v_y at 0, dt, 2 dt, ... (wall frame);
     predicted_forces: (N, m) the planned commands (empty when the fallback acted).
     """
 
@@ -127,7 +134,7 @@ class MpcCommand:
 class DisturbanceObserver:
     """Input-disturbance force (N, wall frame) from the velocity prediction error.
 
-    Predicts the next tick's rates with the full nonlinear model and the measured thruster
+    Predicts the next tick's velocity with the full nonlinear model and the measured thruster
     forces; a fraction ``gain`` of the surprise, read as a force, is added to the estimate
     each tick (a Luenberger observer with time constant about tick / gain).
     """
@@ -138,17 +145,17 @@ class DisturbanceObserver:
         self.estimate = np.zeros(2)
         self._last: tuple[np.ndarray, np.ndarray, float] | None = None
 
-    def update(self, rates: np.ndarray, forces: np.ndarray, psi: float) -> np.ndarray:
+    def update(self, velocity_w: np.ndarray, forces: np.ndarray, psi: float) -> np.ndarray:
         if self._last is not None:
-            last_rates, last_forces, last_psi = self._last
+            last_velocity, last_forces, last_psi = self._last
             mean_forces = 0.5 * (last_forces + forces)
-            accel = self.model.acceleration(last_rates, mean_forces, last_psi, self.estimate)
-            surprise = rates - (last_rates + self.tick_s * accel)
-            self.estimate += self.gain * self.model.mass_kg * (S @ surprise) / self.tick_s
+            accel = self.model.acceleration(last_velocity, mean_forces, last_psi, self.estimate)
+            surprise = velocity_w - (last_velocity + self.tick_s * accel)
+            self.estimate += self.gain * self.model.mass_kg * surprise / self.tick_s
             norm = float(np.hypot(*self.estimate))
             if norm > self.limit:
                 self.estimate *= self.limit / norm
-        self._last = (rates, forces, psi)
+        self._last = (velocity_w, forces, psi)
         return self.estimate.copy()
 
 
@@ -190,10 +197,10 @@ class ThrusterMpc:
             status = (MpcStatus.INVALID_STATE, "")
             return self._command(np.zeros(m), status, 0.0, None, False, np.zeros(2))
         psi = state.relative_yaw_rad
-        rates = np.array([state.distance_rate_mps, state.along_rate_mps])
+        velocity = np.array([state.vx_mps, state.vy_mps])
         forces = np.array(state.thruster_forces_n, dtype=float)
-        disturbance = self.observer.update(rates, forces, psi)
-        problem, clipped = self._problem(state, reference, rates, forces, disturbance)
+        disturbance = self.observer.update(velocity, forces, psi)
+        problem, clipped = self._problem(state, reference, velocity, forces, disturbance)
 
         start = time.perf_counter()
         try:
@@ -215,8 +222,8 @@ class ThrusterMpc:
         pd = pd_forces(
             self.model,
             distance_error=problem.d_ref - state.distance_m if hold else None,
-            rates=rates,
-            rate_ref=problem.rate_ref,
+            velocity=velocity,
+            velocity_ref=problem.velocity_ref,
             psi=psi,
             disturbance_w=disturbance,
             kp=self.settings.fallback_kp_per_s2,
@@ -230,7 +237,7 @@ class ThrusterMpc:
             pd, status, solve_time, None, clipped, disturbance, deadline_missed=late
         )
 
-    def _problem(self, state, reference, rates, forces, disturbance) -> tuple[QpProblem, bool]:
+    def _problem(self, state, reference, velocity, forces, disturbance) -> tuple[QpProblem, bool]:
         s, model, psi = self.settings, self.model, state.relative_yaw_rad
         reach = model.tool_reach(psi)
         boundary = reach if reference.contact else reach + s.clearance_m
@@ -242,28 +249,28 @@ class ThrusterMpc:
             d_ref = boundary  # unused: the distance weight is zero
             wanted = np.array(reference.velocity_mps, dtype=float)
             if reference.frame == Frame.BODY:
-                wanted = S @ (rotation(psi) @ wanted)
+                wanted = rotation(psi) @ wanted
             tracking = np.array([0.0, s.weight_velocity, s.weight_velocity])
         speed = float(np.hypot(*wanted))
-        rate_ref = wanted * min(1.0, s.max_speed_mps / speed) if speed > 0 else wanted
+        velocity_ref = wanted * min(1.0, s.max_speed_mps / speed) if speed > 0 else wanted
         clipped = (
             reference.mode == MpcMode.HOLD and d_ref != reference.distance_m
         ) or speed > s.max_speed_mps
         r = rotation(psi)
-        hold_force_w = -(r @ model.drag_body(r.T @ (S @ rate_ref))) - disturbance
+        hold_force_w = -(r @ model.drag_body(r.T @ velocity_ref)) - disturbance
         u_ss = np.clip(
             allocate(self.inverse, hold_force_w, psi),
             -model.max_reverse_n,
             model.max_forward_n,
         )
         problem = QpProblem(
-            x0=np.concatenate([[state.distance_m, state.along_m], rates, forces]),
+            x0=np.concatenate([[state.distance_m, state.along_m], velocity, forces]),
             u_prev=np.where(self.failed, 0.0, self.previous),
             psi=psi,
-            v_lin_body=r.T @ (S @ rates),
+            v_lin_body=r.T @ velocity,
             disturbance=disturbance,
             d_ref=d_ref,
-            rate_ref=rate_ref,
+            velocity_ref=velocity_ref,
             tracking=tracking,
             u_ss=u_ss,
             u_lower=np.where(self.failed, 0.0, -model.max_reverse_n),

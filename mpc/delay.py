@@ -22,7 +22,7 @@ from dataclasses import replace
 import numpy as np
 
 from mpc.controller import MpcState
-from mpc.model import ThrusterModel
+from mpc.model import ThrusterModel, position_rates
 
 PREDICTION_STEPS = 4  # integration steps over the dead time
 
@@ -100,20 +100,20 @@ def predict(
         return state
     h = duration_s / len(forces_path)
     position = np.array([state.distance_m, state.along_m])
-    rates = np.array([state.distance_rate_mps, state.along_rate_mps])
+    velocity = np.array([state.vx_mps, state.vy_mps])
     forces = np.array(state.thruster_forces_n, float)
     psi = state.relative_yaw_rad
     for step_forces in forces_path:
         after = np.array(step_forces, float)
-        accel = model.acceleration(rates, 0.5 * (forces + after), psi, disturbance_w)
-        position = position + h * rates + 0.5 * h * h * accel
-        rates = rates + h * accel
+        accel = model.acceleration(velocity, 0.5 * (forces + after), psi, disturbance_w)
+        position = position + h * position_rates(velocity) + 0.5 * h * h * position_rates(accel)
+        velocity = velocity + h * accel
         forces = after
     return replace(
         state,
         distance_m=float(position[0]),
         along_m=float(position[1]),
-        distance_rate_mps=float(rates[0]),
-        along_rate_mps=float(rates[1]),
+        vx_mps=float(velocity[0]),
+        vy_mps=float(velocity[1]),
         thruster_forces_n=tuple(float(f) for f in forces),
     )

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpc.model import S, ThrusterModel, rotation
+from mpc.model import ThrusterModel, rotation
 
 
 def allocation_inverse(model: ThrusterModel, failed: np.ndarray) -> np.ndarray:
@@ -45,8 +45,8 @@ def pd_forces(
     model: ThrusterModel,
     *,
     distance_error: float | None,
-    rates: np.ndarray,
-    rate_ref: np.ndarray,
+    velocity: np.ndarray,
+    velocity_ref: np.ndarray,
     psi: float,
     disturbance_w: np.ndarray,
     kp: float,
@@ -55,13 +55,14 @@ def pd_forces(
     max_step_n: np.ndarray,
     inverse: np.ndarray,
 ) -> np.ndarray:
-    """Saturated PD forces. Rates (d_rate, y_rate) in m/s; distance_error = d_ref - d (m),
-    None in velocity mode; disturbance_w (N, wall frame) is cancelled, drag compensated;
-    inverse from allocation_inverse; previous: the last command, failed thrusters at zero."""
-    acceleration = kd * (rate_ref - rates)
+    """Saturated PD forces. Velocities (v_x, v_y) in m/s, wall frame (mpc.model);
+    distance_error = d_ref - d (m), None in velocity mode; disturbance_w (N, wall frame) is
+    cancelled, drag compensated; inverse from allocation_inverse; previous: the last command,
+    failed thrusters at zero."""
+    acceleration = kd * (velocity_ref - velocity)
     if distance_error is not None:
-        acceleration[0] += kp * distance_error
+        acceleration[0] -= kp * distance_error  # d grows away from the wall: along -x
     r = rotation(psi)
-    drag_w = r @ model.drag_body(r.T @ (S @ rates))
-    force_w = model.mass_kg * (S @ acceleration) - drag_w - disturbance_w
+    drag_w = r @ model.drag_body(r.T @ velocity)
+    force_w = model.mass_kg * acceleration - drag_w - disturbance_w
     return saturate(model, allocate(inverse, force_w, psi), previous, max_step_n)

@@ -1,14 +1,14 @@
 """The horizontal model of the vehicle near a wall, shared by the MPC, its observer and fallback.
 
-Wall frame W: x_w along the wall normal n (from the vehicle towards the wall), y_w along the
-wall (to the right when facing it), z down. The relative yaw psi (rad) is the yaw of the body
-FRD frame with respect to W, positive clockwise seen from above, so that body vectors map
-into W by ``rotation(psi)`` and the wall normal in the body frame is (cos psi, -sin psi, 0).
+Frames and relative yaw as sensors.geometry (the wall frame W: x along the wall normal n,
+towards the wall; y along the wall, right when facing it; relative yaw psi the bearing of n
+from body x, clockwise seen from above, as the estimator's ``wall_yaw_rad``). Body vectors
+map into W by ``rotation(psi)``.
 
-The state is x = (d, y, d_rate, y_rate, f_1..f_m): d the distance from the body origin to the
-wall, y the position along the wall, their rates, and the actual force of each thruster
-(they lag their commands u with a first-order time constant). Approaching the wall makes
-d_rate negative: (d_rate, y_rate) = S v_w with S = diag(-1, 1) and v_w the velocity in W.
+The state is x = (d, y, v_x, v_y, f_1..f_m): d the distance from the body origin to the wall,
+y the position along the wall, (v_x, v_y) the velocity in W, and the actual force of each
+thruster (they lag their commands u with a first-order time constant). Approaching the wall
+is v_x > 0, and d falls: d/dt (d, y) = ``position_rates(v_x, v_y)`` = (-v_x, v_y).
 
 Drag acts per body axis: c v + q |v| v. The prediction linearises the quadratic part about the
 current velocity (exact at the start of the horizon, where it matters most); the observer uses
@@ -24,17 +24,26 @@ import numpy as np
 
 from sensors.config import Vehicle
 
-N_POS = 4  # d, y, d_rate, y_rate
-S = np.diag([-1.0, 1.0])  # wall-frame velocity <-> (d_rate, y_rate)
+N_POS = 4  # d, y, v_x, v_y
+_POSITION_SIGNS = np.array([-1.0, 1.0])  # d/dt (d, y) per wall-frame velocity component
+
+
+def position_rates(velocity_w):
+    """d/dt (d, y) (m/s) at the wall-frame velocity (v_x, v_y): (-v_x, v_y), the distance
+    falling as the vehicle moves towards the wall. NumPy array or CasADi SX."""
+    if isinstance(velocity_w, ca.SX | ca.MX):
+        return velocity_w * ca.DM(_POSITION_SIGNS)
+    return velocity_w * _POSITION_SIGNS
 
 
 def rotation(psi):
-    """2x2 rotation taking body-frame (x, y) vectors into the wall frame; float or CasADi SX."""
+    """2x2 rotation taking body-frame (x, y) vectors into the wall frame (psi the relative yaw,
+    sensors.geometry); float or CasADi SX. Its first row is the wall normal in the body frame."""
     if isinstance(psi, ca.SX | ca.MX):
         c, s = ca.cos(psi), ca.sin(psi)
-        return ca.vertcat(ca.horzcat(c, -s), ca.horzcat(s, c))
+        return ca.vertcat(ca.horzcat(c, s), ca.horzcat(-s, c))
     c, s = np.cos(psi), np.sin(psi)
-    return np.array([[c, -s], [s, c]])
+    return np.array([[c, s], [-s, c]])
 
 
 @dataclass(frozen=True)
@@ -83,27 +92,27 @@ class ThrusterModel:
         return -(self.drag_linear * v_body + self.drag_quadratic * np.abs(v_body) * v_body)
 
     def acceleration(
-        self, rates: np.ndarray, forces: np.ndarray, psi: float, disturbance_w: np.ndarray
+        self, velocity_w: np.ndarray, forces: np.ndarray, psi: float, disturbance_w: np.ndarray
     ) -> np.ndarray:
-        """d/dt (d_rate, y_rate) with full nonlinear drag; disturbance_w in N, wall frame."""
+        """d/dt (v_x, v_y) with full nonlinear drag; disturbance_w in N, wall frame."""
         r = rotation(psi)
-        v_body = r.T @ (S @ rates)
+        v_body = r.T @ velocity_w
         force_w = r @ (self.allocation @ forces + self.drag_body(v_body)) + disturbance_w
-        return S @ force_w / self.mass_kg
+        return force_w / self.mass_kg
 
     def continuous(self, x, u, psi, v_lin_body, disturbance_w, h: float):
         """dx/dt of the linearised model (CasADi SX) about v_lin_body; h is the RK4 step."""
         r = rotation(psi)
         gain = self.drag_linear + 2 * self.drag_quadratic * ca.fabs(v_lin_body)
         offset = -self.drag_quadratic * ca.fabs(v_lin_body) * v_lin_body
-        rates, forces = x[2:4], x[N_POS:]
-        v_body = r.T @ (S @ rates)
+        velocity_w, forces = x[2:4], x[N_POS:]
+        v_body = r.T @ velocity_w
         drag_body = -(gain * v_body + offset)
         force_w = r @ (ca.DM(self.allocation) @ forces + drag_body) + disturbance_w
         # Faster thrusters than RK4 can integrate are treated as just integrable (h/2).
         tau = np.maximum(self.time_constant_s, h / 2)
         lag = (u - forces) / ca.DM(tau)
-        return ca.vertcat(rates, ca.DM(S) @ force_w / self.mass_kg, lag)
+        return ca.vertcat(position_rates(velocity_w), force_w / self.mass_kg, lag)
 
     def discrete(self, dt: float, substeps: int = 2) -> ca.Function:
         """x+ = F(x, u, psi, v_lin_body, disturbance_w) over dt: RK4 on the linear ODE."""

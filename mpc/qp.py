@@ -18,9 +18,11 @@ Rows of the constraint matrix, all softened except the first two groups:
   moment  (one per block)  zero yaw moment from the thrusters (the autopilot holds yaw),
   rate    (m per block)    |u_j - u_{j-1}| <= rate limit x the time between the two moves,
   clearance (per stage)    d_k + s_0 >= d_min,
-  brake   (per stage)      d_rate_k + gain d_k + s_1 >= gain boundary - floor, i.e. the
-                           approach speed <= floor + gain (d_k - boundary),
+  brake   (per stage)      -v_x,k + gain d_k + s_1 >= gain boundary - floor, i.e. the
+                           approach speed v_x <= floor + gain (d_k - boundary),
   speed   (8 per stage)    the octagon |v . e| <= max_speed (+ s_2) for 4 directions e.
+
+States and vectors in the wall frame of sensors.geometry, as mpc.model: (d, y, v_x, v_y).
 """
 
 from __future__ import annotations
@@ -34,10 +36,11 @@ from mpc.model import N_POS, ThrusterModel
 from mpc.settings import MpcSettings
 
 N_SLACK = 3
-SPEED_DIRECTIONS = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, -1.0]]) / np.sqrt(
+# The speed octagon's four directions e in (v_x, v_y) (each bounds |v . e| both ways).
+SPEED_DIRECTIONS = np.array([[-1.0, 0.0], [0.0, 1.0], [-1.0, 1.0], [-1.0, -1.0]]) / np.sqrt(
     [[1.0], [1.0], [2.0], [2.0]]
 )
-OUTPUTS = [0, 2, 3]  # tracked: d, d_rate, y_rate
+OUTPUTS = [0, 2, 3]  # tracked: d, v_x, v_y
 FEASIBILITY_TOL = 1e-6  # N or m/s: a solution violating a bound by more is a failure
 
 
@@ -45,14 +48,14 @@ FEASIBILITY_TOL = 1e-6  # N or m/s: a solution violating a bound by more is a fa
 class QpProblem:
     """One tick's numbers. Vectors in the wall frame (see mpc.model) unless noted."""
 
-    x0: np.ndarray  # (4 + m,) d, y, d_rate, y_rate, thruster forces
+    x0: np.ndarray  # (4 + m,) d, y, v_x, v_y, thruster forces
     u_prev: np.ndarray  # (m,) the previous command
     psi: float  # relative yaw (rad)
     v_lin_body: np.ndarray  # (2,) drag linearisation velocity, body x, y (m/s)
     disturbance: np.ndarray  # (2,) N
     d_ref: float
-    rate_ref: np.ndarray  # (2,) d_rate, y_rate (m/s)
-    tracking: np.ndarray  # (3,) weights on the d, d_rate, y_rate errors
+    velocity_ref: np.ndarray  # (2,) v_x, v_y (m/s)
+    tracking: np.ndarray  # (3,) weights on the d, v_x, v_y errors
     u_ss: np.ndarray  # (m,) steady-state forces (N)
     u_lower: np.ndarray  # (m,) N
     u_upper: np.ndarray  # (m,) N
@@ -73,7 +76,7 @@ class QpSolution:
 def _parameter_layout(m: int, nx: int) -> dict[str, int]:
     return {
         "psi": 1, "v_lin_body": 2, "disturbance": 2, "x0": nx, "u_prev": m, "d_ref": 1,
-        "rate_ref": 2, "tracking": 3, "u_ss": m, "u_lower": m, "u_upper": m, "d_min": 1,
+        "velocity_ref": 2, "tracking": 3, "u_ss": m, "u_lower": m, "u_upper": m, "d_min": 1,
         "brake_bound": 1,
     }  # fmt: skip
 
@@ -175,7 +178,7 @@ class ThrusterQp:
         scale[-1] = s.weight_terminal
         weight = ca.sqrt(ca.kron(ca.DM(scale), q["tracking"]))  # (3N,)
         select = self._select(outputs)
-        reference = ca.repmat(ca.vertcat(q["d_ref"], q["rate_ref"]), horizon, 1)
+        reference = ca.repmat(ca.vertcat(q["d_ref"], q["velocity_ref"]), horizon, 1)
         out_gain = ca.diag(weight) @ (select @ gains)
         residual = weight * (select @ free - reference)
         # Effort about the steady-state forces per stage (a long block weighs more), and the
@@ -200,10 +203,10 @@ class ThrusterQp:
         limit[:m] = self.model.max_rate_n_per_s * s.tick_s
         offset = ca.vertcat(q["u_prev"], ca.DM.zeros(self.n_u - m))
         fixed = np.pad(np.vstack([moment, rate]), ((0, 0), (0, N_SLACK)))
-        # Per stage, of x: d; d_rate + gain d; the speed octagon twice (lower, upper side).
+        # Per stage, of x: d; -v_x + gain d; the speed octagon twice (lower, upper side).
         per_stage = np.zeros((10, self.nx))
         per_stage[0, 0] = 1.0
-        per_stage[1, [0, 2]] = s.approach_gain_per_s, 1.0
+        per_stage[1, [0, 2]] = s.approach_gain_per_s, -1.0
         per_stage[2:6, 2:4] = per_stage[6:10, 2:4] = SPEED_DIRECTIONS
         slack = np.zeros((10, N_SLACK))
         slack[0, 0], slack[1, 1], slack[2:6, 2], slack[6:10, 2] = 1.0, 1.0, 1.0, -1.0

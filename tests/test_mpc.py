@@ -78,7 +78,9 @@ def controller(shared_qp, **changes) -> ThrusterMpc:
 @pytest.mark.parametrize("yaw_deg", [0.0, 20.0])
 def test_approach_and_hold_against_a_wrong_plant(shared_qp, mass_scale, yaw_deg):
     mpc = controller(shared_qp)
-    plant = WallPlant(MODEL, replace(WRONG, mass_scale=mass_scale), 2.5, 0.0, math.radians(yaw_deg))
+    plant = WallPlant(
+        MODEL, replace(WRONG, mass_scale=mass_scale), 2.5, 0.0, -math.radians(yaw_deg)
+    )
     clearance = MpcSettings().clearance_m
     commands, states = run(mpc, plant, MpcReference(MpcMode.HOLD, 1.0), 12.0)
     gaps = [s.distance_m - MODEL.tool_reach(s.relative_yaw_rad) for s in states]
@@ -87,7 +89,7 @@ def test_approach_and_hold_against_a_wrong_plant(shared_qp, mass_scale, yaw_deg)
     assert not any(c.fallback_used for c in commands)
     final = states[-25:]  # the last half second, 5 s after the gust
     assert all(abs(s.distance_m - 1.0) < 1e-3 for s in final)
-    assert all(abs(s.along_rate_mps) < 5e-3 for s in final)
+    assert all(abs(s.vy_mps) < 5e-3 for s in final)
     # Zero yaw moment from the thrusters in every tick.
     assert max(abs(np.dot(c.forces_n, MODEL.moment_arm)) for c in commands) < 1e-6
 
@@ -97,7 +99,7 @@ def test_sideways_traverse_holds_speed_and_distance(shared_qp):
     plant = WallPlant(MODEL, replace(WRONG, gust_start_s=math.inf), 1.0)
     _, states = run(mpc, plant, MpcReference(MpcMode.HOLD, 1.0, along_speed_mps=0.3), 8.0)
     final = states[-50:]
-    assert all(abs(s.along_rate_mps - 0.3) < 5e-3 for s in final)
+    assert all(abs(s.vy_mps - 0.3) < 5e-3 for s in final)
     assert all(abs(s.distance_m - 1.0) < 1e-3 for s in final)
 
 
@@ -105,15 +107,15 @@ def test_velocity_mode_in_body_frame_stops_at_the_clearance(shared_qp):
     """Sticks push 0.5 m/s forward (towards the wall at 20 degrees): the tool must stop."""
     mpc = controller(shared_qp)
     yaw = math.radians(20.0)
-    plant = WallPlant(MODEL, WRONG, 3.0, 0.0, yaw)
+    plant = WallPlant(MODEL, WRONG, 3.0, 0.0, -yaw)  # the wall 20 degrees to the left
     ref = MpcReference(MpcMode.VELOCITY, velocity_mps=(0.5, 0.0), frame=Frame.BODY)
     commands, states = run(mpc, plant, ref, 10.0)
-    gaps = [s.distance_m - MODEL.tool_reach(yaw) for s in states]
+    gaps = [s.distance_m - MODEL.tool_reach(-yaw) for s in states]
     assert min(gaps) >= MpcSettings().clearance_m - 1e-3
     # Early on it follows the request: body-x speed 0.5 m/s in the wall frame's terms.
     early = states[100]
-    assert early.distance_rate_mps == pytest.approx(-0.5 * math.cos(yaw), abs=0.02)
-    assert early.along_rate_mps == pytest.approx(0.5 * math.sin(yaw), abs=0.02)
+    assert early.vx_mps == pytest.approx(0.5 * math.cos(yaw), abs=0.02)
+    assert early.vy_mps == pytest.approx(0.5 * math.sin(yaw), abs=0.02)
     assert all(within_bounds(c.forces_n) for c in commands)
 
 
@@ -125,7 +127,7 @@ def test_contact_sub_mode_touches_slowly(shared_qp):
 
     def watch(k, command):
         if plant.tool_gap_m() <= 0.0 and not touch_speeds:
-            touch_speeds.append(-plant.rates[0])
+            touch_speeds.append(plant.velocity[0])
 
     commands, _ = run(mpc, plant, ref, 6.0, watch)
     assert commands[-1].reference_clipped
@@ -143,7 +145,7 @@ def test_failed_thruster_uses_the_other_three(shared_qp):
     assert all(within_bounds(c.forces_n) for c in commands)
     final = states[-25:]
     assert all(abs(s.distance_m - 1.2) < 2e-3 for s in final)
-    assert all(abs(s.along_rate_mps - 0.1) < 5e-3 for s in final)
+    assert all(abs(s.vy_mps - 0.1) < 5e-3 for s in final)
     # x_right alone pushes off-centre: the y pair must cancel its moment.
     assert max(abs(np.dot(c.forces_n, MODEL.moment_arm)) for c in commands) < 1e-6
 
@@ -156,7 +158,7 @@ def test_infeasible_references_are_clipped(shared_qp):
     assert all(c.reference_clipped for c in commands)
     boundary = MODEL.tool_reach(0.0) + MpcSettings().clearance_m
     assert states[-1].distance_m == pytest.approx(boundary, abs=5e-3)
-    assert abs(states[-1].along_rate_mps) <= MpcSettings().max_speed_mps + 5e-3
+    assert abs(states[-1].vy_mps) <= MpcSettings().max_speed_mps + 5e-3
 
 
 class FailingQp:
@@ -206,17 +208,17 @@ def test_invalid_state_turns_thrusters_off(shared_qp):
 
 def test_predicted_trajectory_follows_the_model(shared_qp):
     mpc = controller(shared_qp)
-    state = MpcState(2.0, 0.0, -0.3, 0.1, 0.2, (0.5, 0.5, 0.0, 0.0))
+    state = MpcState(2.0, 0.0, 0.3, 0.1, -0.2, (0.5, 0.5, 0.0, 0.0))
     command = mpc.step(state, MpcReference(MpcMode.HOLD, 1.0))
     settings = MpcSettings()
     assert command.predicted_states.shape == (settings.horizon_stages + 1, 4)
     assert command.predicted_forces.shape == (settings.horizon_stages, 4)
-    assert command.predicted_states[0] == pytest.approx([2.0, 0.0, -0.3, 0.1])
+    assert command.predicted_states[0] == pytest.approx([2.0, 0.0, 0.3, 0.1])
     assert np.allclose(command.predicted_forces[0], command.forces_n)
     # Integrating the plant (nominal, no disturbance) with the plan gives the prediction
     # to within the drag linearisation error over 1 s (a few cm).
-    plant = WallPlant(MODEL, PlantVariation(), 2.0, 0.0, 0.2)
-    plant.rates[:] = (-0.3, 0.1)
+    plant = WallPlant(MODEL, PlantVariation(), 2.0, 0.0, -0.2)
+    plant.velocity[:] = (0.3, 0.1)
     plant.forces[:] = (0.5, 0.5, 0.0, 0.0)
     for forces in command.predicted_forces:
         plant.advance(forces, settings.stage_dt_s)
@@ -229,13 +231,13 @@ def test_predicted_trajectory_follows_the_model(shared_qp):
 @settings(max_examples=200, deadline=None)
 @given(
     d_err=st.floats(-3, 3),
-    rates=st.tuples(st.floats(-3, 3), st.floats(-3, 3)),
+    velocity=st.tuples(st.floats(-3, 3), st.floats(-3, 3)),
     psi=st.floats(-1.0, 1.0),
     dist=st.tuples(st.floats(-5, 5), st.floats(-5, 5)),
     previous_force=st.tuples(st.floats(-5, 5), st.floats(-5, 5)),
     failed=st.sampled_from([(), (0,), (2,), (1, 3)]),
 )
-def test_pd_fallback_is_saturated(d_err, rates, psi, dist, previous_force, failed):
+def test_pd_fallback_is_saturated(d_err, velocity, psi, dist, previous_force, failed):
     """Within bounds and rate limits, zero moment, from any previous command the controller
     could have sent (within bounds, zero moment, failed thrusters at zero)."""
     mask = np.isin(np.arange(4), failed)
@@ -246,8 +248,8 @@ def test_pd_fallback_is_saturated(d_err, rates, psi, dist, previous_force, faile
     forces = pd_forces(
         MODEL,
         distance_error=d_err,
-        rates=np.array(rates),
-        rate_ref=np.zeros(2),
+        velocity=np.array(velocity),
+        velocity_ref=np.zeros(2),
         psi=psi,
         disturbance_w=np.array(dist),
         kp=4.0,

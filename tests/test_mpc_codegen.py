@@ -27,7 +27,7 @@ def test_compiled_qp_matches_the_interpreted_one(tmp_path):
     compiled = ThrusterMpc(
         interpreted.model, interpreted.settings, CompiledQp(interpreted.qp, library)
     )
-    plant = WallPlant(interpreted.model, PlantVariation(wall_attraction_n=0.3), 2.5, 0.0, 0.2)
+    plant = WallPlant(interpreted.model, PlantVariation(wall_attraction_n=0.3), 2.5, 0.0, -0.2)
     for k in range(150):  # 3 s of the approach, with a sideways request from 1 s
         state = plant.state()
         reference = MpcReference(MpcMode.HOLD, 1.0, along_speed_mps=0.2 if k > 50 else 0.0)

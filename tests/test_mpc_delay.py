@@ -70,11 +70,12 @@ def test_prediction_integrates_a_constant_force_exactly():
     forces = np.zeros(m)
     forces[0] = forces[1] = 1.0  # the two x thrusters: 2 N towards the wall
     push = float((FRICTIONLESS.allocation @ forces)[0])
-    state = MpcState(1.0, 0.2, -0.1, 0.05, 0.0, tuple(forces))
+    state = MpcState(1.0, 0.2, 0.1, 0.05, 0.0, tuple(forces))
     ahead = predict(FRICTIONLESS, state, [tuple(forces)] * 4, 0.08, np.zeros(2))
-    a = push / FRICTIONLESS.mass_kg  # d falls: d_rate -= a
+    a = push / FRICTIONLESS.mass_kg  # towards the wall: v_x += a, d falls
     assert ahead.distance_m == pytest.approx(1.0 - 0.1 * 0.08 - 0.5 * a * 0.08**2)
+    assert ahead.vx_mps == pytest.approx(0.1 + a * 0.08)
     assert ahead.distance_rate_mps == pytest.approx(-0.1 - a * 0.08)
     assert ahead.along_m == pytest.approx(0.2 + 0.05 * 0.08)
-    assert ahead.along_rate_mps == pytest.approx(0.05)
+    assert ahead.vy_mps == pytest.approx(0.05)
     assert predict(FRICTIONLESS, state, [], 0.08, np.zeros(2)) == state

@@ -143,7 +143,7 @@ def test_quad_mpc_builds_and_holds_against_a_wrong_plant(quad):
     mpc = ThrusterMpc.from_config(quad, settings)
     model = ThrusterModel.from_vehicle(quad.vehicle)
     variation = PlantVariation(mass_scale=1.2, drag_scale=2.0, wall_attraction_n=0.2)
-    plant = WallPlant(model, variation, 2.0, 0.0, math.radians(10.0))
+    plant = WallPlant(model, variation, 2.0, 0.0, -math.radians(10.0))
     reference = MpcReference(MpcMode.HOLD, 0.9)
     gaps, distances = [], []
     for _ in range(round(10.0 / settings.tick_s)):
