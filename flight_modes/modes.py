@@ -150,9 +150,9 @@ class ModeInputs:
     wall_ok: so is its wall (Auto-horizontal); velocity_ok: a fresh velocity is left, healthy
     or not (what Brake needs to hold); estimate_fields() derives all three.
     wall_distance_m is D of the wall plane (body frame, n pointing to the wall); wall_yaw_rad
-    is the relative yaw, positive when the vehicle must yaw right (NED) to face the wall
-    squarely; yaw_rad is the vehicle's yaw (NED). pilot_mode is the autopilot's last mode
-    before OFFBOARD, restored on leaving.
+    is the relative yaw (sensors.geometry), positive when the vehicle must yaw right (NED) to
+    face the wall squarely; yaw_rad is the vehicle's yaw (NED). pilot_mode is the autopilot's
+    last mode before OFFBOARD, restored on leaving.
     """
 
     t: float
@@ -188,8 +188,9 @@ class Reference:
 
     kind VELOCITY: velocity_mps = (x, y) in `frame`; kind HOLD: hold distance_m to the wall
     with velocity_mps = (0, sideways speed) in the wall frame. Frames: BODY = body FRD x, y;
-    WALL = x along the wall normal n (towards the wall), y along the wall, to the right when
-    facing it. contact: the tool is asked to touch (distance_m is then the tool reach).
+    WALL = the wall frame of sensors.geometry: x along the wall normal n (towards the wall), y
+    along the wall, to the right when facing it; the MPC takes both as they are. contact: the
+    tool is asked to touch (distance_m is then the tool reach).
     """
 
     kind: ReferenceKind

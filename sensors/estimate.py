@@ -1,8 +1,9 @@
 """What the estimator publishes: plain frozen data for flight modes, the vision feed and logs.
 
-Frames: body FRD for the wall as the LIDARs see it, world local NED for positions. Angles in
-rad; relative yaw is 0 when the vehicle faces the wall squarely and positive when the wall
-normal points to the vehicle's right (the vehicle must yaw right to face it).
+Frames: body FRD for the wall as the LIDARs see it, world local NED for positions, the wall
+frame and the relative yaw of sensors.geometry. Angles in rad; relative yaw is 0 when the
+vehicle faces the wall squarely and positive when the wall normal points to the vehicle's
+right (the vehicle must yaw right to face it).
 """
 
 from __future__ import annotations

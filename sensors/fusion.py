@@ -1,7 +1,8 @@
 """Fusion of the LIDAR wall distance with the UWB position into one world position.
 
-All fusions work in the wall frame, a rotation of world NED about down that puts the wall's
-normal on the first axis: q = (n . p, along the wall, down). The LIDAR measures only q[0]
+All fusions work in the wall frame (sensors.geometry) with its origin at the world's: a
+rotation of world NED about down that puts the wall's normal on the first axis:
+q = (n . p, along the wall, down). The LIDAR measures only q[0]
 (q[0] = wall offset - wall distance); the UWB measures all three.
 
 - ``KalmanFusion``: a constant-velocity Kalman filter fed at the LIDAR's 100 Hz. Its state is

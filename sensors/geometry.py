@@ -1,7 +1,20 @@
-"""The geometry every package shares: standard gravity, the body-to-world rotation, angles.
+"""The geometry every package shares: standard gravity, the body-to-world rotation, angles,
+and the one wall frame.
 
 Frames as in DESIGN.md: body FRD, world NED; attitudes are Z-Y-X Euler angles (rad), roll,
 pitch, yaw of the body w.r.t. NED. Pure functions, NumPy only for the 3x3 matrices.
+
+The wall frame (the estimator, the flight modes, the MPC and the simulator all use this one):
+- x along the wall normal n, from the vehicle towards the wall; y along the wall, to the right
+  when facing it (n turned 90 deg clockwise seen from above); z down. In world NED its rows
+  are sensors.fusion.WallPose.to_wall_frame.
+- The distance D > 0 from the body origin to the wall along n (n . p = D on the wall, in the
+  body frame). It falls as the vehicle moves towards the wall: dD/dt = -v_x.
+- The relative yaw psi (rad; NwpsEstimate.wall_yaw_rad, MpcState.relative_yaw_rad) is the
+  bearing of n from body x, positive clockwise seen from above: n = (cos psi, sin psi, 0) in
+  the body frame, and the vehicle faces the wall squarely after yawing right by psi (psi = 0:
+  it faces it now). Body (x, y) vectors map into the wall frame by [[c, s], [-s, c]], c, s =
+  cos psi, sin psi (mpc.model.rotation).
 """
 
 from __future__ import annotations

@@ -36,8 +36,10 @@ class Conveyor:
     """The paper's conveyor belt: the vehicle carried along a straight line towards the wall.
 
     Distances are perpendicular, wall to body origin (m). The belt runs at direction_rad from
-    the wall normal, the vehicle's heading is yaw_rad off facing the wall squarely; it
-    stands for hold_s, moves at speed_mps, then stands again. start == end is a stand.
+    the wall normal, the vehicle's heading is yaw_rad off facing the wall squarely (clockwise
+    of it, so the relative yaw of sensors.geometry is -yaw_rad); lateral_m is the wall
+    frame's y. It stands for hold_s, moves at speed_mps, then stands again. start == end is a
+    stand.
     """
 
     start_distance_m: float = setting(REQUIRED, unit="m", positive=True)

@@ -110,7 +110,8 @@ def summarise(
 
 def hold_figures(t_hold: np.ndarray, truth: dict, towards_wall) -> dict:
     """During the holds (companion tick times ``t_hold``), from the truth: how far the vehicle
-    moved along the wall from where each hold began, its yaw off square to the wall, its tilt."""
+    moved along the wall from where each hold began, its yaw off square to the wall (heading
+    less the wall's: the relative yaw of sensors.geometry with the opposite sign), its tilt."""
     n = np.asarray(towards_wall, float)
     along = along_wall(n)
     at = {k: np.interp(t_hold, truth["t_mono"], truth[k]) for k in ("n", "e", "roll", "pitch")}
