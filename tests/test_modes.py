@@ -157,7 +157,7 @@ def check_step(s: ModeState, i: ModeInputs, new: ModeState, out) -> None:
         assert i.velocity_ok and out.reference.velocity_mps == (0.0, 0.0), why
     # A hold never puts the tool tip inside the clearance unless contact is asked for.
     ref = out.reference
-    if ref is not None and ref.kind == "hold":
+    if ref is not None and ref.kind == ReferenceKind.HOLD:
         if ref.contact:
             assert i.contact and ref.distance_m == CFG.tool_reach_m, why
         else:
