@@ -73,9 +73,10 @@ ARDUPILOT_ANGLE_VARIANCE = 0.1**2
 # values when the receiver is lost, measured on 4.7; this bit drops within 1-2 s).
 ARDUPILOT_STREAMS = {30: 50.0, 32: 30.0, 65: 20.0, 245: 2.0, 1: 5.0}
 MAV_SYS_STATUS_SENSOR_RC_RECEIVER = 0x10000
-# The accelerometer for the estimator's prediction, asked of both flavours (PX4 streams it at
-# this rate in onboard mode only; ArduPilot only when asked).
-IMU_RATE_HZ = 50.0
+# The accelerometer for the estimator's prediction, asked of both flavours at the flavour's
+# imu_rate_hz (PX4 streams it unasked at 50 Hz in onboard mode only; ArduPilot only when asked)
+# and averaged over ACCEL_WINDOW_S: the estimator integrates one mean per window.
+ACCEL_WINDOW_S = 0.02
 IMU_RETRY_S = 2.0  # the accelerometer silent this long: ask for its stream again
 MAV_SENSOR_ROTATION_NONE = 0  # forward-facing
 MAV_DISTANCE_SENSOR_LASER = 0
@@ -167,7 +168,7 @@ class AutopilotLink:
         self._direct_sync = MavlinkDirect(raw)
         self._subscribe()
         self.state.heartbeat_t = self.clock()  # first_autopilot has just heard one
-        streams = {self.flavour.imu_message_id: IMU_RATE_HZ}
+        streams = {self.flavour.imu_message_id: self.flavour.imu_rate_hz}
         if self.ardupilot:  # ArduPilot streams what its SRn_ parameters say: ask for ours
             streams |= ARDUPILOT_STREAMS
         for message_id, rate_hz in streams.items():
@@ -221,13 +222,16 @@ class AutopilotLink:
             s.rc_t = self.clock()
             s.counters["rc"] += 1
 
+        mean = AccelMean(ACCEL_WINDOW_S, self.flavour.imu_rate_hz)
+
         def on_imu(fields, t):
             accel = accel_frd(fields, self.flavour.accel_to_mps2)
             if accel is None:
                 s.counters["accel_dropped"] += 1
                 return
-            s.accel_frd, s.accel_t = accel, t  # the value first: a fresh time has a fresh value
             s.counters["accel"] += 1
+            if mean.add(t, accel):  # the value first: a fresh time has a fresh value
+                s.accel_frd, s.accel_t = mean.value, t
 
         self._telemetry.subscribe_attitude_euler(on_attitude)
         self._telemetry.subscribe_position_velocity_ned(on_local)
@@ -326,7 +330,7 @@ class AutopilotLink:
         if now - self.state.accel_t < IMU_RETRY_S or now < self._next_imu_request_t:
             return
         self._next_imu_request_t = now + IMU_RETRY_S
-        self.request_stream(self.flavour.imu_message_id, IMU_RATE_HZ)
+        self.request_stream(self.flavour.imu_message_id, self.flavour.imu_rate_hz)
 
     def send_distance_sensor(self, sensor_id: int, range_m: float, time_boot_ms: int) -> None:
         """DISTANCE_SENSOR for one forward LIDAR (cm), so PX4 collision prevention sees the wall."""
@@ -486,6 +490,33 @@ def receiver_verdict(health: bool | None, before: bool | None) -> bool | None:
     if health is False:
         return False if before is False else None
     return health
+
+
+class AccelMean:
+    """The accelerometer averaged over windows of window_s: ``add`` returns True when a sample
+    completes one (``value`` then holds the mean of its samples): the stream's rate has put
+    its samples in it, or window_s (less half a sample period) has passed since the last one
+    completed. A stream no faster than 1 / window_s passes through sample by sample."""
+
+    def __init__(self, window_s: float, rate_hz: float):
+        self.samples_per_window = max(1, round(window_s * rate_hz))
+        self.period_s = 1.0 / rate_hz
+        self.span_s = window_s - 0.5 * self.period_s
+        self.value: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+        self._sum = [0.0, 0.0, 0.0]
+        self._n = 0
+        self._completed_t = -math.inf
+
+    def add(self, t: float, accel: tuple[float, float, float]) -> bool:
+        if self._completed_t == -math.inf:  # the first sample opens the first window
+            self._completed_t = t - self.period_s
+        self._sum = [a + b for a, b in zip(self._sum, accel, strict=True)]
+        self._n += 1
+        if self._n < self.samples_per_window and t - self._completed_t < self.span_s:
+            return False
+        self.value = (self._sum[0] / self._n, self._sum[1] / self._n, self._sum[2] / self._n)
+        self._sum, self._n, self._completed_t = [0.0, 0.0, 0.0], 0, t
+        return True
 
 
 def accel_frd(fields: dict, to_mps2: float) -> tuple[float, float, float] | None:

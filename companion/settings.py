@@ -42,6 +42,13 @@ class Flavour:
     imu_message: str  # the accelerometer's message: xacc, yacc, zacc in body FRD
     imu_message_id: int
     accel_to_mps2: float  # its unit in m/s^2
+    # The rate the accelerometer is asked for; the link averages what arrives over each
+    # ACCEL_WINDOW_S (companion/link.py). On the real PX4 v1.16 SIH in flight, HIGHRES_IMU's
+    # noise is the same per message at 50 and 250 Hz (0.35 / 1.15 / 0.97 m/s^2 on body x / y /
+    # z, lag-1 correlation 0.47 at 250 Hz), so 20 ms means of the 250 Hz stream carry 0.58 of
+    # it, and the estimator's along-wall velocity error fell from 0.17 to 0.10-0.12 m/s
+    # (docs/px4_sih.md). ArduPilot's SCALED_IMU: its 50 Hz (250 Hz not measured).
+    imu_rate_hz: float
 
 
 FLAVOURS: dict[str, Flavour] = {
@@ -58,6 +65,7 @@ FLAVOURS: dict[str, Flavour] = {
         imu_message="HIGHRES_IMU",  # float m/s^2, minus the EKF's bias estimate
         imu_message_id=105,
         accel_to_mps2=1.0,
+        imu_rate_hz=250.0,
     ),
     "ardupilot": Flavour(
         "ardupilot",
@@ -72,6 +80,7 @@ FLAVOURS: dict[str, Flavour] = {
         imu_message="SCALED_IMU",  # int16 mG (HIGHRES_IMU only on boards with > 1 MB flash)
         imu_message_id=26,
         accel_to_mps2=GRAVITY_MPS2 / 1000,  # mG; ArduPilot's GRAVITY_MSS is the same
+        imu_rate_hz=50.0,
     ),
 }
 

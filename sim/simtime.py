@@ -8,7 +8,8 @@ actions, on one simulated clock, as fast as the host allows:
 
 - the sensors as the companion's drivers deliver them: TFMini frames (sim.physics.sensor_models ->
   sensors.tfmini's parser) at 100 Hz, the Pozyx solution at [uwb].rate_hz, the autopilot's
-  ATTITUDE and accelerometer at 50 Hz (the mock's estimate, with its error);
+  ATTITUDE at 50 Hz (the mock's estimate, with its error) and its accelerometer at PX4's
+  imu_rate_hz, averaged as the link does (companion.link.AccelMean);
 - the mock with the real PX4 SIH's attitude-estimate error and accelerometer noise
   (PX4_SIH_ATTITUDE_ERROR, PX4_SIH_ACCEL_NOISE_MPS2);
 - the companion's sends as MAVLink to the mock's socket: SET_ATTITUDE_TARGET as MAVSDK's
@@ -30,6 +31,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.core import CompanionCore, LinkInputs
+from companion.link import ACCEL_WINDOW_S, AccelMean
+from companion.settings import FLAVOURS
 from flight_modes.modes import Request
 from sensors.config import Config
 from sensors.geometry import rotation_from_rpy
@@ -81,7 +84,9 @@ def run_simtime(scenario: Scenario, config: Config) -> SimTimeRun:
     core = CompanionCore(config)
     run = SimTimeRun()
     actions = sorted(scenario.actions, key=lambda a: a.t)
-    t, next_tick, next_attitude, next_lidar = 0.0, 0.0, 0.0, 0.0
+    imu_rate_hz = FLAVOURS["px4"].imu_rate_hz
+    accel = AccelMean(ACCEL_WINDOW_S, imu_rate_hz)
+    t, next_tick, next_attitude, next_lidar, next_imu = 0.0, 0.0, 0.0, 0.0, 0.0
     try:
         while t < scenario.duration_s:
             channels = scenario.pilot.channels_at(t)
@@ -98,7 +103,10 @@ def run_simtime(scenario: Scenario, config: Config) -> SimTimeRun:
             if t >= next_attitude - 1e-9:
                 next_attitude += ATTITUDE_PERIOD_S
                 core.on_attitude(AttitudeSample(t, *mock.attitude_estimate))
-                core.on_accel(AccelSample(t, tuple(float(a) for a in mock._accel_message_frd())))
+            if t >= next_imu - 1e-9:
+                next_imu += 1.0 / imu_rate_hz
+                if accel.add(t, tuple(float(a) for a in mock._accel_message_frd())):
+                    core.on_accel(AccelSample(t, accel.value))
             if t >= next_tick - 1e-9:
                 next_tick += TICK_S
                 result = core.tick(_inputs(mock, t, channels))

@@ -17,13 +17,14 @@ import time
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from companion.app import Companion
 from companion.config import DEFAULT_CONFIG, load_config
-from companion.link import IMU_RATE_HZ, IMU_RETRY_S, AutopilotLink, accel_frd
+from companion.link import ACCEL_WINDOW_S, IMU_RETRY_S, AccelMean, AutopilotLink, accel_frd
 from companion.settings import FLAVOURS, LinkSettings, parse_link_settings
 from sensors.config import parse_config
 from sensors.geometry import GRAVITY_MPS2
@@ -115,9 +116,10 @@ def test_the_link_asks_for_the_accelerometer_and_stores_it_in_si(
     mock = mock_class(vehicle_step=None, listen_port=0)
     state = _link_session(against_mock, mock, settings, accel_wanted=10)
     imu = settings.flavour.imu_message
-    assert mock._stream_period[imu] == pytest.approx(1 / IMU_RATE_HZ)  # asked for, at 50 Hz
+    rate_hz = settings.flavour.imu_rate_hz
+    assert mock._stream_period[imu] == pytest.approx(1 / rate_hz)  # asked for, at its rate
     assert state.counters["accel"] >= 10 and state.counters["accel_dropped"] == 0
-    bound = 5 * IMU_BIAS_MPS2 + 5 * noise + rounding  # one sample
+    bound = 5 * IMU_BIAS_MPS2 + 5 * noise + rounding  # one window's mean: at most one sample's
     assert state.accel_frd == pytest.approx((0.0, 0.0, -GRAVITY_MPS2), abs=bound)  # level, at rest
     assert state.accel_t > state.heartbeat_t - 5.0  # the companion's clock at arrival
 
@@ -172,7 +174,7 @@ def test_a_silent_accelerometer_is_asked_for_again():
     link = AutopilotLink("udpout://127.0.0.1:9")  # never connected: requests are spied on
     asked = []
     link.request_stream = lambda message_id, rate_hz: asked.append((message_id, rate_hz))
-    imu = (link.flavour.imu_message_id, IMU_RATE_HZ)
+    imu = (link.flavour.imu_message_id, link.flavour.imu_rate_hz)
     for now in (0.0, 1.0, 2.0):  # silent since ever: every IMU_RETRY_S
         link.keep_imu_stream(now)
     assert asked == [imu, imu]
@@ -182,3 +184,28 @@ def test_a_silent_accelerometer_is_asked_for_again():
     assert len(asked) == 2
     link.keep_imu_stream(2.5 + IMU_RETRY_S + 0.1)  # ... then silent for IMU_RETRY_S
     assert asked == [imu, imu, imu]
+
+
+@pytest.mark.parametrize("rate_hz, per_window", [(250.0, 5), (100.0, 2), (50.0, 1), (20.0, 1)])
+def test_the_accelerometer_is_averaged_over_each_window(rate_hz, per_window):
+    """Each window's mean is that of the samples the stream puts in it; a stream no faster
+    than one sample per window passes through sample by sample."""
+    mean = AccelMean(ACCEL_WINDOW_S, rate_hz)
+    samples = [(k / rate_hz, (float(k), -float(k), -9.81)) for k in range(1, 21)]
+    means = [(t, mean.value) for t, a in samples if mean.add(t, a)]
+    assert len(means) == len(samples) // per_window
+    for j, (t, value) in enumerate(means):
+        ks = range(j * per_window + 1, (j + 1) * per_window + 1)
+        assert t == samples[ks[-1] - 1][0]  # at its last sample
+        assert value == pytest.approx((np.mean(ks), -np.mean(ks), -9.81))
+
+
+def test_the_averaged_accelerometer_carries_less_noise():
+    """250 Hz white noise in 20 ms means: 1 / sqrt(5) of it per window (the real PX4 SIH's,
+    correlated between neighbours, 0.58: companion/settings.py)."""
+    rng = np.random.default_rng(3)
+    mean = AccelMean(ACCEL_WINDOW_S, 250.0)
+    noise = rng.normal(0.0, 1.0, (5000, 3))
+    means = np.array([mean.value for k, n in enumerate(noise) if mean.add(k / 250.0, tuple(n))])
+    assert len(means) == 1000
+    assert np.std(means, axis=0) == pytest.approx([1 / np.sqrt(5)] * 3, rel=0.1)  # 1000 draws

@@ -134,6 +134,8 @@ class MockPx4(
         # Its own stream: whether the companion asks for the IMU leaves the flight unchanged.
         self._accel_message_rng = rng_for(seed, "accelerometer message")
         self._accel_noise = np.array(accel_noise_mps2 or (self.ACCEL_NOISE_MPS2,) * 3, float)
+        self._accel_sample: int | None = None  # the accelerometer sample's index, its noise
+        self._accel_draws = (np.zeros(3), np.zeros(3))
         self._attitude_error = AttitudeError(
             attitude_error or self.ATTITUDE_ERROR, rng_for(seed, "attitude estimate")
         )

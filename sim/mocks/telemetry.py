@@ -37,6 +37,11 @@ HIGHRES_IMU_NOISE_MPS2 = IMU_NOISE_MPS2 * math.sqrt(IMU_SAMPLE_S / PX4_IMU_WINDO
 # The real PX4 v1.16 SIH's HIGHRES_IMU at 50 Hz, white noise per message and body axis
 # (python -m bench.px4_attitude_steps: accelerometer_noise_mps2): 6-18 times the mock's.
 PX4_SIH_ACCEL_NOISE_MPS2 = (0.34, 1.15, 0.98)
+# PX4's HIGHRES_IMU carries a new sample every 4 ms (250 Hz), each sample's noise correlated
+# with its neighbour's (lag-1 0.47 on the real SIH, in flight and on the ground; none at lag 2):
+# the mock's is the mean of two white draws, so 50 Hz messages carry independent noise, and
+# the companion's 20 ms means of the 250 Hz stream 0.58 of it, both as measured.
+PX4_IMU_SAMPLE_S = 0.004
 HIGHRES_IMU_ACCEL_GYRO = 0b111111  # fields_updated: xacc..zgyro, set by PX4 in every message
 # Streams: name -> default rate (Hz). SET_MESSAGE_INTERVAL changes them.
 DEFAULT_RATES_HZ: dict[str, float] = {
@@ -235,9 +240,20 @@ class TelemetryMixin:
     def _accel_message_frd(self) -> np.ndarray:
         """The accelerometer as the autopilot streams it (m/s^2, body FRD): the truth's
         specific force, the IMU's bias (for PX4: what its EKF's bias estimate leaves) and the
-        message's own white noise (accel_noise_mps2)."""
-        noise = self._accel_message_rng.normal(0.0, self._accel_noise)
-        return self._specific_force_frd() + self._imu_bias + noise
+        current sample's noise (accel_noise_mps2 per message, PX4_IMU_SAMPLE_S samples)."""
+        return self._specific_force_frd() + self._imu_bias + self._accel_sample_noise()
+
+    def _accel_sample_noise(self) -> np.ndarray:
+        sample = math.floor(self.t / PX4_IMU_SAMPLE_S + 1e-6)
+        if sample != self._accel_sample:
+            draws = min(sample - self._accel_sample, 2) if self._accel_sample is not None else 2
+            for _ in range(draws):
+                self._accel_draws = (
+                    self._accel_draws[1],
+                    self._accel_message_rng.normal(0.0, 1.0, 3),
+                )
+            self._accel_sample = sample
+        return self._accel_noise * (self._accel_draws[0] + self._accel_draws[1]) / math.sqrt(2.0)
 
     def _send_autopilot_version(self) -> None:
         self._mav.autopilot_version_send(
