@@ -24,12 +24,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import socket
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.core import CompanionCore, LinkInputs
+from companion.thruster_output import parse_thruster_output, px4_actuator_command
 from flight_modes.modes import Request
 from sensors.config import Config
 from sensors.geometry import rotation_from_rpy
@@ -40,6 +42,7 @@ from sim.mocks.link import REF_ALT_M, euler_to_quaternion
 from sim.mocks.px4 import for_vehicle
 from sim.mocks.px4_modes import Px4Mode
 from sim.mocks.telemetry import PX4_SIH_ACCEL_NOISE_MPS2
+from sim.physics.aero import X930_AERO, AeroParams
 from sim.physics.sensor_models import TfminiModel, UwbModel
 from sim.physics.vehicle import VehicleSim, rng_for
 from sim.scenario import Scenario
@@ -57,16 +60,24 @@ class SimTimeRun:
     statustexts: list = field(default_factory=list)
 
 
-def run_simtime(scenario: Scenario, config: Config) -> SimTimeRun:
+def run_simtime(
+    scenario: Scenario,
+    config: Config,
+    *,
+    aero: AeroParams = X930_AERO,
+    autopilot_params: Mapping[str, float] | None = None,
+) -> SimTimeRun:
     """Fly the scenario (its pilot and actions) to its end; see the module docstring. The
     MPC's deadline (a wall-clock guard) is lifted: simulated time waits for every solve, so
-    the host's speed and load never change the flight (it is measured in bench/mpc.py)."""
+    the host's speed and load never change the flight (it is measured in bench/mpc.py).
+    aero: the vehicle's aerodynamics (the wall effect scaled, sim.campaigns.evaluate);
+    autopilot_params: the mock's parameters that differ from its defaults."""
     mpc = {**config.extra.get("mpc", {}), "deadline_s": UNLIMITED_DEADLINE_S}
     config = dataclasses.replace(config, extra={**config.extra, "mpc": mpc})
     vehicle = VehicleSim(
         config.vehicle, scenario.world, seed=scenario.seed,
         initial_position_ned=scenario.initial_position_ned,
-        initial_yaw=scenario.initial_yaw_rad, wind=scenario.wind,
+        initial_yaw=scenario.initial_yaw_rad, wind=scenario.wind, aero=aero,
     )  # fmt: skip
     mock = for_vehicle(
         vehicle,
@@ -74,7 +85,11 @@ def run_simtime(scenario: Scenario, config: Config) -> SimTimeRun:
         seed=scenario.seed,
         attitude_error=PX4_SIH_ATTITUDE_ERROR,
         accel_noise_mps2=PX4_SIH_ACCEL_NOISE_MPS2,
+        params=autopilot_params,
     )
+    output = parse_thruster_output(config)
+    if output.backend != "px4_actuator":
+        raise ValueError(f"run_simtime sends the thrusters as px4_actuator, not {output.backend}")
     link = _Sender(mock.port, 1, COMPANION_COMPONENT)
     gcs = _Sender(mock.port, 255, 190)
     sensors = _Sensors(config, scenario)
@@ -102,8 +117,8 @@ def run_simtime(scenario: Scenario, config: Config) -> SimTimeRun:
             if t >= next_tick - 1e-9:
                 next_tick += TICK_S
                 result = core.tick(_inputs(mock, t, channels))
-                _apply(link, result, core)
-                run.rows.append(_row(result, vehicle, mock, t))
+                _apply(link, result, core, output.px4_first_actuator)
+                run.rows.append(_row(result, vehicle, mock, t, scenario.pilot.inputs_at(t)))
             if link.pending or gcs.pending:  # on its way over loopback: let it arrive
                 mock.wait(0.05)
                 link.pending = gcs.pending = False
@@ -140,7 +155,7 @@ class _Sensors:
     """The LIDARs and the Pozyx tag in the scenario's world, as the drivers deliver them."""
 
     def __init__(self, config: Config, scenario: Scenario):
-        self.world, self.wall = scenario.world, scenario.world.wall()
+        self.world, self.wall = scenario.world, scenario.world.find("wall")  # None outdoors
         seed = scenario.seed
         self.models = [TfminiModel(rng_for(seed, f"lidar{i}")) for i in range(len(config.lidars))]
         self.parsers = [TfminiParser(m.model, i) for i, m in enumerate(config.lidars)]
@@ -196,8 +211,10 @@ def _send_action(gcs, action) -> None:
         gcs.mav.command_long_send(1, 1, mav.MAV_CMD_NAV_LAND, 0, 0, 0, 0, nan, 0, 0, 0)
 
 
-def _apply(link, result, core: CompanionCore) -> None:
-    """What companion/app.py's _apply sends, as the messages MAVSDK would put on the wire."""
+def _apply(link, result, core: CompanionCore, first_actuator: int) -> None:
+    """What companion/app.py's _apply sends, as the messages MAVSDK would put on the wire,
+    and the thruster commands as companion/outputs.py's px4_actuator backend streams them."""
+    link.mav.command_long_send(**px4_actuator_command(result.thruster_commands, first_actuator))
     roll, pitch, yaw, thrust = result.attitude_setpoint
     q = euler_to_quaternion(roll, pitch, yaw)
     link.mav.set_attitude_target_send(0, 1, 1, 7, q, 0.0, 0.0, 0.0, float(thrust))
@@ -216,15 +233,18 @@ def _apply(link, result, core: CompanionCore) -> None:
         link.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, main, sub, 0, 0, 0, 0)
 
 
-def _row(result, vehicle: VehicleSim, mock, t: float) -> dict:
+def _row(result, vehicle: VehicleSim, mock, t: float, pilot) -> dict:
     s = vehicle.state
     return {
         "t": t,
         "mode": result.mode.value,
         "px4_mode": mock.mode_name,
         "position_ned": s.position_ned,
+        "velocity_ned": s.velocity_ned,
         "attitude_rpy": s.attitude_rpy,
         "tool_tip_ned": s.tool_tip_ned,
+        "contact": s.contact,
+        "pilot": pilot,  # sim.pilot.PilotInputs: the switch and sticks the transmitter sends
         "setpoint": result.attitude_setpoint,
         "estimate_distance_m": result.estimate.wall_distance_m,
         **{k: result.log_row.get(k) for k in ("ref_distance_m", "mpc_status", "ref_kind")},

@@ -118,18 +118,22 @@ class UwbModel:
                 self._spike = size * np.array([math.cos(heading), math.sin(heading), 0.0])
         return self._spike
 
-    def _nearness(self, true_tag_ned: np.ndarray, wall: Plane) -> float:
+    def _nearness(self, true_tag_ned: np.ndarray, wall: Plane | None) -> float:
+        """exp(-w / decay_m), w the tag's distance from the wall; 0 with no wall (outdoors)."""
+        if wall is None:
+            return 0.0
         return math.exp(
             -max(wall.signed_distance(np.asarray(true_tag_ned, float)), 0.0) / self.decay_m
         )
 
-    def measure(self, true_tag_ned: np.ndarray, wall: Plane, t: float) -> np.ndarray | None:
-        """The tag's own position solution (world NED, m) at time t (s), or None (no fix)."""
+    def measure(self, true_tag_ned: np.ndarray, wall: Plane | None, t: float) -> np.ndarray | None:
+        """The tag's own position solution (world NED, m) at time t (s), or None (no fix);
+        wall None (outdoors): no multipath."""
         spike = self._advance(t)
         if self.rng.random() < self.dropout_probability:
             return None
         near = self._nearness(true_tag_ned, wall)
-        bias = self.bias_at_wall_m * near * np.asarray(wall.normal, float)
+        bias = 0.0 if wall is None else self.bias_at_wall_m * near * np.asarray(wall.normal, float)
         noise = (self.sigma_m + self.sigma_near_wall_m * near) * self.rng.standard_normal(3)
         position = np.asarray(true_tag_ned, float) + bias + noise
         return position if spike is None else position + spike
