@@ -41,7 +41,7 @@ def test_report_shows_every_figure_and_the_paper_beside_ours(campaign):
         assert (out / name).stat().st_size > 10_000, name  # a drawn PNG, not an empty canvas
     assert "| Test (paper section) | Paper | This project (simulated) |" in report
     assert "122 mm" in report and "118 / 89 mm" in report
-    assert results["final"]["source"] == "inprocess" and results["final"]["sitl"] is None
+    assert results["final"]["source"] == "simtime" and results["final"]["sitl"] is None
     assert results["meta"]["plan"]["sitl"] is False
 
 
@@ -52,7 +52,7 @@ def test_results_hold_stats_for_every_test_and_estimator(campaign):
         results["dynamic"]["overall"],
         *results["static"]["by_distance_m"].values(),
         *results["dynamic"]["by_speed_mps"].values(),
-        results["final"]["inprocess"]["estimators"],
+        results["final"]["simtime"]["estimators"],
     ]
     for table in tables:
         assert set(table) == set(evaluate.VARIANTS)
@@ -60,6 +60,7 @@ def test_results_hold_stats_for_every_test_and_estimator(campaign):
             assert 0 <= stats["mean"] <= stats["p95"] <= stats["max"]
             low, high = stats["mean_ci95"]  # two seeds in the quick campaign
             assert low <= stats["mean"] <= high
+    assert results["traverse"]["tilt"]["monte_carlo"]["seeds"] == 1  # QUICK: one wind seed
 
 
 # --- the numbers against the truth --------------------------------------------------------
@@ -92,33 +93,41 @@ def test_dynamic_nwps_beats_the_uwb_and_the_papers_fusion(campaign):
 
 
 def test_traverse_thrusters_stay_level_tilting_pitches_as_drag_demands(campaign):
+    # Both flown by the companion's core against the mock PX4, whose attitude estimate errs
+    # as the real PX4 SIH's (sigma 0.9 deg roll, 0.55 deg pitch) and which holds level on it.
     _, results = campaign
     vehicle = load_config().vehicle
     thrusters = results["traverse"]["thrusters"]["seed0"]
-    assert thrusters["max_tilt_deg"] < 1.0
-    # Full forward thrust balances the drag c1 v + c2 v^2 (wind gusts +/-0.8 m/s aside).
+    assert thrusters["max_tilt_deg"] < 3 * math.hypot(0.9, 0.55)  # level but for that error
+    # Full stick is full forward thrust, balancing the drag c1 v + c2 v^2; a 0.8 m/s gust
+    # over 3 s of the leg's 7 s second half moves its mean speed up to 0.35 m/s.
     c1, c2 = vehicle.drag_linear_n_s_per_m[0], vehicle.drag_quadratic_n_s2_per_m2[0]
     thrust = sum(t.max_forward_n for t in vehicle.thrusters if abs(t.axis[0]) > 0.9)
     expected = (-c1 + math.sqrt(c1 * c1 + 4 * c2 * thrust)) / (2 * c2)
-    assert thrusters["legs"][0]["speed_mps"] == pytest.approx(expected, abs=0.2)
+    for leg in thrusters["legs"]:
+        assert leg["speed_mps"] == pytest.approx(expected, abs=0.35)
+        assert leg["pitch_steady_deg"] < 3 * 0.55
     tilt = results["traverse"]["tilt"]["seed0"]
     out = tilt["legs"][0]
-    # Level flight at speed v by tilting: tan(pitch) = drag(v) / (m g); wind within 1 deg.
+    # Position mode at 2.87 m/s by tilting: tan(pitch) = drag(v) / (m g); wind and the
+    # attitude error within 1 deg.
     v = out["speed_mps"]
+    assert v == pytest.approx(2.87, abs=0.35)
     steady = math.degrees(math.atan((c1 * v + c2 * v * v) / (vehicle.mass_kg * GRAVITY_MPS2)))
     assert out["pitch_steady_deg"] == pytest.approx(steady, abs=1.0)
-    assert tilt["max_tilt_deg"] > 4.0
     assert out["pitch_peak_deg"] > out["pitch_steady_deg"]
     assert out["tool_displacement_steady_m"] > 0.05  # the paper: 89 mm
 
 
 def test_final_test_holds_1m_and_nwps_tracks_the_truth(campaign):
     _, results = campaign
-    flight = results["final"]["inprocess"]["flight"]
+    flight = results["final"]["simtime"]["flight"]
     assert flight["hold_distance_m"] == pytest.approx(1.0, abs=0.02)
-    assert abs(flight["hold_error_mean_m"]) < 0.02
+    # The companion's own estimate closes the loop: its error (mean 3-4 mm) is in the hold.
+    assert abs(flight["hold_error_mean_m"]) < 0.01 and flight["hold_error_rms_m"] < 0.02
     assert flight["min_tool_gap_m"] > 0.15  # tool 0.8 m long, held 1 m off: 0.2 m
-    estimators = results["final"]["inprocess"]["estimators"]
+    assert flight["max_tilt_horizontal_deg"] < 3 * math.hypot(0.9, 0.55)  # level, as above
+    estimators = results["final"]["simtime"]["estimators"]
     assert estimators[NWPS]["mean"] <= estimators[UWB]["mean"] / 10
 
 
@@ -132,13 +141,7 @@ def test_sensitivity_follows_the_scaled_parameter(campaign):
     # The NWPS takes its wall distance from the LIDAR: the UWB bias barely moves it.
     nwps_uwb = [sens["uwb_multipath"][f]["static"][NWPS]["mean"] for f in ("x0", "x2")]
     assert nwps_uwb[1] == pytest.approx(nwps_uwb[0], rel=0.2)
-    wall = sens["wall_effect"]
-    # Without the wall effect the reference controller holds from the truth exactly; the
-    # small wall force is linear in its scale, so is the proportional controller's offset.
-    assert abs(wall["x0"]["hold_error_mean_m"]) < 1e-3
-    assert wall["x2"]["hold_error_mean_m"] == pytest.approx(
-        2 * wall["x1"]["hold_error_mean_m"], rel=0.2
-    )
+    assert set(sens["wall_effect"]) == {"x1"}  # QUICK: the final test once
 
 
 # --- helpers ------------------------------------------------------------------------------

@@ -5,10 +5,11 @@ Every test of the paper's section 5, in simulated time, with the truth beside ea
 - dynamic (5.2.2): the conveyor approach from 3 m to 1 m at five speeds from 0.2 to 0.5 m/s,
   square to the wall and yawed 20 deg, each twice (20 runs);
 - horizontal movement (5.3-5.4): the outdoor traverse with the thrusters, then by tilting,
-  flown in process by sim.inprocess.ReferenceController; pitch and the tool's vertical
-  displacement (0.85 m * sin(pitch), the paper's arm);
-- final test (5.5-5.6): the real companion in real-time SITL (sim.sitl_command.run_sitl);
-  the in-process flight stands in for it with --quick or --no-sitl;
+  flown by the companion's core against the mock PX4 in simulated time (sim.simtime); pitch
+  and the tool's vertical displacement (0.85 m * sin(pitch), the paper's arm);
+- final test (5.5-5.6): the real companion in real-time SITL (sim.sitl_command.run_sitl),
+  and the same core flight in simulated time, which stands in for it with --quick or
+  --no-sitl;
 - beyond the paper: every fusion (kalman, fuzzy, lidar, uwb) with both wall fits, Monte Carlo
   over seeds with 95 % confidence intervals (Student t over the per-seed values), and the
   sensitivity to the LIDAR noise, the UWB multipath bias and the wall effect.
@@ -36,10 +37,11 @@ from sensors.config import Config
 from sensors.estimator import Estimator, EstimatorSettings
 from sim import estimator_data
 from sim.estimator_data import Recording, SensorModels
-from sim.inprocess import ReferenceController, run_inprocess
 from sim.physics.aero import X930_AERO, AeroParams
 from sim.physics.sensor_models import TfminiModel, UwbModel
-from sim.scenario import load_scenario
+from sim.physics.world import World
+from sim.scenario import Scenario, load_scenario
+from sim.simtime import SimTimeRun, run_simtime
 from sim.summary import read_csv
 
 # The paper's numbers (section 5), for the tables beside ours.
@@ -75,7 +77,7 @@ WARMUP_S = 0.2  # the filter's start, as Recording.wall_errors
 AIRBORNE_M = 0.2  # final test: errors count once the vehicle is this far above its start
 HOLD_SETTLE_S = 3.0  # a hold starts once the distance setpoint has been still this long
 REPLAY_ROWS_PER_S = 8000.0  # progress weights: estimator replay rate on this machine
-SIM_SECONDS_PER_S = 9.0  # and the in-process flight's
+SIM_SECONDS_PER_S = 2.7  # and the simulated-time flight's
 
 
 def replay_cost_s(duration_s: float, estimators: int) -> float:
@@ -97,9 +99,15 @@ class Plan:
     sensitivity_samples: int = 1000
     sensitivity_distances_m: tuple[float, ...] = (1.0, 2.0, 3.0)
     sitl: bool = True
+    traverse_seeds: int | None = None  # wind seeds of the traverses (None: seeds)
+    wall_effects: tuple[float, ...] = (1.0, 0.0, 2.0)  # the final test's, the first primary
+
+    @property
+    def flight_seeds(self) -> int:
+        return self.seeds if self.traverse_seeds is None else self.traverse_seeds
 
 
-QUICK = Plan(
+QUICK = Plan(  # the simulated-time flights are the costly part: one wind seed, wall effect x1
     static_samples=400,
     speeds_mps=(0.2, 0.5),
     repeats=1,
@@ -107,6 +115,8 @@ QUICK = Plan(
     sensitivity_samples=200,
     sensitivity_distances_m=(1.0, 3.0),
     sitl=False,
+    traverse_seeds=1,
+    wall_effects=(1.0,),
 )
 
 
@@ -230,22 +240,16 @@ def pooled(runs_by_seed: Sequence[Sequence[Series]], variant: str) -> dict:
 
 # --- flights ------------------------------------------------------------------------------
 
-FLIGHT_COLUMNS = (
-    "t",
-    "north",
-    "east",
-    "down",
-    "v_north",
-    "v_east",
-    "pitch_deg",
-    "tilt_deg",
-    "tool_down",
-    "wall_distance_m",
-    "tool_gap_m",
-    "mode",
-    "stick_pitch",
-    "sp_wall_distance_m",
-)
+# Outdoors (the traverses) the LIDARs have no wall: the estimate is the UWB's alone, and the
+# paper's full-thrust traverse is full stick with the speed limits above the drag-limited
+# speed (about 3 m/s): the stick's (manual-horizontal) and the MPC's; Position mode's full
+# stick (the mock PX4's MPC_VEL_MANUAL) is the scenario's 3 m/s.
+OUTDOOR_SETTINGS = {
+    "estimator": {"fusion": "uwb"},
+    "modes": {"max_speed_mps": 4.0},
+    "mpc": {"max_speed_mps": 4.0},
+}
+OUTDOOR_AUTOPILOT = {"MPC_VEL_MANUAL": 3.0}
 
 
 def wall_effect(factor: float, base: AeroParams = X930_AERO) -> AeroParams:
@@ -262,7 +266,7 @@ def wall_effect(factor: float, base: AeroParams = X930_AERO) -> AeroParams:
 
 @dataclass(frozen=True)
 class Flight:
-    """One in-process flight of a scenario by the reference controller."""
+    """One flight of a scenario by the companion's core in simulated time (sim.simtime)."""
 
     scenario: str
     seed_offset: int = 0
@@ -272,12 +276,62 @@ class Flight:
         return load_scenario(self.scenario, config).duration_s / SIM_SECONDS_PER_S
 
 
+def flight_config(config: Config, scenario: Scenario) -> tuple[Config, dict | None]:
+    """The configuration a scenario is flown with, and the mock autopilot's parameters:
+    OUTDOOR_SETTINGS and OUTDOOR_AUTOPILOT where the world has no wall."""
+    if scenario.world.find("wall") is not None:
+        return config, None
+    extra = dict(config.extra)
+    for section, values in OUTDOOR_SETTINGS.items():
+        extra[section] = {**extra.get(section, {}), **values}
+    return replace(config, extra=extra), dict(OUTDOOR_AUTOPILOT)
+
+
 def fly(config: Config, flight: Flight) -> dict[str, np.ndarray]:
     scenario = load_scenario(flight.scenario, config)
     scenario = replace(scenario, seed=scenario.seed + flight.seed_offset)
-    controller = ReferenceController(config, scenario.world)
-    result = run_inprocess(scenario, config, controller, aero=wall_effect(flight.wall_effect))
-    return {k: result.columns[k] for k in FLIGHT_COLUMNS if k in result.columns}
+    config, autopilot = flight_config(config, scenario)
+    run = run_simtime(
+        scenario, config, aero=wall_effect(flight.wall_effect), autopilot_params=autopilot
+    )
+    return flight_columns(run, scenario.world)
+
+
+def flight_columns(run: SimTimeRun, world: World) -> dict[str, np.ndarray]:
+    """A simulated-time flight as columns (one row per companion tick): the truth (position,
+    velocity, pitch and tilt in deg, the tool tip's down, the distances of the body origin
+    and the tool tip to the wall: NaN with no wall), the companion's mode and distance
+    reference (NaN outside a hold), the pilot's pitch stick."""
+    rows = run.rows
+    wall = world.find("wall")
+    position = np.array([r["position_ned"] for r in rows], float)
+    tool = np.array([r["tool_tip_ned"] for r in rows], float)
+    rpy = np.array([r["attitude_rpy"] for r in rows], float)
+    velocity = np.array([r["velocity_ned"] for r in rows], float)
+
+    def to_wall(points: np.ndarray) -> np.ndarray:
+        if wall is None:
+            return np.full(len(points), np.nan)
+        return np.array([wall.signed_distance(p) for p in points])
+
+    reference = [r["ref_distance_m"] for r in rows]
+    return {
+        "t": np.array([r["t"] for r in rows], float),
+        "north": position[:, 0],
+        "east": position[:, 1],
+        "down": position[:, 2],
+        "v_north": velocity[:, 0],
+        "v_east": velocity[:, 1],
+        "pitch_deg": np.degrees(rpy[:, 1]),
+        "tilt_deg": np.degrees(np.arccos(np.clip(np.cos(rpy[:, 0]) * np.cos(rpy[:, 1]), -1, 1))),
+        "tool_down": tool[:, 2],
+        "wall_distance_m": to_wall(position),
+        "tool_gap_m": to_wall(tool),
+        "contact": np.array([r["contact"] for r in rows], bool),
+        "mode": np.array([r["mode"] for r in rows]),
+        "stick_pitch": np.array([r["pilot"].pitch for r in rows], float),
+        "sp_wall_distance_m": np.array([np.nan if d is None else d for d in reference], float),
+    }
 
 
 def legs(t: np.ndarray, stick: np.ndarray) -> list[tuple[float, float]]:
@@ -292,13 +346,16 @@ def legs(t: np.ndarray, stick: np.ndarray) -> list[tuple[float, float]]:
 
 
 def traverse_metrics(c: dict[str, np.ndarray]) -> dict:
-    """Per leg: cruise speed and mean |pitch| over its second half (steady), peak |pitch|
+    """The largest tilt from the first leg's start to the last leg's end (the take-off
+    aside); per leg: cruise speed and mean |pitch| over its second half (steady), peak |pitch|
     over its first half (the start), the tool displacement 0.85 m * sin(pitch) of both, and
     the tool tip's own vertical excursion in the world (height-hold errors included)."""
     t, pitch = c["t"], np.abs(c["pitch_deg"])
     speed = np.hypot(c["v_north"], c["v_east"])
-    out: dict = {"max_tilt_deg": float(np.max(c["tilt_deg"])), "legs": []}
-    for t0, t1 in legs(t, c["stick_pitch"]):
+    spans = legs(t, c["stick_pitch"])
+    traverse = (t >= spans[0][0]) & (t <= spans[-1][1])
+    out: dict = {"max_tilt_deg": float(np.max(c["tilt_deg"][traverse])), "legs": []}
+    for t0, t1 in spans:
         half = (t0 + t1) / 2
         start, steady, leg = (t >= t0) & (t < half), (t >= half) & (t <= t1), (t >= t0) & (t <= t1)
         peak, level = float(pitch[start].max()), float(pitch[steady].mean())
@@ -423,7 +480,7 @@ class Campaign:
     static: dict[float, list[Series]]  # distance -> one series per seed
     dynamic: dict[tuple[float, float], list[list[Series]]]  # (yaw, speed) -> seeds x repeats
     traverses: dict[str, dict[str, np.ndarray]]  # "thrusters" / "tilt" -> seed 0's columns
-    final_flight: dict[str, np.ndarray]  # the in-process final test (wall effect x1)
+    final_flight: dict[str, np.ndarray]  # the simulated-time final test (wall effect x1)
     final_series: Series  # the estimators along it (seed 0)
     sitl_dir: Path | None = None
 
@@ -472,11 +529,13 @@ def sensitivity_tests(plan: Plan) -> list[tuple[str, float, int, SensorTest]]:
 
 
 def flights(plan: Plan) -> list[Flight]:
-    """The traverses on every wind seed, then the final test with the wall effect x1, x0, x2."""
+    """The traverses on every wind seed, then the final test with each wall-effect scale."""
     traverses = [
-        Flight(n, s) for n in ("traverse_thrusters", "traverse_tilt") for s in range(plan.seeds)
+        Flight(n, s)
+        for n in ("traverse_thrusters", "traverse_tilt")
+        for s in range(plan.flight_seeds)
     ]
-    return traverses + [Flight("final_test", 0, f) for f in (1.0, 0.0, 2.0)]
+    return traverses + [Flight("final_test", 0, f) for f in plan.wall_effects]
 
 
 def _label(test: SensorTest) -> str:
@@ -512,7 +571,8 @@ def run_campaign(config: Config, plan: Plan, out: Path, workers: int = 2) -> Cam
     static_series = [next(done) for _ in static]
     dynamic_series = [next(done) for _ in dynamic]
     sensitivity_series = [next(done) for _ in sensitivity]
-    final_flight = columns[-3]
+    n, finals = plan.flight_seeds, len(plan.wall_effects)
+    final_flight = columns[2 * n]
     replays = [
         Job(
             "final test replay",
@@ -532,21 +592,21 @@ def run_campaign(config: Config, plan: Plan, out: Path, workers: int = 2) -> Cam
     for (s, test), series in zip(dynamic, dynamic_series, strict=True):
         seeds = by_run.setdefault((test.yaw_deg, test.speed_mps), [[] for _ in range(plan.seeds)])
         seeds[s].append(series)
-    traverses = {"thrusters": columns[0], "tilt": columns[plan.seeds]}
+    traverses = {"thrusters": columns[0], "tilt": columns[n]}
     results = {
         "paper": PAPER,
         "static": static_results(by_distance, plan),
         "dynamic": dynamic_results(by_run, plan),
         "traverse": {
-            "thrusters": traverse_results(columns[: plan.seeds]),
-            "tilt": traverse_results(columns[plan.seeds : 2 * plan.seeds]),
+            "thrusters": traverse_results(columns[:n]),
+            "tilt": traverse_results(columns[n : 2 * n]),
         },
         "final": final_results(sitl, final_flight, final_series),
         "sensitivity": {
             **sensor_sensitivity(sensitivity, sensitivity_series, plan),
             "wall_effect": {
                 f"x{f.wall_effect:g}": hold_metrics(c)
-                for f, c in zip(flown[-3:], columns[-3:], strict=True)
+                for f, c in zip(flown[-finals:], columns[-finals:], strict=True)
             },
         },
     }
@@ -640,9 +700,9 @@ def sitl_results(summary: dict, run_dir: Path) -> dict:
 
 def final_results(sitl: dict | None, flight: dict[str, np.ndarray], series: list[Series]) -> dict:
     return {
-        "source": "sitl" if sitl is not None else "inprocess",
+        "source": "sitl" if sitl is not None else "simtime",
         "sitl": sitl,
-        "inprocess": {
+        "simtime": {
             "flight": hold_metrics(flight),
             "estimators": _per_estimator([[s] for s in series]),
         },

@@ -181,8 +181,8 @@ def fig_final(c: Campaign, out: Path) -> Path:
     if c.sitl_dir is not None:
         panels.append(("SITL: the real companion, real time", _sitl_distance(c.sitl_dir)))
     s = c.final_series
-    inprocess = {"truth": (s.t, s.truth_m)} | {v: (s.t, s.estimates_m[v]) for v in SHOWN}
-    panels.append(("in process: reference controller, estimators replayed", inprocess))
+    simtime = {"truth": (s.t, s.truth_m)} | {v: (s.t, s.estimates_m[v]) for v in SHOWN}
+    panels.append(("the companion's core in simulated time, estimators replayed", simtime))
     figure = Figure(figsize=(10, 4 * len(panels)), layout="constrained")
     for axes, (title, lines) in zip(
         np.atleast_1d(figure.subplots(len(panels), 1)), panels, strict=True
@@ -221,7 +221,7 @@ def fig_sensitivity(c: Campaign, out: Path) -> Path:
     for key, label in (("hold_error_mean_m", "mean"), ("hold_error_max_m", "max |.|")):
         wall.plot(x, [1000 * sens["wall_effect"][f][key] for f in factors], "o-", label=label)
     wall.set(xlabel="wall effect (x default)", ylabel="hold error, truth - setpoint (mm)")
-    wall.set_title("final-test hold vs the wall effect (in process)")
+    wall.set_title("final-test hold vs the wall effect (simulated time)")
     for axes in (lidar, uwb, wall):
         axes.grid(True, alpha=0.3)
         axes.legend(fontsize=8)
@@ -314,7 +314,7 @@ def wall_table(results: dict) -> str:
 
 
 def _final_figures(results: dict) -> dict:
-    """The final test's headline numbers from its primary source (SITL or in process)."""
+    """The final test's headline numbers from its primary source (SITL or simulated time)."""
     final = results["final"]
     if final["sitl"] is not None:
         s = final["sitl"]
@@ -327,9 +327,9 @@ def _final_figures(results: dict) -> dict:
             "tool_m": s["min_tool_clearance_m"],
             "tilt_deg": s["max_tilt_deg"],
         }
-    flight, estimators = final["inprocess"]["flight"], final["inprocess"]["estimators"]
+    flight, estimators = final["simtime"]["flight"], final["simtime"]["estimators"]
     return {
-        "source": "in process, reference controller (no SITL)",
+        "source": "companion core, simulated time (no SITL)",
         "nwps": estimators[NWPS],
         "uwb": estimators[UWB],
         "hold_m": flight["hold_distance_m"],
@@ -422,7 +422,7 @@ def write_report(c: Campaign, out: Path, meta: dict) -> Path:
     source = (
         "the real companion in real-time SITL (`nwps sim final_test`)"
         if final["sitl"] is not None
-        else "the in-process reference controller standing in for the companion (no SITL run)"
+        else "the companion's core against the mock PX4 in simulated time (no SITL run)"
     )
 
     def image(path: Path) -> str:
@@ -480,12 +480,14 @@ Over all runs:
 
 ## 5.3-5.4 Horizontal movement: the outdoor traverse
 
-Full horizontal thrust out and back with the thrusters (level), then the same path at
-2.87 / 2.8 m/s by tilting; light wind with gusts. "Start" is the peak |pitch| over a leg's
-first half, "steady" the mean over its second half; the tool displacement is
-0.85 m x sin(pitch), the paper's arm (this vehicle's tool is
-0.8 m long: its tip's own vertical excursion in the world, height-hold errors included, is
-the last column). Means over {plan.seeds} wind seeds [95 % CI].
+Full stick out and back in Manual horizontal (the thrusters, level; the speed limits above
+the drag-limited speed, so full stick is full thrust), then the same path at 2.87 / 2.8 m/s
+in the autopilot's Position mode (tilting); light wind with gusts. Both flown by the
+companion's core against the mock PX4 in simulated time, on the UWB alone (no wall
+outdoors). "Start" is the peak |pitch| over a leg's first half, "steady" the mean over its
+second half; the tool displacement is 0.85 m x sin(pitch), the paper's arm (this vehicle's
+tool is 0.8 m long: its tip's own vertical excursion in the world, height-hold errors
+included, is the last column). Means over {plan.flight_seeds} wind seeds [95 % CI].
 
 {image(figures["traverse"])}
 
@@ -500,10 +502,11 @@ land. Source of the first figure panel: {source}.
 
 {_final_text(final)}
 
-In process, the same flight with every estimator replayed along the flown path (sensor
-seeds as the Monte Carlo seeds), while airborne:
+In simulated time (the companion's core against the mock PX4), the same flight with every
+estimator replayed along the flown path (sensor seeds as the Monte Carlo seeds), while
+airborne:
 
-{estimator_table(final["inprocess"]["estimators"])}
+{estimator_table(final["simtime"]["estimators"])}
 
 ## Beyond the paper: sensitivity
 
@@ -517,7 +520,7 @@ Cells: static mean / approach p95 |error| (mm).
 {sensitivity_table(r)}
 
 The wall effect (attraction, repulsion, tilt gain and moment of sim.physics.aero, scaled) on the
-in-process final test's hold, flown by the reference controller from the truth:
+final test's hold, flown by the companion's core in simulated time:
 
 {wall_table(r)}
 
@@ -528,16 +531,18 @@ in-process final test's hold, flown by the reference controller from the truth:
   model's order of magnitude rather than an independent reproduction.
 - The 20 deg approach yaws the vehicle 20 deg with the belt along the wall normal
   (sim/estimator_data.approach).
-- The pitch at the start of the tilting traverse is the reference controller's: it ramps the
-  velocity setpoint at 1 m/s^2, so the end of the ramp needs atan((m a + drag(v)) / m g),
-  about 12 deg, where the paper's autopilot took 8 deg.
-- The traverse pitch with the thrusters comes out 0 deg: the model's wind makes no moments
-  and the autopilot holds level exactly; the paper measured 1 deg outdoors.
+- The pitch at the start of the tilting traverse is the mock PX4's Position mode's, which
+  steps its velocity setpoint with the stick (no jerk limit) and tilts up to
+  MPC_TILTMAX_AIR; the paper's autopilot took 8 deg.
+- The traverse pitch with the thrusters is the mock PX4's attitude-estimate error (the real
+  PX4 SIH's, measured: the autopilot holds level on its own estimate): the model's wind
+  makes no moments. The paper measured 1 deg outdoors.
 - The models have no latency or clock offset between the sensors, so the error hardly grows
   with the speed; the paper saw it grow (Fig. 7).
-- The in-process flights are flown from the truth by a reference controller, not by the
-  companion; only the SITL final test runs the real companion (its NWPS closes the loop).
-  Its hold distance is the companion's own reference, which the pitch stick moves.
+- The flights in simulated time run the companion's core (estimator, modes, MPC) against
+  the mock PX4, without the companion's processes and links; the SITL final test runs the
+  whole companion in real time. The hold distance is the companion's own reference, which
+  the pitch stick moves.
 """
     path = out / "report.md"
     path.write_text(text)
@@ -545,9 +550,10 @@ in-process final test's hold, flown by the reference controller from the truth:
 
 
 def _final_text(final: dict) -> str:
-    flight = final["inprocess"]["flight"]
+    flight = final["simtime"]["flight"]
     lines = [
-        f"In process: hold at {_mm(flight['hold_distance_m'])} mm for {flight['hold_s']:.1f} s, "
+        f"Simulated time: hold at {_mm(flight['hold_distance_m'])} mm for "
+        f"{flight['hold_s']:.1f} s, "
         f"truth - setpoint mean {_mm(flight['hold_error_mean_m'])} mm, RMS "
         f"{_mm(flight['hold_error_rms_m'])} mm; closest tool gap {_mm(flight['min_tool_gap_m'])} "
         f"mm; max tilt in the horizontal modes {_deg(flight['max_tilt_horizontal_deg'])} deg."
