@@ -1,4 +1,4 @@
-"""Scenario files, the scripted transmitter, the conveyor, and closed-loop flights."""
+"""Scenario files, the scripted transmitter, the conveyor, and closed-loop flights' determinism."""
 
 from __future__ import annotations
 
@@ -12,9 +12,7 @@ from hypothesis import strategies as st
 
 from companion.config import load_config
 from sensors.config import ConfigError
-from sensors.geometry import GRAVITY_MPS2
-from sim.inprocess import IDLE, ReferenceController, run_inprocess
-from sim.physics.aero import CALM
+from sim.inprocess import IDLE, run_inprocess
 from sim.pilot import (
     DEFAULT_CHANNELS,
     MODES,
@@ -26,6 +24,7 @@ from sim.pilot import (
 )
 from sim.plots import plot_run, plot_sitl
 from sim.scenario import load_scenario, scenario_names
+from sim.simtime import run_simtime
 
 CONFIG = load_config()
 
@@ -150,57 +149,21 @@ def test_conveyor_moves_at_its_speed_towards_the_wall(angle_deg):
     assert np.all(c["relative_yaw_deg"] == pytest.approx(angle_deg))
 
 
-# --- closed-loop flights with the reference controller -------------------------------------
+# --- closed-loop flights: the companion's core in simulated time ---------------------------
+# (the figures of these flights are asserted in tests/test_evaluate.py and test_tilt_hold.py)
 
 
-def fly(name: str, **changes):
-    scenario = dataclasses.replace(load_scenario(name), **changes)
-    return run_inprocess(scenario, CONFIG, ReferenceController(CONFIG, scenario.world))
+def test_simulated_time_flights_are_deterministic_per_seed():
+    scenario = dataclasses.replace(load_scenario("final_test"), duration_s=2.5)
 
+    def rows(seed):
+        return run_simtime(dataclasses.replace(scenario, seed=seed), CONFIG).rows
 
-def test_final_test_holds_one_metre_from_the_wall_level():
-    c = fly("final_test").columns
-    hold = (c["t"] > 16) & (c["t"] < 31)
-    # Setpoint 2.5 - 1.5 m, less the few mm the take-off drifts: within 2 cm, tool 0.2 m off.
-    assert np.all(np.abs(c["wall_distance_m"][hold] - 1.0) < 0.02)
-    assert np.all(np.abs(c["tool_gap_m"][hold] - 0.2) < 0.02)
-    assert np.max(c["tilt_deg"][c["mode"] == "auto_horizontal"]) < 1.0
-    assert not np.any(c["contact"])
-    # Back and landed near the take-off spot.
-    assert c["down"][-1] == pytest.approx(-0.30, abs=0.01)
-    assert c["wall_distance_m"][-1] == pytest.approx(2.5, abs=0.1)
-
-
-def test_traverse_with_thrusters_reaches_the_drag_limited_speed_level():
-    c = fly("traverse_thrusters", wind=CALM).columns  # calm air: ground speed = airspeed
-    out = (c["t"] > 12) & (c["t"] < 16)
-    back = (c["t"] > 26) & (c["t"] < 30)
-    # 0.4 v^2 + 0.5 v = 5 N forward (2.97 m/s), 4.6 N back (2.82 m/s).
-    assert np.mean(c["v_north"][out]) == pytest.approx(2.965, rel=0.02)
-    assert -np.mean(c["v_north"][back]) == pytest.approx(2.823, rel=0.02)
-    assert np.max(c["tilt_deg"]) < 0.5
-
-
-def test_traverse_by_tilting_pitches_as_the_drag_demands():
-    c = fly("traverse_tilt", wind=CALM).columns
-    out = (c["t"] > 12) & (c["t"] < 16)
-    assert np.mean(c["v_north"][out]) == pytest.approx(2.87, rel=0.02)
-    # Steady: tan(pitch) = drag(2.87 m/s) / (m g) = 4.73 / 44.1, 6.1 degrees (paper: 6).
-    drag = 0.4 * 2.87**2 + 0.5 * 2.87
-    expected = math.degrees(math.atan(drag / (CONFIG.vehicle.mass_kg * GRAVITY_MPS2)))
-    assert -np.mean(c["pitch_deg"][out]) == pytest.approx(expected, abs=0.3)
-
-
-def test_runs_are_deterministic_per_seed():
-    scenario = dataclasses.replace(load_scenario("traverse_thrusters"), duration_s=6.0)
-
-    def columns(seed):
-        s = dataclasses.replace(scenario, seed=seed)
-        return run_inprocess(s, CONFIG, ReferenceController(CONFIG, s.world)).columns
-
-    a, b, c = columns(5), columns(5), columns(6)
-    assert all(np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f") for k in a)
-    assert not np.array_equal(a["east"], c["east"])  # the gusts differ
+    a, b, c = rows(5), rows(5), rows(6)
+    assert len(a) == len(b) == len(c) == 125  # 50 Hz ticks
+    assert repr(a) == repr(b)  # every field (NaN included) the same
+    # The sensors' noise differs: so does the estimate (and the flight it closes the loop on).
+    assert [r["estimate_distance_m"] for r in a] != [r["estimate_distance_m"] for r in c]
 
 
 def test_run_writes_csv_and_json(tmp_path):
