@@ -128,10 +128,8 @@ class Fault:
 
 @dataclass(frozen=True)
 class GcsAction:
-    """A ground-station command at t (s), sent to the autopilot in a SITL run.
-
-    run_inprocess has no autopilot and ignores them: its reference controller takes off and
-    lands with the pilot's throttle.
+    """A ground-station command at t (s), sent to the autopilot in a SITL run and to the
+    mock PX4 in sim.simtime; run_inprocess has no autopilot and ignores them.
     """
 
     t: float
