@@ -12,11 +12,14 @@ actions, on one simulated clock, as fast as the host allows:
 - the mock with the real PX4 SIH's attitude-estimate error and accelerometer noise
   (PX4_SIH_ATTITUDE_ERROR, PX4_SIH_ACCEL_NOISE_MPS2);
 - the companion's sends as MAVLink to the mock's socket: SET_ATTITUDE_TARGET as MAVSDK's
-  set_attitude (type_mask 7), VISION_POSITION_ESTIMATE, DO_SET_MODE; the scenario's
+  set_attitude (type_mask 7), VISION_POSITION_ESTIMATE, DO_SET_MODE, and the thruster
+  commands as the px4_actuator backend's DO_SET_ACTUATOR on every tick; the scenario's
   arm / take-off as a ground station's COMMAND_LONG. Each datagram is read by the mock's next
   tick, without link delay (the identified dead time is the autopilot's, sim.physics.vehicle).
 
-Frames: world NED, body FRD, SI units. Returns per-tick rows: truth and the companion's own.
+A world without a wall (the airfield) gives UWB fixes without multipath and no LIDAR returns.
+Frames: world NED, body FRD, SI units. Returns per-tick rows: truth, the pilot's inputs and
+the companion's own.
 """
 
 from __future__ import annotations
