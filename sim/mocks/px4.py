@@ -35,7 +35,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from companion.config import load_config
 from sensors.config import ConfigError
-from sensors.geometry import GRAVITY_MPS2, wrap_angle
+from sensors.geometry import GRAVITY_MPS2, rotation_from_rpy, wrap_angle
 from sim.interfaces import RotorCommand, TruthState
 from sim.mocks.attitude_error import NO_ATTITUDE_ERROR, AttitudeError, AttitudeErrorParams
 from sim.mocks.commands import CommandsMixin
@@ -286,13 +286,25 @@ class MockPx4(
         if self._vehicle_step is not None:
             self.truth = self._vehicle_step(self._held_on_estimate(self.rotor_command), thrusters)
         self._accel = (np.array(self.truth.velocity_ned) - before) / self.dt
-        self.estimator.predict(self._accel + self._imu_error(), self.dt)
+        self.estimator.predict(self._acceleration_as_estimated() + self._imu_error(), self.dt)
         if t >= self._next_height_t:
             self._next_height_t = t + HEIGHT_SENSOR_PERIOD_S
             self._fuse_height(t)
         self._detect_landing(t)
         self._attitude_error.step(self.dt)
         self.t = t
+
+    def _acceleration_as_estimated(self) -> np.ndarray:
+        """The acceleration the EKF integrates (world NED, m/s^2): the specific force turned by
+        its own attitude estimate, not the truth's, and gravity added back. Its attitude error
+        leaks g sin(error) into the horizontal (0.17 m/s^2 per degree) that only the vision
+        corrects, slowly: on the real PX4 SIH, EKF2's velocity along the wall followed 0.2-0.3
+        of the true motion in the tilt hold (docs/px4_sih.md)."""
+        if not self._attitude_error.sigma.any() and not self._attitude_error.mean.any():
+            return self._accel
+        gravity = np.array([0.0, 0.0, GRAVITY_MPS2])
+        specific = rotation_from_rpy(*self.truth.attitude_rpy).T @ (self._accel - gravity)
+        return rotation_from_rpy(*self.attitude_estimate) @ specific + gravity
 
     @property
     def attitude_estimate(self) -> tuple[float, float, float]:
