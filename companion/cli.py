@@ -10,6 +10,7 @@ from __future__ import annotations
 import importlib
 import sys
 
+from companion.usage import UsageError
 from sensors.config import ConfigError
 
 # name -> ("module" or "module:function" taking argv, one-line help)
@@ -46,10 +47,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-class UsageError(Exception):
-    """Bad command-line input or input file; the message is shown as it is."""
-
-
 def _usage() -> str:
     width = max(len(n) for n in COMMANDS)
     lines = ["usage: nwps COMMAND [ARGS]  (nwps COMMAND --help for its options)", "", "commands:"]
@@ -79,8 +76,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # Under `python -m companion.cli` this file is __main__ and companion.cli is a second copy:
-    # the subcommands raise companion.cli.UsageError, which only that copy's main() catches.
-    from companion.cli import main as cli_main
-
-    sys.exit(cli_main())
+    sys.exit(main())

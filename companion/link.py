@@ -54,6 +54,7 @@ from mavsdk.plugins.offboard import Attitude, Offboard
 from mavsdk.plugins.telemetry import Telemetry
 
 from companion.settings import LinkSettings
+from sensors.readings import ACCEL_WINDOW_S, AccelMean
 
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
@@ -75,8 +76,7 @@ ARDUPILOT_STREAMS = {30: 50.0, 32: 30.0, 65: 20.0, 245: 2.0, 1: 5.0}
 MAV_SYS_STATUS_SENSOR_RC_RECEIVER = 0x10000
 # The accelerometer for the estimator's prediction, asked of both flavours at the flavour's
 # imu_rate_hz (PX4 streams it unasked at 50 Hz in onboard mode only; ArduPilot only when asked)
-# and averaged over ACCEL_WINDOW_S: the estimator integrates one mean per window.
-ACCEL_WINDOW_S = 0.02
+# and averaged over sensors.readings.ACCEL_WINDOW_S: the estimator integrates one mean per window.
 IMU_RETRY_S = 2.0  # the accelerometer silent this long: ask for its stream again
 MAV_SENSOR_ROTATION_NONE = 0  # forward-facing
 MAV_DISTANCE_SENSOR_LASER = 0
@@ -490,33 +490,6 @@ def receiver_verdict(health: bool | None, before: bool | None) -> bool | None:
     if health is False:
         return False if before is False else None
     return health
-
-
-class AccelMean:
-    """The accelerometer averaged over windows of window_s: ``add`` returns True when a sample
-    completes one (``value`` then holds the mean of its samples): the stream's rate has put
-    its samples in it, or window_s (less half a sample period) has passed since the last one
-    completed. A stream no faster than 1 / window_s passes through sample by sample."""
-
-    def __init__(self, window_s: float, rate_hz: float):
-        self.samples_per_window = max(1, round(window_s * rate_hz))
-        self.period_s = 1.0 / rate_hz
-        self.span_s = window_s - 0.5 * self.period_s
-        self.value: tuple[float, float, float] = (math.nan, math.nan, math.nan)
-        self._sum = [0.0, 0.0, 0.0]
-        self._n = 0
-        self._completed_t = -math.inf
-
-    def add(self, t: float, accel: tuple[float, float, float]) -> bool:
-        if self._completed_t == -math.inf:  # the first sample opens the first window
-            self._completed_t = t - self.period_s
-        self._sum = [a + b for a, b in zip(self._sum, accel, strict=True)]
-        self._n += 1
-        if self._n < self.samples_per_window and t - self._completed_t < self.span_s:
-            return False
-        self.value = (self._sum[0] / self._n, self._sum[1] / self._n, self._sum[2] / self._n)
-        self._sum, self._n, self._completed_t = [0.0, 0.0, 0.0], 0, t
-        return True
 
 
 def accel_frd(fields: dict, to_mps2: float) -> tuple[float, float, float] | None:

@@ -25,8 +25,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from companion.cli import UsageError
 from companion.config import load_config
+from companion.usage import UsageError
 from sensors.config import ConfigError
 from sensors.estimator import Estimator, parse_estimator_settings
 from sensors.estimator_batch import OUTPUT_COLUMNS, run_rows

@@ -16,9 +16,9 @@ import time
 from pathlib import Path
 
 from companion.app import Companion
-from companion.cli import UsageError
 from companion.config import load_config
 from companion.link import LinkError
+from companion.usage import UsageError
 
 
 def main(argv: list[str]) -> int:

@@ -43,7 +43,7 @@ class Flavour:
     imu_message_id: int
     accel_to_mps2: float  # its unit in m/s^2
     # The rate the accelerometer is asked for; the link averages what arrives over each
-    # ACCEL_WINDOW_S (companion/link.py). On the real PX4 v1.16 SIH in flight, HIGHRES_IMU's
+    # ACCEL_WINDOW_S (sensors/readings.py). On the real PX4 v1.16 SIH in flight, HIGHRES_IMU's
     # noise is the same per message at 50 and 250 Hz (0.35 / 1.15 / 0.97 m/s^2 on body x / y /
     # z, lag-1 correlation 0.47 at 250 Hz), so 20 ms means of the 250 Hz stream carry 0.58 of
     # it, and the estimator's along-wall velocity error fell from 0.17 to 0.10-0.12 m/s

@@ -69,3 +69,35 @@ class AccelSample:
 
     t: float
     specific_force_frd: Vec3
+
+
+# The estimator integrates one accelerometer value per window: the mean of the stream's samples
+# in it (companion.link; PX4's HIGHRES_IMU at 250 Hz, docs/companion.md).
+ACCEL_WINDOW_S = 0.02
+
+
+class AccelMean:
+    """The accelerometer averaged over windows of window_s: ``add`` returns True when a sample
+    completes one (``value`` then holds the mean of its samples): the stream's rate has put
+    its samples in it, or window_s (less half a sample period) has passed since the last one
+    completed. A stream no faster than 1 / window_s passes through sample by sample."""
+
+    def __init__(self, window_s: float, rate_hz: float):
+        self.samples_per_window = max(1, round(window_s * rate_hz))
+        self.period_s = 1.0 / rate_hz
+        self.span_s = window_s - 0.5 * self.period_s
+        self.value: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+        self._sum = [0.0, 0.0, 0.0]
+        self._n = 0
+        self._completed_t = -math.inf
+
+    def add(self, t: float, accel: tuple[float, float, float]) -> bool:
+        if self._completed_t == -math.inf:  # the first sample opens the first window
+            self._completed_t = t - self.period_s
+        self._sum = [a + b for a, b in zip(self._sum, accel, strict=True)]
+        self._n += 1
+        if self._n < self.samples_per_window and t - self._completed_t < self.span_s:
+            return False
+        self.value = (self._sum[0] / self._n, self._sum[1] / self._n, self._sum[2] / self._n)
+        self._sum, self._n, self._completed_t = [0.0, 0.0, 0.0], 0, t
+        return True

@@ -104,7 +104,7 @@ def main(argv: list[str]) -> int:
     """`nwps plot LOG --out DIR`: PNGs of a SITL run directory or of a companion ticks.csv."""
     import argparse
 
-    from companion.cli import UsageError
+    from companion.usage import UsageError
 
     parser = argparse.ArgumentParser(prog="nwps plot", description=main.__doc__)
     parser.add_argument("log", help="a `nwps sim` output directory, or a ticks.csv")

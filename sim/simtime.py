@@ -9,7 +9,7 @@ actions, on one simulated clock, as fast as the host allows:
 - the sensors as the companion's drivers deliver them: TFMini frames (sim.physics.sensor_models ->
   sensors.tfmini's parser) at 100 Hz, the Pozyx solution at [uwb].rate_hz, the autopilot's
   ATTITUDE at 50 Hz (the mock's estimate, with its error) and its accelerometer at PX4's
-  imu_rate_hz, averaged as the link does (companion.link.AccelMean);
+  imu_rate_hz, averaged as the link does (sensors.readings.AccelMean);
 - the mock with the real PX4 SIH's attitude-estimate error and accelerometer noise
   (PX4_SIH_ATTITUDE_ERROR, PX4_SIH_ACCEL_NOISE_MPS2);
 - the companion's sends as MAVLink to the mock's socket: SET_ATTITUDE_TARGET as MAVSDK's
@@ -35,13 +35,12 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.core import CompanionCore, LinkInputs
-from companion.link import ACCEL_WINDOW_S, AccelMean
 from companion.settings import FLAVOURS
 from companion.thruster_output import parse_thruster_output, px4_actuator_command
 from flight_modes.modes import Request
 from sensors.config import Config
 from sensors.geometry import rotation_from_rpy
-from sensors.readings import AccelSample, AttitudeSample, UwbFix
+from sensors.readings import ACCEL_WINDOW_S, AccelMean, AccelSample, AttitudeSample, UwbFix
 from sensors.tfmini import TfminiParser, encode_frame
 from sim.mocks.attitude_error import PX4_SIH_ATTITUDE_ERROR
 from sim.mocks.link import REF_ALT_M, euler_to_quaternion

@@ -26,8 +26,8 @@ import threading
 import time
 from pathlib import Path
 
-from companion.cli import UsageError
 from companion.config import DEFAULT_CONFIG, load_config
+from companion.usage import UsageError
 from sim.plots import plot_sitl
 from sim.scenario import Scenario, load_scenario, scenario_names
 from sim.sitl import SitlWorld

@@ -15,8 +15,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from companion.cli import UsageError
 from companion.param_files import Param
+from companion.usage import UsageError
 from sim.firmware.command import RunError, _wait_until_settled, parse_fault, run_firmware
 from sim.firmware.gcs import decode_param, encode_param
 from sim.firmware.params import load_params

@@ -13,9 +13,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from companion.check_config import problems_in
-from companion.cli import UsageError
 from companion.config import DEFAULT_CONFIG, dump_toml, load_config
 from companion.replay import read_log
+from companion.usage import UsageError
 from sensors import pozyx
 from sim import estimator_data
 

@@ -24,11 +24,11 @@ from hypothesis import strategies as st
 
 from companion.app import Companion
 from companion.config import DEFAULT_CONFIG, load_config
-from companion.link import ACCEL_WINDOW_S, IMU_RETRY_S, AccelMean, AutopilotLink, accel_frd
+from companion.link import IMU_RETRY_S, AutopilotLink, accel_frd
 from companion.settings import FLAVOURS, LinkSettings, parse_link_settings
 from sensors.config import parse_config
 from sensors.geometry import GRAVITY_MPS2
-from sensors.readings import AccelSample
+from sensors.readings import ACCEL_WINDOW_S, AccelMean, AccelSample
 from sim.mocks.ardupilot import SCALED_IMU_NOISE_MPS2, MockArduPilot
 from sim.mocks.estimation import IMU_BIAS_MPS2
 from sim.mocks.px4 import MockPx4

@@ -13,6 +13,7 @@ from companion import cli
 from companion import replay as replay_module
 from companion.config import load_config
 from companion.replay import INPUT_COLUMNS, read_log
+from companion.usage import UsageError
 from sensors.estimator import Estimator
 from sensors.estimator_batch import OUTPUT_COLUMNS
 from sim import estimator_data
@@ -161,7 +162,7 @@ def read_both_ways(path, monkeypatch):
     def read():
         try:
             return read_log(str(path))
-        except cli.UsageError as e:
+        except UsageError as e:
             return str(e)
 
     fast = read()

@@ -13,8 +13,8 @@ import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from companion.cli import UsageError
 from companion.config import load_config
+from companion.usage import UsageError
 from sim.campaigns import evaluate, report
 from sim.campaigns.evaluate import NWPS, PAPER_NWPS, QUICK, UWB, Plan, run_campaign, write_results
 from sim.sitl import SitlError

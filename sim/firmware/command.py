@@ -35,9 +35,9 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
-from companion.cli import UsageError
 from companion.config import dump_toml, load_config
 from companion.logger import TickLog
+from companion.usage import UsageError
 from sim.firmware.autopilots import AUTOPILOTS, PHYSICS
 from sim.firmware.gcs import Gcs, GcsError
 from sim.firmware.launch import Firmware, FirmwareError, default_sitl_dir

@@ -19,7 +19,7 @@ import argparse
 import threading
 import time
 
-from companion.cli import UsageError
+from companion.usage import UsageError
 from sim.firmware.gcs import Gcs, GcsError
 from sim.scenario import GcsAction, Scenario, load_scenario, scenario_names
 
