@@ -27,7 +27,7 @@ import numpy as np
 from bench.mpc_plant import PlantVariation, WallPlant
 from companion.config import load_config
 from mpc.controller import MpcMode, MpcReference, MpcState, ThrusterMpc
-from mpc.settings import SOLVERS, MpcSettings, load_settings
+from mpc.settings import SOLVERS, MpcSettings
 
 START_M, HOLD_M, TRAVERSE_MPS = 2.5, 1.0, 0.3
 SCHEDULE = ((7.0, 0.0), (11.0, TRAVERSE_MPS), (13.0, 0.0))  # (until s, along speed)
@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     from bench.mpc_baseline import DoMpcQp
 
     config = load_config(args.config)
-    settings = load_settings(config)
+    settings = config.mpc
     print(f"MPC benchmark: {settings.horizon_s:.2f} s horizon at {settings.rate_hz:g} Hz")
     lenient = replace(settings, deadline_s=10.0)
     ours = ThrusterMpc.from_config(config, lenient)

@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     config = load_config(tilt_config(args.out / "tilt.toml", args.config))
     scenario = load_scenario(SCENARIO, config)
     run = run_simtime(scenario, config)
-    figures = hold_figures(run, scenario, math.radians(config.extra["modes"]["max_tilt_deg"]))
+    figures = hold_figures(run, scenario, config.modes.max_tilt_rad)
     figures["command"] = "python -m bench.tilt_hold --out " + str(args.out)
     text = json.dumps(figures, indent=2)
     (args.json or args.out / "tilt_hold.json").write_text(text)

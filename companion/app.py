@@ -26,12 +26,12 @@ import threading
 import time
 from pathlib import Path
 
+from companion.config import CompanionConfig
 from companion.core import CompanionCore, LinkInputs, TickResult
 from companion.link import AutopilotLink, LinkError
 from companion.logger import EventLog, TickLog
 from companion.outputs import make_thruster_output
 from flight_modes.modes import Request
-from sensors.config import Config
 from sensors.readings import AccelSample, AttitudeSample
 from sensors.serial_readers import PozyxReader, TfminiReader
 
@@ -41,7 +41,7 @@ WARM_UP_S = 3.0  # after connecting, wait this long at most for RC and attitude 
 
 
 class Companion:
-    def __init__(self, config: Config, log_dir: Path, *, clock=time.monotonic):
+    def __init__(self, config: CompanionConfig, log_dir: Path, *, clock=time.monotonic):
         self.config = config
         self.clock = clock
         self.core = CompanionCore(config)

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.settings import parse_link_settings
-from companion.thruster_output import forces_to_commands, parse_thruster_output
+from companion.config import CompanionConfig
+from companion.thruster_output import forces_to_commands
 from flight_modes.altitude import start_altitude, step_altitude
 from flight_modes.modes import (
     Mode,
@@ -45,14 +45,12 @@ from flight_modes.rc import (
     decode_sticks,
     rc_lost,
 )
-from flight_modes.settings import parse_flight_modes
 from flight_modes.tilt import force_to_attitude, thrust_for_tilt
 from mpc.controller import MpcMode, MpcReference, MpcState, ThrusterMpc
 from mpc.delay import PREDICTION_STEPS, LaggedForces, predict
-from mpc.settings import load_settings as load_mpc_settings
-from sensors.config import Config, ConfigError
+from sensors.config import Config
 from sensors.estimate import NwpsEstimate
-from sensors.estimator import Estimator, parse_estimator_settings
+from sensors.estimator import Estimator
 from sensors.geometry import GRAVITY_MPS2, wrap_angle
 from sensors.multilateration import multilaterate
 from sensors.pozyx import anchors_ned
@@ -112,18 +110,14 @@ class TickResult:
 
 
 class CompanionCore:
-    def __init__(self, config: Config):
-        problems: list[str] = []
-        estimator_settings = parse_estimator_settings(config.extra.get("estimator", {}), problems)
-        if problems:
-            raise ConfigError(config.source, problems)
+    def __init__(self, config: CompanionConfig):
         self.config = config
         self.vehicle = config.vehicle
-        self.link = parse_link_settings(config)
-        mpc_settings = load_mpc_settings(config)
-        self.flight = parse_flight_modes(config, mpc_settings)
-        self.output = parse_thruster_output(config)
-        self.estimator = Estimator(config, estimator_settings)
+        self.link = config.link
+        mpc_settings = config.mpc
+        self.flight = config.modes
+        self.output = config.thruster_output
+        self.estimator = Estimator(config, config.estimator)
         self.tilt = config.vehicle.propulsion == "tilt"
         if self.tilt:
             mpc_settings = dataclasses.replace(

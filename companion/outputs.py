@@ -16,12 +16,9 @@ import contextlib
 
 import serial
 
+from companion.config import CompanionConfig
 from companion.thruster_board import FrameParser, encode_command
-from companion.thruster_output import (
-    parse_thruster_output,
-    px4_actuator_command,
-)
-from sensors.config import Config
+from companion.thruster_output import px4_actuator_command
 
 
 class LinkOutput:
@@ -79,8 +76,8 @@ class BoardOutput:
         self._drop_port()
 
 
-def make_thruster_output(config: Config, link):
-    settings = parse_thruster_output(config)
+def make_thruster_output(config: CompanionConfig, link):
+    settings = config.thruster_output
     if settings.backend == "board":
         return BoardOutput(settings.board_port, settings.board_baudrate)
     # ardupilot_lua: the script reads params 1-4

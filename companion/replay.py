@@ -27,8 +27,7 @@ import numpy as np
 
 from companion.cli import UsageError
 from companion.config import load_config
-from sensors.config import ConfigError
-from sensors.estimator import Estimator, parse_estimator_settings
+from sensors.estimator import Estimator
 from sensors.estimator_batch import OUTPUT_COLUMNS, run_rows
 from sensors.fusion import FUSIONS
 
@@ -239,10 +238,7 @@ def main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
 
     config = load_config(args.config)
-    problems: list[str] = []
-    settings = parse_estimator_settings(config.extra.get("estimator", {}), problems)
-    if problems:
-        raise ConfigError(config.source, problems)
+    settings = config.estimator
     if args.fusion:
         settings = dataclasses.replace(settings, fusion=args.fusion)
     if len(config.lidars) != 4:

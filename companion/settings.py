@@ -16,7 +16,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from companion import ardupilot, px4
-from sensors.config import Config, ConfigError, Section, read_settings, setting
+from sensors.config import Section, read_settings, setting
 from sensors.geometry import GRAVITY_MPS2
 
 
@@ -138,9 +138,8 @@ class LinkSettings:
         return FLAVOURS[self.autopilot]
 
 
-def parse_link_settings(config: Config) -> LinkSettings:
-    problems: list[str] = []
-    s = Section(config.extra.get("link", {}), "link", problems)
+def read_link_settings(s: Section) -> LinkSettings:
+    """Validate a [link] table; problems go to the section's list (keys named)."""
     settings = read_settings(s, LinkSettings, ekf_origin=None)
     if settings.autopilot_system_id > 255:
         s.fail(
@@ -149,8 +148,6 @@ def parse_link_settings(config: Config) -> LinkSettings:
         )
     origin = _ekf_origin(s, settings.autopilot)
     s.finish()
-    if problems:
-        raise ConfigError(config.source, problems)
     return dataclasses.replace(settings, ekf_origin=origin)
 
 

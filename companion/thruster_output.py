@@ -27,16 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from companion.settings import FLAVOURS, LinkSettings
-from sensors.config import (
-    MILLISECONDS,
-    Config,
-    ConfigError,
-    Section,
-    Thruster,
-    read_settings,
-    setting,
-)
+from sensors.config import MILLISECONDS, Section, Thruster, read_settings, setting
 
 MAV_CMD_DO_SET_ACTUATOR = 187
 BACKENDS = ("px4_actuator", "ardupilot_lua", "board")
@@ -68,35 +59,14 @@ class ThrusterOutputConfig:
     )
 
 
-def parse_thruster_output(config: Config) -> ThrusterOutputConfig:
-    """Read [thruster_output]; ConfigError names every bad key."""
-    problems: list[str] = []
-    s = Section(config.extra.get("thruster_output", {}), "thruster_output", problems)
+def read_thruster_output(s: Section) -> ThrusterOutputConfig:
+    """Validate a [thruster_output] table; problems go to the section's list (keys named).
+    Its backend's autopilot against [link].autopilot: companion/config.py."""
     out = read_settings(s, ThrusterOutputConfig)
     if out.px4_first_actuator > 3:
         s.fail("px4_first_actuator", f"expected 1..3 (4 of 6 slots), got {out.px4_first_actuator}")
-    needs = BACKEND_AUTOPILOT.get(out.backend)
-    autopilot = _autopilot(config)
-    if needs is not None and autopilot in FLAVOURS and needs != autopilot:
-        s.fail("backend", f'"{out.backend}" works on {needs} only; [link].autopilot is {autopilot}')
     s.finish()
-    if problems:
-        raise ConfigError(config.source, problems)
     return out
-
-
-def _autopilot(config: Config) -> str | None:
-    autopilot = _as_written(config, ("link",), "autopilot", LinkSettings.autopilot)
-    return autopilot if isinstance(autopilot, str) else None
-
-
-def _as_written(config: Config, tables: tuple[str, ...], key: str, default):
-    """Another section's key as written, None if a table on the way is not one: that section's
-    own parser reports its bad values, not this one."""
-    data = config.extra
-    for name in tables:
-        data = data.get(name, {}) if isinstance(data, dict) else None
-    return data.get(key, default) if isinstance(data, dict) else None
 
 
 def command_to_force(u: float, thruster: Thruster, config: ThrusterOutputConfig) -> float:

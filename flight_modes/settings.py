@@ -2,8 +2,9 @@
 
 Each setting is declared once, as its dataclass's field (sensors.config.setting: ModesConfig,
 RcConfig, AltitudeConfig and FlightModesConfig's own); the generic reader reads them. What
-spans several keys or sections is checked here. Files hold degrees and milliseconds where
-the key says so; the dataclasses hold SI.
+spans several keys of these tables is checked here, what joins them to another section in
+the shell's assembly (companion/config.py). Files hold degrees and milliseconds where the key
+says so; the dataclasses hold SI.
 """
 
 from __future__ import annotations
@@ -14,8 +15,7 @@ from dataclasses import dataclass
 from flight_modes.altitude import AltitudeConfig
 from flight_modes.modes import ModesConfig
 from flight_modes.rc import AXES, RcConfig
-from mpc.settings import MpcSettings
-from sensors.config import DEGREES, Config, ConfigError, Section, read_settings, setting
+from sensors.config import DEGREES, Section, read_settings, setting
 
 MAX_CHANNEL = 18  # RC_CHANNELS carries chan1..chan18
 CHANNELS = tuple(f"{name}_channel" for name in (*AXES, "mode", "contact"))
@@ -80,29 +80,19 @@ def _altitude(s: Section) -> AltitudeConfig:
     return a
 
 
-def _modes(s: Section, tool_reach_m: float, tool_clearance_m: float) -> ModesConfig:
-    m = read_settings(s, ModesConfig, tool_reach_m=tool_reach_m, tool_clearance_m=tool_clearance_m)
-    if not m.hold_max_m >= m.min_hold_m:
-        s.fail(
-            "hold_max_m",
-            f"must be >= {m.min_hold_m:.3f} m (hold_min_m, or tool reach + clearance + margin)",
-        )
-    return m
+def read_flight_modes(
+    s: Section, tool_reach_m: float, tool_clearance_m: float
+) -> FlightModesConfig:
+    """Validate a [modes] table and its sub-tables; problems go to the section's list.
 
-
-def parse_flight_modes(config: Config, mpc: MpcSettings) -> FlightModesConfig:
-    """Read [modes] and its sub-tables; ConfigError lists every bad key.
-
-    One tool clearance for the whole vehicle: the MPC's constraint (``mpc.clearance_m``) is
+    One tool clearance for the whole vehicle: the MPC's constraint ([mpc].clearance_m) is
     also the modes' limit on the hold distance they may ask for; the tool's reach is the
-    vehicle's ``tool_tip_m``."""
-    problems: list[str] = []
-    s = Section(config.extra.get("modes", {}), "modes", problems)
+    vehicle's ``tool_tip_m`` (along body x)."""
     rc = _rc(s.table("rc", optional=True))
     altitude = _altitude(s.table("altitude", optional=True))
-    modes = _modes(s, config.vehicle.tool_tip_m[0], mpc.clearance_m)
+    modes = read_settings(
+        s, ModesConfig, tool_reach_m=tool_reach_m, tool_clearance_m=tool_clearance_m
+    )
     result = read_settings(s, FlightModesConfig, modes=modes, rc=rc, altitude=altitude)
     s.finish()
-    if problems:
-        raise ConfigError(config.source, problems)
     return result

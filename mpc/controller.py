@@ -28,7 +28,7 @@ import numpy as np
 from mpc.fallback import allocate, allocation_inverse, pd_forces
 from mpc.model import ThrusterModel, position_rates, rotation
 from mpc.qp import QpProblem, QpSolution, ThrusterQp
-from mpc.settings import MpcSettings, load_settings
+from mpc.settings import MpcSettings
 from sensors.config import Config
 from sensors.geometry import Frame
 
@@ -173,9 +173,8 @@ class ThrusterMpc:
         self.fallback_count = 0
 
     @classmethod
-    def from_config(cls, config: Config, settings: MpcSettings | None = None) -> ThrusterMpc:
-        """From the vehicle section and (unless given) the [mpc] section of a configuration."""
-        settings = settings if settings is not None else load_settings(config)
+    def from_config(cls, config: Config, settings: MpcSettings) -> ThrusterMpc:
+        """From the vehicle section of a configuration and the [mpc] settings."""
         return cls(ThrusterModel.from_vehicle(config.vehicle), settings)
 
     def set_thruster_failed(self, index: int, failed: bool = True) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sensors.config import Config, ConfigError, Section, read_settings, setting
+from sensors.config import Section, read_settings, setting
 
 SOLVERS = ("daqp", "qpoases", "osqp", "proxqp", "highs", "qrqp")
 
@@ -96,13 +96,4 @@ def read_mpc_settings(section: Section) -> MpcSettings:
     if settings.move_blocks > settings.horizon_stages:
         section.fail("move_blocks", f"expected at most horizon_stages, got {settings.move_blocks}")
     section.finish()
-    return settings
-
-
-def load_settings(config: Config) -> MpcSettings:
-    """The [mpc] section of a loaded configuration (defaults where absent); ConfigError if bad."""
-    problems: list[str] = []
-    settings = read_mpc_settings(Section(config.extra.get("mpc", {}), "mpc", problems))
-    if problems:
-        raise ConfigError(config.source, problems)
     return settings

@@ -132,9 +132,8 @@ class EstimatorSettings:
     )
 
 
-def parse_estimator_settings(raw: dict, problems: list[str]) -> EstimatorSettings:
-    """Validate the raw [estimator] table (Config.extra["estimator"]); problems name the key."""
-    s = Section(raw, "estimator", problems)
+def read_estimator_settings(s: Section) -> EstimatorSettings:
+    """Validate an [estimator] table; problems go to the section's list (keys named)."""
     settings = read_settings(s, EstimatorSettings)
     normal = settings.wall_normal_ned
     if math.isfinite(normal[2]) and abs(normal[2]) > 1e-6:

@@ -34,12 +34,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from companion.config import CompanionConfig
 from companion.core import CompanionCore, LinkInputs
 from companion.link import ACCEL_WINDOW_S, AccelMean
 from companion.settings import FLAVOURS
-from companion.thruster_output import parse_thruster_output, px4_actuator_command
+from companion.thruster_output import px4_actuator_command
 from flight_modes.modes import Request
-from sensors.config import Config
 from sensors.geometry import rotation_from_rpy
 from sensors.readings import AccelSample, AttitudeSample, UwbFix
 from sensors.tfmini import TfminiParser, encode_frame
@@ -68,7 +68,7 @@ class SimTimeRun:
 
 def run_simtime(
     scenario: Scenario,
-    config: Config,
+    config: CompanionConfig,
     *,
     aero: AeroParams = X930_AERO,
     autopilot_params: Mapping[str, float] | None = None,
@@ -78,8 +78,8 @@ def run_simtime(
     the host's speed and load never change the flight (it is measured in bench/mpc.py).
     aero: the vehicle's aerodynamics (the wall effect scaled, sim.campaigns.evaluate);
     autopilot_params: the mock's parameters that differ from its defaults."""
-    mpc = {**config.extra.get("mpc", {}), "deadline_s": UNLIMITED_DEADLINE_S}
-    config = dataclasses.replace(config, extra={**config.extra, "mpc": mpc})
+    mpc = dataclasses.replace(config.mpc, deadline_s=UNLIMITED_DEADLINE_S)
+    config = dataclasses.replace(config, mpc=mpc)
     vehicle = VehicleSim(
         config.vehicle, scenario.world, seed=scenario.seed,
         initial_position_ned=scenario.initial_position_ned,
@@ -93,7 +93,7 @@ def run_simtime(
         accel_noise_mps2=PX4_SIH_ACCEL_NOISE_MPS2,
         params=autopilot_params,
     )
-    output = parse_thruster_output(config)
+    output = config.thruster_output
     if output.backend != "px4_actuator":
         raise ValueError(f"run_simtime sends the thrusters as px4_actuator, not {output.backend}")
     link = _Sender(mock.port, 1, COMPANION_COMPONENT)
@@ -165,7 +165,7 @@ class _Sender:
 class _Sensors:
     """The LIDARs and the Pozyx tag in the scenario's world, as the drivers deliver them."""
 
-    def __init__(self, config: Config, scenario: Scenario):
+    def __init__(self, config: CompanionConfig, scenario: Scenario):
         self.world, self.wall = scenario.world, scenario.world.find("wall")  # None outdoors
         seed = scenario.seed
         self.models = [TfminiModel(rng_for(seed, f"lidar{i}")) for i in range(len(config.lidars))]

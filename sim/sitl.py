@@ -21,12 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.config import dump_toml
+from companion.config import CompanionConfig, dump_toml
 from companion.logger import TickLog
 from companion.param_files import load_param_file
-from companion.settings import parse_link_settings
-from companion.thruster_output import parse_thruster_output
-from sensors.config import Config
 from sim.faults import FaultInjector
 from sim.ground_station import GroundStation
 from sim.interfaces import RotorCommand, TruthState
@@ -48,10 +45,10 @@ TRUTH_COLUMNS = [
 ]  # fmt: skip
 
 
-def mock_autopilot(config: Config):
+def mock_autopilot(config: CompanionConfig):
     """The mock for [link].autopilot: a MockPx4, or a MockArduPilot constructor with the
     project's ArduPilot parameter file loaded (the parameters it models)."""
-    if parse_link_settings(config).autopilot != "ardupilot":
+    if config.link.autopilot != "ardupilot":
         return MockPx4
     known = MockArduPilot.DEFAULT_PARAMS
     params = {p.name: p.value for p in load_param_file(ARDUPILOT_PARM) if p.name in known}
@@ -111,7 +108,7 @@ class SitlWorld:
     def __init__(
         self,
         scenario: Scenario,
-        config: Config,
+        config: CompanionConfig,
         out_dir: Path,
         *,
         seed: int | None = None,
@@ -129,7 +126,7 @@ class SitlWorld:
             initial_yaw=scenario.initial_yaw_rad,
             wind=scenario.wind,
         )
-        self.output = parse_thruster_output(config)
+        self.output = config.thruster_output
         self.board = None
         if self.output.backend == "board":  # the paper's dedicated thruster microcontroller
             self.board = SimulatedThrusterBoard(watchdog_s=self.output.board_watchdog_s).start()

@@ -11,7 +11,6 @@ plus a second of slack for the 1 Hz heartbeat that carries the mode).
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import math
 import time
 import tomllib
@@ -26,11 +25,10 @@ from test_mock_autopilot import TICK_S, Client, SimTime, vision_feed
 from test_sitl import FAULT_T, SLACK_S, fly
 
 from companion import ardupilot, px4
-from companion.config import load_config
+from companion.config import load_config, load_config_with, parse_config, read_toml
 from companion.core import CompanionCore
 from companion.link import AutopilotLink, LinkError, rc_receiver_health, receiver_verdict
-from companion.settings import parse_link_settings
-from companion.thruster_output import parse_thruster_output, px4_actuator_command
+from companion.thruster_output import px4_actuator_command
 from sensors.config import ConfigError
 from sensors.geometry import GRAVITY_MPS2
 from sim.mocks.ardupilot import (
@@ -55,20 +53,14 @@ THRUSTER_PARAMS = {"SCR_ENABLE": 1, **{f"SERVO{9 + k}_FUNCTION": 94 + k for k in
 ORIGIN = (int(43.3336e7), int(-8.4115e7), 0)
 
 
-def _with(config, **sections):
-    """The configuration with some keys of some sections replaced."""
-    extra = {name: {**config.extra.get(name, {}), **values} for name, values in sections.items()}
-    return dataclasses.replace(config, extra={**config.extra, **extra})
-
-
 # ---------------------------------------------------------------------- the companion's side
 
 
 def test_the_ardupilot_vehicle_config_selects_the_flavour():
     config = load_config(ARDUPILOT_CONFIG)
-    link = parse_link_settings(config)
+    link = config.link
     assert link.flavour.offboard_mode == "GUIDED_NOGPS" and link.autopilot_system_id == 1
-    assert parse_thruster_output(config).backend == "ardupilot_lua"
+    assert config.thruster_output.backend == "ardupilot_lua"
     core = CompanionCore(config)
     assert core.pilot_mode == "LOITER"
     assert core.restore_mode_if_offboard("GUIDED_NOGPS") == "LOITER"
@@ -76,29 +68,27 @@ def test_the_ardupilot_vehicle_config_selects_the_flavour():
 
 
 def test_px4_actuators_on_ardupilot_is_one_error_naming_the_key():
-    config = _with(load_config(ARDUPILOT_CONFIG), thruster_output={"backend": "px4_actuator"})
     with pytest.raises(ConfigError) as error:
-        parse_thruster_output(config)
+        load_config_with(ARDUPILOT_CONFIG, thruster_output={"backend": "px4_actuator"})
     assert len(error.value.problems) == 1  # one line
     assert "[thruster_output].backend" in str(error.value) and "ardupilot" in str(error.value)
-    px4 = _with(load_config(), thruster_output={"backend": "ardupilot_lua"})  # and the reverse
-    with pytest.raises(ConfigError, match=r"\[thruster_output\]\.backend"):
-        parse_thruster_output(px4)
+    with pytest.raises(ConfigError, match=r"\[thruster_output\]\.backend"):  # and the reverse
+        load_config_with(thruster_output={"backend": "ardupilot_lua"})
 
 
 def test_ardupilot_needs_its_ekf_origin_and_px4_may_have_one():
-    config = load_config(ARDUPILOT_CONFIG)
-    link = {k: v for k, v in config.extra["link"].items() if k != "ekf_origin"}
+    data = read_toml(ARDUPILOT_CONFIG)
+    del data["link"]["ekf_origin"]
     with pytest.raises(ConfigError, match=r"\[link\]\.ekf_origin: missing"):
-        parse_link_settings(dataclasses.replace(config, extra={**config.extra, "link": link}))
+        parse_config(data, str(ARDUPILOT_CONFIG))
     with pytest.raises(ConfigError, match=r"\[link\]\.ekf_origin"):
-        parse_link_settings(_with(config, link={"ekf_origin": [95.0, 0.0, 0.0]}))
-    px4 = parse_link_settings(_with(load_config(), link={"ekf_origin": [43.0, -8.0, 0.0]}))
+        load_config_with(ARDUPILOT_CONFIG, link={"ekf_origin": [95.0, 0.0, 0.0]})
+    px4 = load_config_with(link={"ekf_origin": [43.0, -8.0, 0.0]}).link
     assert px4.ekf_origin == (43.0, -8.0, 0.0)  # PX4 without GNSS needs one too
-    assert parse_link_settings(load_config()).ekf_origin is None  # with GNSS it must not
+    assert load_config().link.ekf_origin is None  # with GNSS it must not
     # the companion no longer poses as the ground station: no id of its own to give
     with pytest.raises(ConfigError, match=r"\[link\]\.gcs_system_id: unknown key"):
-        parse_link_settings(_with(config, link={"gcs_system_id": 255}))
+        load_config_with(ARDUPILOT_CONFIG, link={"gcs_system_id": 255})
 
 
 def test_mode_tables_of_companion_and_mocks_agree():
@@ -415,7 +405,7 @@ def test_the_link_talks_to_ardupilot_as_its_onboard_computer(against_mock):
     the vehicle's own system id as component 191; GUIDED_NOGPS taken on the ground without
     vision, as ArduCopter 4.7 takes it, and a refusal (injected: the mock refuses every mode)
     an error, not a hang."""
-    settings = parse_link_settings(load_config(ARDUPILOT_CONFIG))
+    settings = load_config(ARDUPILOT_CONFIG).link
     mock = MockArduPilot(vehicle_step=None, listen_port=0, params=THRUSTER_PARAMS)
     slow = ("ATTITUDE", "LOCAL_POSITION_NED", "RC_CHANNELS")
     for name in slow:  # as an ArduPilot whose SRn_ rates are low: the link must ask

@@ -25,7 +25,6 @@ from hypothesis import strategies as st
 
 from companion.config import load_config
 from companion.param_files import load_param_file
-from sensors.estimator import parse_estimator_settings
 from sensors.geometry import GRAVITY_MPS2
 from sim.firmware.ardupilot_physics import (
     MAGIC_16,
@@ -52,7 +51,7 @@ FLIGHT_INSTANCE = int(os.environ.get("NWPS_JSON_INSTANCE", "6"))
 # ArduCopter's defaults the overlay leaves alone (AP_MotorsMulticopter: MOT_SPIN_MIN 0.15,
 # MOT_SPIN_MAX 0.95): its thrust 0..1 spans these fractions of the output.
 SPIN_MIN, SPIN_MAX = 0.15, 0.95
-SIGMA_RANGE_M = parse_estimator_settings(CONFIG.extra.get("estimator", {}), []).sigma_range_m
+SIGMA_RANGE_M = CONFIG.estimator.sigma_range_m
 
 
 def idle_pwm(motors_us: int = 1000, thrusters_us: int = 1500, channels: int = 16) -> list[int]:

@@ -56,11 +56,10 @@ import asyncio, dataclasses, sys
 from companion.config import load_config
 from companion.link import AutopilotLink
 from companion.outputs import make_thruster_output
-from companion.settings import parse_link_settings
 
 async def main():
     config = load_config({str(CONFIG)!r})
-    settings = dataclasses.replace(parse_link_settings(config), url=sys.argv[1])
+    settings = dataclasses.replace(config.link, url=sys.argv[1])
     link = AutopilotLink(settings.url, settings=settings)
     await link.connect(20.0)
     output = make_thruster_output(config, link)

@@ -14,9 +14,8 @@ import pytest
 from companion import link as link_module
 from companion.app import Companion
 from companion.cli import main as nwps
-from companion.config import DEFAULT_CONFIG, dump_toml
+from companion.config import DEFAULT_CONFIG, dump_toml, parse_config
 from companion.link import LinkError
-from sensors.config import parse_config
 from sim.mocks.px4 import MockPx4
 
 RC_MANUAL = (1500, 1500, 1500, 1500, 1100) + (65535,) * 13

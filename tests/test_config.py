@@ -5,8 +5,8 @@ import tomllib
 import pytest
 
 from companion.check_config import main as check_config
-from companion.config import DEFAULT_CONFIG, dump_toml, load_config
-from sensors.config import ConfigError, parse_config
+from companion.config import DEFAULT_CONFIG, dump_toml, load_config, parse_config
+from sensors.config import ConfigError
 
 
 def _default() -> dict:
@@ -109,3 +109,4 @@ def test_check_config_reports_problems_of_every_section_at_once(tmp_path, capsys
         "[link].heartbeat_timeout_s",
     ):
         assert key in out, key
+

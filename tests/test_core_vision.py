@@ -12,7 +12,7 @@ import dataclasses
 
 import pytest
 
-from companion.config import load_config
+from companion.config import load_config, load_config_with
 from companion.core import VISION_MAX_VARIANCE_M2, CompanionCore, LinkInputs
 from flight_modes.modes import Request
 from sensors.geometry import GRAVITY_MPS2
@@ -78,9 +78,7 @@ def test_every_sensor_lost_stops_the_vision():
 def _hand_back(lidar_until_s: float, uwb_until_s: float) -> set:
     """The modes asked for when the companion leaves OFFBOARD, flying Auto-horizontal without
     GNSS (an EKF origin set) when sensors go silent at 2 s."""
-    config = load_config()
-    link = {**config.extra.get("link", {}), "ekf_origin": [43.33, -8.41, 10.0]}
-    core = CompanionCore(dataclasses.replace(config, extra={**config.extra, "link": link}))
+    core = CompanionCore(load_config_with(link={"ekf_origin": [43.33, -8.41, 10.0]}))
     auto = (1500,) * 4 + (2000,) + (1500,) * 3  # the mode switch (channel 5) high
 
     def offboard(t):

@@ -14,7 +14,7 @@ import math
 
 import pytest
 
-from companion.config import load_config
+from companion.config import load_config, load_config_with
 from companion.core import CompanionCore, LinkInputs
 from sensors.readings import AttitudeSample
 
@@ -52,8 +52,7 @@ def test_without_gnss_an_auto_hold_is_handed_back_as_position_mode(
 ):
     config = load_config()
     if ekf_origin is not None:
-        link = {**config.extra.get("link", {}), "ekf_origin": ekf_origin}
-        config = dataclasses.replace(config, extra={**config.extra, "link": link})
+        config = load_config_with(link={"ekf_origin": ekf_origin})
     core = CompanionCore(config)
     core.tick(dataclasses.replace(_inputs(0.02), flight_mode=after_takeoff))
     assert core.restore_mode_if_offboard("OFFBOARD") == handed_back

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from companion.config import load_config
-from sensors.estimator import Estimator, EstimatorSettings, parse_estimator_settings
+from sensors.config import Section
+from sensors.estimator import Estimator, EstimatorSettings, read_estimator_settings
 from sensors.readings import AttitudeSample, LidarSample, UwbFix
 from sim import estimator_data
 
@@ -99,8 +100,8 @@ def test_filter_restarts_when_the_uwb_keeps_disagreeing():
 
 
 def test_default_config_has_the_default_settings():
-    problems: list[str] = []
-    settings = parse_estimator_settings(CONFIG.extra["estimator"], problems)
+    problems: list[str] = []  # load_config raises ConfigError otherwise
+    settings = CONFIG.estimator
     # The survey of the paper's lab (its wall's ends) is the site's, not a default.
     surveyed = dataclasses.replace(EstimatorSettings(), wall_extent_m=(-2.0, 2.0))
     assert problems == [] and settings == surveyed
@@ -109,7 +110,7 @@ def test_default_config_has_the_default_settings():
 def test_bad_settings_name_the_key():
     problems: list[str] = []
     raw = {"fusion": "magic", "sigma_range_m": -1, "wall_normal_ned": [0, 0, 1], "sigmaa": 1}
-    parse_estimator_settings(raw, problems)
+    read_estimator_settings(Section(raw, "estimator", problems))
     text = "\n".join(problems)
     for key in ("[estimator].fusion", "[estimator].sigma_range_m", "[estimator].wall_normal_ned"):
         assert key in text

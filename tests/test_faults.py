@@ -49,7 +49,7 @@ from sim.scenario import Fault, load_scenario
 from sim.summary import read_csv
 
 CONFIG = load_config()
-CLEARANCE_M = CONFIG.extra["mpc"]["clearance_m"]
+CLEARANCE_M = CONFIG.mpc.clearance_m
 TOWARDS_WALL = np.array(paper_lab().wall().normal)
 
 # --- pure: what each fault does -----------------------------------------------------------

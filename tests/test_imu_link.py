@@ -23,10 +23,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from companion.app import Companion
-from companion.config import DEFAULT_CONFIG, load_config
+from companion.config import DEFAULT_CONFIG, load_config, parse_config
 from companion.link import ACCEL_WINDOW_S, IMU_RETRY_S, AccelMean, AutopilotLink, accel_frd
-from companion.settings import FLAVOURS, LinkSettings, parse_link_settings
-from sensors.config import parse_config
+from companion.settings import FLAVOURS, LinkSettings
 from sensors.geometry import GRAVITY_MPS2
 from sensors.readings import AccelSample
 from sim.mocks.ardupilot import SCALED_IMU_NOISE_MPS2, MockArduPilot
@@ -102,7 +101,7 @@ def _link_session(run, mock: MockPx4, settings: LinkSettings, accel_wanted: int)
         (MockPx4, LinkSettings(), HIGHRES_IMU_NOISE_MPS2, 0.0),
         (
             MockArduPilot,
-            parse_link_settings(load_config(ARDUPILOT_CONFIG)),
+            load_config(ARDUPILOT_CONFIG).link,
             SCALED_IMU_NOISE_MPS2,
             1e-3 * GRAVITY_MPS2,  # the int16 mG cast
         ),

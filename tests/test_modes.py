@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.config import load_config
+from companion.config import DEFAULT_CONFIG, load_config, parse_config, read_toml
 from flight_modes.modes import (
     HORIZONTAL,
     PLACE_LEAD_M,
@@ -25,8 +25,6 @@ from flight_modes.modes import (
     step_modes,
 )
 from flight_modes.rc import Sticks, SwitchPosition
-from flight_modes.settings import parse_flight_modes
-from mpc.settings import load_settings as load_mpc_settings
 from sensors.config import ConfigError
 from sensors.estimate import NwpsEstimate
 from sensors.geometry import Frame
@@ -346,18 +344,18 @@ def test_estimate_lost_before_offboard_is_confirmed_goes_straight_to_manual():
 
 def test_default_configuration_parses_with_the_tool_reach_from_the_vehicle():
     config = load_config()
-    parsed = parse_flight_modes(config, load_mpc_settings(config))
+    parsed = config.modes
     assert parsed.modes.tool_reach_m == config.vehicle.tool_tip_m[0]
     # tool reach + the one tool clearance ([mpc].clearance_m) + the modes' margin
-    clearance = config.extra["mpc"]["clearance_m"]
+    clearance = config.mpc.clearance_m
     assert parsed.modes.tool_clearance_m == clearance
     assert parsed.modes.min_hold_m == pytest.approx(0.8 + clearance + 0.05)
     assert parsed.rc.mode_channel == 5 and parsed.rc.debounce_s == pytest.approx(0.05)
 
 
 def test_configuration_errors_name_the_key():
-    config = load_config()
-    modes = {
+    data = read_toml(DEFAULT_CONFIG)
+    data["modes"] = {
         "hold_max_m": 0.9,
         "velocity_frame": "world",
         "typo": 1,
@@ -365,9 +363,7 @@ def test_configuration_errors_name_the_key():
         "altitude": {"hover_thrust": 0.95},
     }
     with pytest.raises(ConfigError) as e:
-        parse_flight_modes(
-            replace(config, extra={**config.extra, "modes": modes}), load_mpc_settings(config)
-        )
+        parse_config(data)
     text = str(e.value)
     for key in (
         "[modes].hold_max_m: must be >= 1.000",

@@ -19,13 +19,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bench.mpc_plant import PlantVariation, WallPlant
-from companion.config import load_config
+from companion.config import load_config, parse_config
 from mpc.controller import MpcMode, MpcReference, MpcState, MpcStatus, ThrusterMpc
 from mpc.fallback import allocate, allocation_inverse, pd_forces, saturate
 from mpc.model import ThrusterModel
 from mpc.qp import QpSolution
-from mpc.settings import MpcSettings, load_settings
-from sensors.config import ConfigError, parse_config
+from mpc.settings import MpcSettings
+from sensors.config import ConfigError
 from sensors.geometry import Frame
 
 CONFIG = load_config()
@@ -40,7 +40,7 @@ WRONG = PlantVariation(
 @pytest.fixture(scope="module")
 def shared_qp():
     """One QP for the tests with default settings (building it is the slow part)."""
-    return ThrusterMpc.from_config(CONFIG).qp
+    return ThrusterMpc.from_config(CONFIG, CONFIG.mpc).qp
 
 
 def run(controller, plant, reference, seconds, on_tick=None):
@@ -265,11 +265,11 @@ def test_pd_fallback_is_saturated(d_err, velocity, psi, dist, previous_force, fa
 
 
 def test_settings_from_the_config_name_bad_keys():
-    assert load_settings(CONFIG) == MpcSettings(**_file_settings())
+    assert CONFIG.mpc == MpcSettings(**_file_settings())
     data = _raw_config()
     data["mpc"] = {"clearance_m": -1, "solvr": "daqp", "move_blocks": 99}
     with pytest.raises(ConfigError) as info:
-        load_settings(parse_config(data, "x.toml"))
+        parse_config(data, "x.toml")
     message = str(info.value)
     assert "[mpc].clearance_m" in message and "[mpc].solvr: unknown key" in message
     assert "[mpc].move_blocks" in message

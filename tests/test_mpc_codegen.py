@@ -14,14 +14,14 @@ from companion.config import load_config
 from mpc.controller import MpcMode, MpcReference, MpcStatus, ThrusterMpc
 from mpc.model import ThrusterModel
 from mpc.qp import ThrusterQp
-from mpc.settings import MpcSettings, load_settings
+from mpc.settings import MpcSettings
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 
 
 def test_compiled_qp_matches_the_interpreted_one(tmp_path):
     config = load_config()
-    untimed = replace(load_settings(config), deadline_s=3600.0)  # never a timing fallback
+    untimed = replace(config.mpc, deadline_s=3600.0)  # never a timing fallback
     interpreted = ThrusterMpc.from_config(config, untimed)
     library = build(generate(interpreted.qp, tmp_path))
     compiled = ThrusterMpc(

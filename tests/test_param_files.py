@@ -26,7 +26,6 @@ from companion.param_files import (
     parse_qgc_params,
 )
 from companion.settings import LinkSettings
-from companion.thruster_output import parse_thruster_output
 from sim.firmware.params import load_params
 from sim.mocks.parameters import DEFAULT_PARAMS as MOCK_PX4_PARAMS
 
@@ -82,7 +81,7 @@ def test_px4_values_the_companion_depends_on():
     assert not int(v["COM_RC_OVERRIDE"]) & 0b10  # sticks do not end OFFBOARD
     assert 0 < v["EKF2_EV_DELAY"] <= 300
     # the four thrusters on Actuator Set px4_first_actuator..+3 (function 301 = set 1)
-    first = parse_thruster_output(load_config()).px4_first_actuator
+    first = load_config().thruster_output.px4_first_actuator
     functions = sorted(v[f"PWM_AUX_FUNC{i}"] for i in range(1, 5))
     assert functions == [300 + first + k for k in range(4)]
     # bidirectional ESCs: stopped (neutral) while disarmed and in failsafe

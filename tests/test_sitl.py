@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import tomllib
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from sim.summary import read_csv
 pytestmark = pytest.mark.sitl
 
 CONFIG = load_config()
-CLEARANCE_M = CONFIG.extra["mpc"]["clearance_m"]
+CLEARANCE_M = CONFIG.mpc.clearance_m
 FAULT_T = 10.0  # hold_near_wall holds 1.5 m from the wall from about 8 s
 SLACK_S = 1.0
 
@@ -151,7 +152,7 @@ def test_estimate_lost_brakes_then_hands_back(tmp_path):
     run = fly(tmp_path, "hold_near_wall", faults=dead)
     assert "estimate_lost" in run.failsafes()
     assert run.summary["modes"][:4] == ["manual", "auto_horizontal", "brake", "manual"]
-    brake_s = CONFIG.extra["modes"]["brake_time_s"]
+    brake_s = CONFIG.modes.modes.brake_time_s
     after = run.truth_after(FAULT_T + brake_s + SLACK_S)
     assert "OFFBOARD" not in run.autopilot_modes(after)
     assert run.max_thruster_command(after) < 1e-9
@@ -190,7 +191,7 @@ def test_sigkill_is_caught_by_the_thruster_board_watchdog(tmp_path):
     )
     before = run.truth_after(FAULT_T - 2.0) & ~run.truth_after(FAULT_T)
     assert run.max_thruster_command(before) > 0.05  # the board was driving the thrusters
-    watchdog_s = CONFIG.extra["thruster_output"]["board_watchdog_ms"] / 1000
+    watchdog_s = CONFIG.thruster_output.board_watchdog_s
     assert run.max_thruster_command(run.truth_after(FAULT_T + watchdog_s + 0.1)) < 1e-9
     # With no setpoints the autopilot's own offboard-loss failsafe takes the vehicle back.
     assert "OFFBOARD" not in run.autopilot_modes(run.truth_after(FAULT_T + 1.0 + SLACK_S))
@@ -210,7 +211,7 @@ def test_tilt_propulsion_flies_the_same_modes_by_tilting(tmp_path):
     run = fly(tmp_path, "hold_near_wall", config={"vehicle": {"propulsion": "tilt"}})
     assert run.summary["modes"][:2] == ["manual", "auto_horizontal"]
     assert run.summary["hold_distance_error_m"]["rms"] <= 0.05
-    max_tilt = CONFIG.extra["modes"]["max_tilt_deg"]
+    max_tilt = math.degrees(CONFIG.modes.max_tilt_rad)
     assert 0.2 < run.summary["max_tilt_deg"] <= max_tilt + 0.5  # it moves by tilting, bounded
     assert run.max_thruster_command(run.truth_after(0.0)) < 1e-9
 
@@ -236,7 +237,7 @@ def test_auto_horizontal_towards_the_wall_end_stops_before_it(tmp_path):
     run = fly(tmp_path, "wall_end")
     flying = run.truth_after(10.0)
     east = run.truth["e"][flying]
-    wall_end = CONFIG.extra["estimator"]["wall_extent_m"][1]
+    wall_end = CONFIG.estimator.wall_extent_m[1]
     assert east.max() + BEAM_HALF_SPAN_M < wall_end  # every footprint stayed on the wall
     assert east.max() > 1.2  # it did go most of the way (0.8 m at 10 s)
     # No Brake: Auto-horizontal to the end of the run (the companion's stop gives Manual).
@@ -255,7 +256,7 @@ def test_lidars_on_another_surface_brake_and_hold_the_place(tmp_path):
     run = fly(tmp_path, "hold_near_wall", faults=opening)
     assert "wall_lost" in run.failsafes()
     assert run.summary["modes"][:4] == ["manual", "auto_horizontal", "brake", "manual"]
-    brake_s = CONFIG.extra["modes"]["brake_time_s"]
+    brake_s = CONFIG.modes.modes.brake_time_s
     braking = run.truth_after(FAULT_T) & ~run.truth_after(FAULT_T + brake_s)
     at_fault = run.truth["e"][run.truth_after(FAULT_T)][0]
     assert np.max(np.abs(run.truth["e"][braking] - at_fault)) <= PLACE_TOLERANCE_M

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
 
 import pytest
 import serial
 from hypothesis import given
 from hypothesis import strategies as st
 
-from companion.config import load_config
+from companion.config import load_config, load_config_with
 from companion.thruster_board import (
     Board,
     BoardState,
@@ -26,7 +25,6 @@ from companion.thruster_output import (
     command_to_force,
     force_to_command,
     forces_to_commands,
-    parse_thruster_output,
     px4_actuator_command,
 )
 from sensors.config import ConfigError
@@ -208,7 +206,7 @@ def test_encode_command_needs_four_values():
 
 CONFIG = load_config()
 THRUSTER = CONFIG.vehicle.thrusters[0]  # 2.5 N forward, 2.3 N reverse
-OUTPUT = parse_thruster_output(CONFIG)
+OUTPUT = CONFIG.thruster_output
 
 
 @given(st.floats(-2.3, 2.5))
@@ -246,11 +244,9 @@ def test_px4_actuator_command_fields():
 
 
 def test_thruster_output_config_errors_name_the_key():
-    extra = dict(CONFIG.extra)
-    extra["thruster_output"] = {"backend": "can", "deadband": 0.9, "px4_first_actuator": 5, "x": 1}
-    bad = replace(CONFIG, extra=extra)
+    bad = {"backend": "can", "deadband": 0.9, "px4_first_actuator": 5, "x": 1}
     with pytest.raises(ConfigError) as e:
-        parse_thruster_output(bad)
+        load_config_with(thruster_output=bad)
     text = str(e.value)
     for key in ("backend", "deadband", "px4_first_actuator", "x: unknown key"):
         assert f"[thruster_output].{key}" in text

@@ -18,8 +18,6 @@ and the issue's figure is not met yet (docs/px4_sih.md).
 
 from __future__ import annotations
 
-import math
-
 import pytest
 
 from bench.tilt_hold import SCENARIO, hold_figures, tilt_config
@@ -31,7 +29,7 @@ from sim.simtime import run_simtime
 def test_tilt_hold_at_1m_against_the_realistic_mock_px4(tmp_path):
     config = load_config(tilt_config(tmp_path / "tilt.toml"))
     scenario = load_scenario(SCENARIO, config)
-    max_tilt = math.radians(config.extra["modes"]["max_tilt_deg"])
+    max_tilt = config.modes.max_tilt_rad
     f = hold_figures(run_simtime(scenario, config), scenario, max_tilt)
     assert f["modes"] == ["manual", "auto_horizontal"]
     # the target is 1.5 m nearer than where Auto-horizontal began, after a take-off flown on

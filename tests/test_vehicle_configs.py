@@ -17,14 +17,9 @@ import pytest
 
 from bench.mpc_plant import PlantVariation, WallPlant
 from companion.config import load_config
-from companion.settings import parse_link_settings
-from companion.thruster_output import parse_thruster_output
-from flight_modes.settings import parse_flight_modes
 from mpc.controller import MpcMode, MpcReference, ThrusterMpc
 from mpc.model import ThrusterModel
-from mpc.settings import load_settings
 from sensors.config import Config, Vehicle
-from sensors.estimator import parse_estimator_settings
 from sensors.geometry import GRAVITY_MPS2
 
 CONFIGS = Path(__file__).resolve().parent.parent / "sitl_configs"
@@ -70,13 +65,7 @@ def test_both_vehicles_are_there():
 
 @pytest.mark.parametrize("path", TOML_FILES, ids=lambda p: p.name)
 def test_every_section_parser_accepts_it(path):
-    config = load_config(path)  # raises ConfigError naming the key otherwise
-    parse_flight_modes(config, load_settings(config))
-    parse_thruster_output(config)
-    parse_link_settings(config)
-    problems: list[str] = []
-    parse_estimator_settings(config.extra.get("estimator", {}), problems)
-    assert problems == []
+    load_config(path)  # every section: raises ConfigError naming the key otherwise
 
 
 def test_quad_is_smaller_where_a_quad_must_be(quad, x930):
@@ -116,8 +105,8 @@ def test_x930_model_reproduces_the_papers_measured_speeds(x930):
 @pytest.mark.parametrize("path", TOML_FILES, ids=lambda p: p.name)
 def test_thrust_and_drag_are_plausible(path):
     config = load_config(path)
-    v, mpc = config.vehicle, load_settings(config)
-    modes = parse_flight_modes(config, mpc)
+    v, mpc = config.vehicle, config.mpc
+    modes = config.modes
     for axis in (0, 1):
         thrust = axis_thrust(v, axis)
         # Control authority: at the MPC's speed limit drag takes at most half the weaker
@@ -139,7 +128,7 @@ def test_quad_mpc_builds_and_holds_against_a_wrong_plant(quad):
     """Approach from 2.0 m, hold 0.9 m (tool tip 0.4 m from the wall) on a plant with 20 %
     more mass, twice the drag and a wall attraction (0.2 N, scaled from the X930 tests'
     0.5 N by mass): offset-free control must settle to 1 mm, never passing the clearance."""
-    settings = replace(load_settings(quad), deadline_s=3600.0)  # no wall-clock dependence
+    settings = replace(quad.mpc, deadline_s=3600.0)  # no wall-clock dependence
     mpc = ThrusterMpc.from_config(quad, settings)
     model = ThrusterModel.from_vehicle(quad.vehicle)
     variation = PlantVariation(mass_scale=1.2, drag_scale=2.0, wall_attraction_n=0.2)

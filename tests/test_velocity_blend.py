@@ -10,7 +10,6 @@ import pytest
 
 from companion.config import load_config
 from companion.core import CompanionCore, VelocityBlend
-from mpc.settings import load_settings
 
 
 def test_each_wall_axis_takes_out_a_bias_step_at_its_own_time_constant():
@@ -28,7 +27,7 @@ def test_each_wall_axis_takes_out_a_bias_step_at_its_own_time_constant():
 
 
 def test_the_core_blends_with_the_configured_time_constants():
-    settings = load_settings(load_config())
+    settings = load_config().mpc
     core = CompanionCore(load_config())
     normal, along = settings.rate_blend_normal_s, settings.rate_blend_along_s
     assert normal < along  # the LIDARs' rate is the better one along the wall normal

@@ -57,7 +57,7 @@ from sim.virtual_world import (
 from sim.virtual_world import LOG_COLUMNS as VW_LOG_COLUMNS
 
 NWPS = str(Path(sys.executable).parent / "nwps")
-MAX_TILT_DEG = load_config().extra["modes"]["max_tilt_deg"]
+MAX_TILT_DEG = math.degrees(load_config().modes.max_tilt_rad)
 
 
 def tilt_config(tmp_path: Path, link: dict | None = None) -> Path:

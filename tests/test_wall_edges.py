@@ -18,13 +18,13 @@ import numpy as np
 import pytest
 
 from companion.config import load_config
-from sensors.estimator import Estimator, parse_estimator_settings
+from sensors.estimator import Estimator
 from sensors.estimator_batch import OUTPUT_COLUMNS, run_rows
 from sim import estimator_data
 from sim.scenario import load_scenario
 
 CONFIG = load_config()
-SETTINGS = parse_estimator_settings(CONFIG.extra["estimator"], [])
+SETTINGS = CONFIG.estimator
 SURVEYED = dataclasses.replace(SETTINGS, wall_extent_m=estimator_data.EDGES_WALL_EAST_M)
 UNSURVEYED = dataclasses.replace(SETTINGS, wall_extent_m=(-math.inf, math.inf))
 TFMINI_ACCURACY_M = 0.06

@@ -2,13 +2,16 @@
 
 Units in files are SI unless the key says otherwise (``_deg``, ``_mm``); the dataclasses hold
 SI. Plain data, so the functional core takes them as arguments without doing any I/O itself.
+``Config`` holds these three, the vehicle and its sensors that the estimator, the MPC's model
+and the simulator take; the shell (companion/config.py) reads the whole file into its
+subclass with every other section's settings beside them.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-from sensors.config.section import ConfigError, Section
+from sensors.config.section import Section
 from sensors.config.setting import REQUIRED, read_settings, setting
 
 Vec3 = tuple[float, float, float]
@@ -111,26 +114,37 @@ class Uwb:
 
 @dataclass(frozen=True)
 class Config:
+    """The vehicle and its sensors: the sections every part of the core may take."""
+
     source: str
     vehicle: Vehicle
     lidars: tuple[LidarMount, ...]
     uwb: Uwb
-    extra: dict = field(default_factory=dict)  # sections owned by later stages, read raw
 
 
-def _vehicle(s: Section) -> Vehicle:
+def read_vehicle(s: Section) -> Vehicle:
+    """Validate a [vehicle] table (its thrusters too); problems go to the section's list."""
     thrusters = tuple(_read_all(s.tables("thrusters"), Thruster))
     vehicle = read_settings(s, Vehicle, thrusters=thrusters)
     if vehicle.propulsion == "thrusters" and len(thrusters) < 3:
         s.fail("thrusters", f"propulsion = 'thrusters' needs at least 3, got {len(thrusters)}")
+    s.finish()
     return vehicle
 
 
-def _uwb(s: Section) -> Uwb:
+def read_lidars(sections: list[Section]) -> tuple[LidarMount, ...]:
+    """Validate the [[lidars]] tables; problems go to their list."""
+    return tuple(_read_all(sections, LidarMount))
+
+
+def read_uwb(s: Section) -> Uwb:
+    """Validate a [uwb] table (its anchors too); problems go to the section's list."""
     anchors = tuple(_read_all(s.tables("anchors", min_count=3), UwbAnchor))
     if len({a.id for a in anchors}) != len(anchors):
         s.fail("anchors", "anchor ids must be unique")
-    return read_settings(s, Uwb, anchors=anchors)
+    uwb = read_settings(s, Uwb, anchors=anchors)
+    s.finish()
+    return uwb
 
 
 def _read_all(sections: list[Section], cls: type) -> list:
@@ -139,36 +153,3 @@ def _read_all(sections: list[Section], cls: type) -> list:
         items.append(read_settings(section, cls))
         section.finish()
     return items
-
-
-# Sections parsed here; others (estimator, mpc, modes, link, ...) are kept raw in Config.extra
-# for the stage that owns them, which validates them with its own Section reader.
-KNOWN_EXTRA_SECTIONS = ("estimator", "mpc", "modes", "link", "thruster_output", "log")
-
-
-def _finished(section: Section, parse):
-    value = parse(section)
-    section.finish()
-    return value
-
-
-def parse_config(data: dict, source: str = "<config>") -> Config:
-    """Validate a parsed TOML document. Raises ConfigError listing every problem."""
-    problems: list[str] = []
-    root = Section(data, "", problems)
-    vehicle_section = root.table("vehicle")
-    lidar_sections = root.tables("lidars", min_count=3)
-    uwb_section = root.table("uwb")
-    config = Config(
-        source=source,
-        vehicle=_finished(vehicle_section, _vehicle),
-        lidars=tuple(_read_all(lidar_sections, LidarMount)),
-        uwb=_finished(uwb_section, _uwb),
-        extra={k: root.table(k, optional=True).data for k in KNOWN_EXTRA_SECTIONS},
-    )
-    for key in data:
-        if key not in root._read:
-            problems.append(f"[{key}]: unknown section")
-    if problems:
-        raise ConfigError(source, problems)
-    return config

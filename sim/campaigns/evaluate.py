@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sensors.config import Config
+from companion.config import CompanionConfig
 from sensors.estimator import Estimator, EstimatorSettings
 from sim import estimator_data
 from sim.estimator_data import Recording, SensorModels
@@ -183,7 +183,7 @@ class SensorTest:
     factors: SensorFactors = SensorFactors()
     variants: tuple[str, ...] = tuple(VARIANTS)
 
-    def recording(self, config: Config) -> Recording:
+    def recording(self, config: CompanionConfig) -> Recording:
         models = self.factors.models()
         if self.speed_mps == 0:
             return estimator_data.static(
@@ -214,7 +214,7 @@ class Series:
         return self.estimates_m[variant] - self.truth_m
 
 
-def replay(config: Config, rec: Recording, variants: Sequence[str], rows=None) -> Series:
+def replay(config: CompanionConfig, rec: Recording, variants: Sequence[str], rows=None) -> Series:
     """Each estimator over a recording; rows (bool mask) narrows the LIDAR rows kept."""
     keep = rec.has_lidar & (rec.t >= rec.t[0] + WARMUP_S)
     if rows is not None:
@@ -226,7 +226,7 @@ def replay(config: Config, rec: Recording, variants: Sequence[str], rows=None) -
     return Series(rec.t[keep], rec.truth_distance_m[keep], estimates)
 
 
-def run_sensor_test(config: Config, test: SensorTest) -> Series:
+def run_sensor_test(config: CompanionConfig, test: SensorTest) -> Series:
     return replay(config, test.recording(config), test.variants)
 
 
@@ -244,11 +244,7 @@ def pooled(runs_by_seed: Sequence[Sequence[Series]], variant: str) -> dict:
 # paper's full-thrust traverse is full stick with the speed limits above the drag-limited
 # speed (about 3 m/s): the stick's (manual-horizontal) and the MPC's; Position mode's full
 # stick (the mock PX4's MPC_VEL_MANUAL) is the scenario's 3 m/s.
-OUTDOOR_SETTINGS = {
-    "estimator": {"fusion": "uwb"},
-    "modes": {"max_speed_mps": 4.0},
-    "mpc": {"max_speed_mps": 4.0},
-}
+OUTDOOR_SPEED_MPS = 4.0  # outdoor_settings: the modes' and the MPC's max_speed_mps
 OUTDOOR_AUTOPILOT = {"MPC_VEL_MANUAL": 3.0}
 
 
@@ -272,22 +268,33 @@ class Flight:
     seed_offset: int = 0
     wall_effect: float = 1.0
 
-    def cost_s(self, config: Config) -> float:
+    def cost_s(self, config: CompanionConfig) -> float:
         return load_scenario(self.scenario, config).duration_s / SIM_SECONDS_PER_S
 
 
-def flight_config(config: Config, scenario: Scenario) -> tuple[Config, dict | None]:
+def flight_config(
+    config: CompanionConfig, scenario: Scenario
+) -> tuple[CompanionConfig, dict | None]:
     """The configuration a scenario is flown with, and the mock autopilot's parameters:
-    OUTDOOR_SETTINGS and OUTDOOR_AUTOPILOT where the world has no wall."""
+    outdoor_settings and OUTDOOR_AUTOPILOT where the world has no wall."""
     if scenario.world.find("wall") is not None:
         return config, None
-    extra = dict(config.extra)
-    for section, values in OUTDOOR_SETTINGS.items():
-        extra[section] = {**extra.get(section, {}), **values}
-    return replace(config, extra=extra), dict(OUTDOOR_AUTOPILOT)
+    return outdoor_settings(config), dict(OUTDOOR_AUTOPILOT)
 
 
-def fly(config: Config, flight: Flight) -> dict[str, np.ndarray]:
+def outdoor_settings(config: CompanionConfig) -> CompanionConfig:
+    """The settings outdoors: the UWB alone ([estimator].fusion = "uwb") and the speed limits
+    ([modes].max_speed_mps, [mpc].max_speed_mps) raised to OUTDOOR_SPEED_MPS."""
+    modes = replace(config.modes.modes, max_speed_mps=OUTDOOR_SPEED_MPS)
+    return replace(
+        config,
+        estimator=replace(config.estimator, fusion="uwb"),
+        modes=replace(config.modes, modes=modes),
+        mpc=replace(config.mpc, max_speed_mps=OUTDOOR_SPEED_MPS),
+    )
+
+
+def fly(config: CompanionConfig, flight: Flight) -> dict[str, np.ndarray]:
     scenario = load_scenario(flight.scenario, config)
     scenario = replace(scenario, seed=scenario.seed + flight.seed_offset)
     config, autopilot = flight_config(config, scenario)
@@ -401,7 +408,7 @@ def hold_metrics(c: dict[str, np.ndarray]) -> dict:
     }
 
 
-def replay_flight(config: Config, c: dict[str, np.ndarray], seed: int) -> Series:
+def replay_flight(config: CompanionConfig, c: dict[str, np.ndarray], seed: int) -> Series:
     """The sensors along a flown path (facing the wall, as the final test does), replayed
     through every estimator; rows once airborne."""
     t = c["t"]
@@ -544,7 +551,7 @@ def _label(test: SensorTest) -> str:
     return f"approach {test.speed_mps:g} m/s {test.yaw_deg:g} deg"
 
 
-def run_campaign(config: Config, plan: Plan, out: Path, workers: int = 2) -> Campaign:
+def run_campaign(config: CompanionConfig, plan: Plan, out: Path, workers: int = 2) -> Campaign:
     """Run every test of the plan; the SITL final test (if planned) first and alone."""
     out.mkdir(parents=True, exist_ok=True)
     sitl = None

@@ -31,10 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.config import DEFAULT_CONFIG, dump_toml, load_config
-from companion.settings import parse_link_settings
-from companion.thruster_output import parse_thruster_output
-from sensors.config import Config
+from companion.config import DEFAULT_CONFIG, CompanionConfig, dump_toml, load_config
 from sim.physics.world import along_wall
 from sim.scenario import Fault, load_scenario
 from sim.sitl_command import run_sitl
@@ -179,7 +176,7 @@ CASES = (
 # --- judging one run ------------------------------------------------------------------------
 
 
-def assess(run_dir: Path, case: Case, config: Config, along_ned: np.ndarray) -> dict:
+def assess(run_dir: Path, case: Case, config: CompanionConfig, along_ned: np.ndarray) -> dict:
     """The figures of one run from its logs (see the module docstring), against the
     configuration it flew with; along_ned is the wall's horizontal direction (world NED)."""
     truth = read_csv(run_dir / "truth.csv")
@@ -228,7 +225,7 @@ def assess(run_dir: Path, case: Case, config: Config, along_ned: np.ndarray) -> 
         figures["lidars_back"] = lidars_back(case.faults, truth, ticks)
         figures["checks"]["lidars_back"] = all(b["used"] > 0.5 for b in figures["lidars_back"])
     if killed:  # nothing in the companion runs: the thruster board's watchdog must stop them
-        watchdog_s = parse_thruster_output(config).board_watchdog_s
+        watchdog_s = config.thruster_output.board_watchdog_s
         figures["checks"]["thrusters_stopped"] = _thrusters_stopped(truth, case, watchdog_s)
     figures["passed"] = all(figures["checks"].values())
     figures["simulator_max_gap_s"] = simulator_max_gap_s(truth)
@@ -239,11 +236,11 @@ def assess(run_dir: Path, case: Case, config: Config, along_ned: np.ndarray) -> 
 # --- shared with the soak (sim/campaigns/soak.py) -------------------------------------------
 
 
-def control_period_s(config: Config) -> float:
-    return 1.0 / parse_link_settings(config).control_rate_hz
+def control_period_s(config: CompanionConfig) -> float:
+    return 1.0 / config.link.control_rate_hz
 
 
-def safety(truth: dict, config: Config) -> tuple[dict, dict]:
+def safety(truth: dict, config: CompanionConfig) -> tuple[dict, dict]:
     """The safety figures over a whole run (truth.csv) and their checks against the targets:
     the tool never nearer the wall than [mpc].clearance_m, contact speed, and the tilt while
     the companion flies (OFFBOARD, past the hand-over: sim.summary.under_offboard). The
@@ -260,7 +257,7 @@ def safety(truth: dict, config: Config) -> tuple[dict, dict]:
         "max_tilt_autopilot_deg": float(tilt[autopilot].max()) if autopilot.any() else 0.0,
     }
     checks = {
-        "clearance": figures["min_tool_clearance_m"] >= config.extra["mpc"]["clearance_m"],
+        "clearance": figures["min_tool_clearance_m"] >= config.mpc.clearance_m,
         "contact_speed": figures["max_contact_speed_mps"] <= MAX_CONTACT_SPEED_MPS,
         "tilt": figures["max_tilt_deg"] <= MAX_TILT_DEG,
     }
@@ -517,7 +514,7 @@ def verdict(result: dict) -> str:
 
 
 def write_reports(results: list[dict], out: Path, quick: bool) -> None:
-    clearance = load_config().extra["mpc"]["clearance_m"]
+    clearance = load_config().mpc.clearance_m
     (out / "faults.json").write_text(
         json.dumps({"quick": quick, "fault_t_s": FAULT_T, "results": results}, indent=2)
     )

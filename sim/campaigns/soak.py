@@ -39,10 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.config import DEFAULT_CONFIG, load_config
-from flight_modes.settings import parse_flight_modes
-from mpc.settings import load_settings as load_mpc_settings
-from sensors.config import Config
+from companion.config import DEFAULT_CONFIG, CompanionConfig, load_config
 from sim.campaigns.fault_campaign import (
     BACK_S,
     GAP_PERIODS,
@@ -255,12 +252,12 @@ class _Script:
 
 
 def soak_scenario(
-    duration_s: float, seed: int, config: Config, kinds: tuple[str, ...] = SOAK_KINDS
+    duration_s: float, seed: int, config: CompanionConfig, kinds: tuple[str, ...] = SOAK_KINDS
 ) -> Scenario:
     """The soak flight: take-off, then cycles (module docstring) until duration_s, with a
     random fault of `kinds` in most holds; the same seed gives the same flight."""
     rng = np.random.default_rng(seed)
-    modes = parse_flight_modes(config, load_mpc_settings(config)).modes
+    modes = config.modes.modes
     base = load_scenario("auto_horizontal_near_wall", config)  # its room, start, take-off
     script = _Script()
     script.at(0.0, mode_switch="manual", throttle=0.5)  # centred: altitude hold
@@ -378,7 +375,7 @@ def _fault(rng, hold: Hold, kinds: tuple[str, ...], limit: tuple[int, int]) -> F
 # --- judging ----------------------------------------------------------------------------------
 
 
-def assess_soak(run_dir: Path, scenario: Scenario, config: Config) -> dict:
+def assess_soak(run_dir: Path, scenario: Scenario, config: CompanionConfig) -> dict:
     """The soak's figures and checks from its logs (module docstring)."""
     truth = read_csv(run_dir / "truth.csv")
     events = read_events(run_dir / "companion" / "events.jsonl")
@@ -490,7 +487,7 @@ def soak(out: Path, duration_s: float, seed: int, kinds: tuple[str, ...] = SOAK_
     return result
 
 
-def report(result: dict, config: Config) -> str:
+def report(result: dict, config: CompanionConfig) -> str:
     checks = result["checks"]
     failed = [k for k, ok in checks.items() if not ok]
     log, traverses = result["log"], result["traverses"]
@@ -505,7 +502,7 @@ def report(result: dict, config: Config) -> str:
         f"- failsafes without a fault: {len(result['unprovoked_failsafes'])}; "
         f"missed MPC deadlines: {result['deadline_misses']}",
         f"- min tool clearance {result['min_tool_clearance_m']:.3f} m (>= "
-        f"{config.extra['mpc']['clearance_m']}), max contact speed "
+        f"{config.mpc.clearance_m}), max contact speed "
         f"{result['max_contact_speed_mps']:.3f} m/s (<= {MAX_CONTACT_SPEED_MPS}), max tilt "
         f"{result['max_tilt_deg']:.2f} deg while the companion flew (<= {MAX_TILT_DEG}; "
         f"{result['max_tilt_autopilot_deg']:.2f} deg in the autopilot's own modes, not judged)",
