@@ -110,3 +110,45 @@ def test_check_config_reports_problems_of_every_section_at_once(tmp_path, capsys
     ):
         assert key in out, key
 
+
+def test_check_config_reports_the_core_sections_and_the_later_ones_in_one_pass(tmp_path, capsys):
+    text = DEFAULT_CONFIG.read_text()
+    for old, new in [
+        ("mass_kg = 4.5", "mass_kg = -4.5"),  # [vehicle], the core schema
+        ("clearance_m = 0.15", "clearance_m = -0.15"),  # [mpc] (the modes' rule waits for it)
+        ("heartbeat_timeout_s = 3.0", "heartbeat_timeout_s = -3.0"),  # [link]
+        ('backend = "px4_actuator"', 'backend = "ardupilot_lua"'),  # across [link]
+    ]:
+        assert old in text, old
+        text = text.replace(old, new)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text)
+    assert check_config([str(bad)]) == 1
+    out = capsys.readouterr().out.splitlines()
+    for key in (
+        "[vehicle].mass_kg",
+        "[mpc].clearance_m",
+        "[link].heartbeat_timeout_s",
+        "[thruster_output].backend",
+    ):
+        assert sum(key in line for line in out) == 1, (key, out)
+    assert out[-1] == "4 problem(s)"
+
+
+def test_a_rule_across_sections_waits_for_valid_keys():
+    data = _default()
+    data["thruster_output"]["backend"] = "ardupilot_lua"
+    data["link"]["autopilot"] = "apm"  # its own problem; the backend is not judged against it
+    data["modes"]["hold_max_m"] = 0.5  # under the closest hold: tool reach + clearance + margin
+    with pytest.raises(ConfigError) as err:
+        parse_config(data, "bad.toml")
+    assert len(err.value.problems) == 2, err.value.problems
+    assert err.value.problems[0].startswith("[link].autopilot: expected one of")
+    rule = err.value.problems[1]
+    assert rule.startswith("[modes].hold_max_m: must be >= 1.000 m")
+    assert "[vehicle].tool_tip_m" in rule and "[mpc].clearance_m" in rule
+    data["mpc"]["clearance_m"] = -1  # the rule reads it: only [mpc]'s own problem
+    with pytest.raises(ConfigError) as err:
+        parse_config(data, "bad.toml")
+    keys = [p.split(":")[0] for p in err.value.problems]
+    assert keys == ["[mpc].clearance_m", "[link].autopilot"]
