@@ -24,33 +24,37 @@ What it adds to the per-snapshot fits of sensors/wallfit.py is history:
 The cycle works in the levelled frame: beam i's hit point p_i = (x, y) and direction (ax, ay)
 there, and the filtered wall normal n = (c, s), so that n . p_i is beam i's own wall offset.
 
+The Estimator orchestrates; its parts are sensors/lidar_cycles.py (samples into cycles),
+beam_gate.py (stuck, prediction gate), wall_survey.py (footprints, surveyed ends),
+wall_fitter.py (believability, the distance with the filtered normal), heading_tracker.py
+(attitude, heading offset), wall_track.py (held or lost) and source_health.py (stale times).
 The batch replay of logs (thousands of rows at once) is sensors/estimator_batch.py.
 """
 
 from __future__ import annotations
 
 import math
-import statistics
 from dataclasses import dataclass
 
 from sensors import wallfit
+from sensors.beam_gate import BeamGate
 from sensors.config import Config, Section, read_settings, setting
 from sensors.estimate import NwpsEstimate, WallEstimate
 from sensors.fusion import CHI2_3DOF_999, FUSIONS, WallPose, make_fusion
-from sensors.geometry import GRAVITY_MPS2, wrap_angle
+from sensors.geometry import GRAVITY_MPS2
+from sensors.heading_tracker import HeadingTracker
+from sensors.lidar_cycles import LidarCycles
 from sensors.readings import AccelSample, AttitudeSample, LidarSample, UwbFix
+from sensors.source_health import SourceHealth
+from sensors.wall_fitter import WallFitter, wall_estimate_of
+from sensors.wall_survey import WallSurvey, predicted_ranges
+from sensors.wall_track import WALL_JUMPED, WALL_OFF_SURVEY, WallTrack
 
 FITS = ("levelled", "free")
 # The free fit's distance under-reads (D = d cos(tilt) with a noisy tilt: up to 9 cm in the
 # bench's approaches), and the prediction gate measures the beams against it: with the free
 # fit the gate is at least the 0.25 m it was before the wall edges' 0.10 m.
 FREE_FIT_GATE_M = 0.25
-# Why the wall is lost (NwpsEstimate.wall_reason).
-WALL_JUMPED = "ranges off the predicted wall"  # every beam: another surface, or none
-WALL_OFF_SURVEY = "beams off the surveyed wall"
-WALL_INCONSISTENT = "inconsistent ranges"
-WALL_NO_RANGES = "no valid ranges"
-WALL_STALE = "no wall fit"
 
 
 @dataclass(frozen=True)
@@ -159,17 +163,42 @@ def body_to_ned(specific_force_frd, roll: float, pitch: float, yaw: float) -> tu
     return (cy * x - sy * y, sy * x + cy * y, down + GRAVITY_MPS2)
 
 
-# A yaw change between two attitude samples faster than this is the autopilot resetting its
-# heading estimate, not a turn: the real PX4 SIH's EKF2 jumped 0.89 rad in one sample on the
-# ground ("heading estimate not stable"), and the LIDAR fit, predicted on the old heading,
-# was gated out for the rest of the flight.
-HEADING_RESET_RATE_RAD_S = 10.0
-HEADING_RESET_MIN_RAD = 0.1
+def _fusion_of(s: EstimatorSettings, wall: WallPose):
+    """The fusion the settings choose, of the wall fit and the UWB, for the surveyed wall."""
+    return make_fusion(
+        s.fusion,
+        wall,
+        accel_noise=s.accel_noise,
+        uwb_sigma_m=s.uwb_sigma_m,
+        uwb_gate_chi2=s.uwb_gate_chi2,
+        reset_after=s.uwb_reset_after,
+        uwb_robust_k=s.uwb_robust_k,
+        stale_s=max(s.lidar_stale_s, s.uwb_stale_s),
+        imu_accel_noise=s.imu_accel_noise,
+        imu_stale_s=s.imu_stale_s,
+        imu_bias_sigma_mps2=s.imu_bias_sigma_mps2,
+        imu_bias_drift=s.imu_bias_drift,
+    )
 
 
-def _heading_reset(previous: AttitudeSample, sample: AttitudeSample) -> bool:
-    jump = abs(wrap_angle(sample.yaw_rad - previous.yaw_rad))
-    return jump > max(HEADING_RESET_MIN_RAD, HEADING_RESET_RATE_RAD_S * (sample.t - previous.t))
+def body_origin(position_ned, tag_levelled, heading: float) -> tuple[float, float, float]:
+    """The body origin (world NED, m) of a UWB tag at position_ned with its offset from the
+    origin tag_levelled (levelled frame, m), at heading (rad)."""
+    x, y, z = tag_levelled
+    cy, sy = math.cos(heading), math.sin(heading)
+    n, e, d = position_ned
+    return float(n) - (cy * x - sy * y), float(e) - (sy * x + cy * y), float(d) - z
+
+
+# The estimator's counters (Estimator.counts).
+COUNTS = (
+    "lidar_invalid",
+    "lidar_stuck",
+    "lidar_gated",
+    "lidar_off_survey",
+    "uwb_gated",
+    "heading_resets",
+)
 
 
 class Estimator:
@@ -190,92 +219,49 @@ class Estimator:
         self.tool_tip, self.tool_axis = tip, tuple(x / length for x in tip)
         self.tag_offset = tuple(float(x) for x in config.uwb.tag_offset_m)
         self.wall = WallPose(s.wall_normal_ned, s.wall_offset_m)
-        self.fusion = make_fusion(
-            s.fusion,
-            self.wall,
-            accel_noise=s.accel_noise,
-            uwb_sigma_m=s.uwb_sigma_m,
-            uwb_gate_chi2=s.uwb_gate_chi2,
-            reset_after=s.uwb_reset_after,
-            uwb_robust_k=s.uwb_robust_k,
-            stale_s=max(s.lidar_stale_s, s.uwb_stale_s),
-            imu_accel_noise=s.imu_accel_noise,
-            imu_stale_s=s.imu_stale_s,
-            imu_bias_sigma_mps2=s.imu_bias_sigma_mps2,
-            imu_bias_drift=s.imu_bias_drift,
-        )
+        self.fusion = _fusion_of(s, self.wall)
         self._levelled_fit = s.fit == "levelled"
-        self._gate_m = (
-            s.outlier_gate_m if self._levelled_fit else max(s.outlier_gate_m, FREE_FIT_GATE_M)
+        self._sources = SourceHealth(
+            s.fusion, self._levelled_fit, s.attitude_stale_s, s.uwb_stale_s
         )
-        # The sources healthy() requires: the levelled fit needs the attitude, and the fusion
-        # the LIDAR, the UWB or both.
-        self._needs_attitude = s.fusion != "uwb" and self._levelled_fit
-        self._needs_lidar, self._needs_uwb = s.fusion != "uwb", s.fusion != "lidar"
-        self._wall_heading = self.wall.heading_rad
         self._wall_normal = self.wall.normal_ned[:2]
-        self._max_incidence_rad = math.radians(s.max_incidence_deg)
-        self._min_facing = math.cos(self._max_incidence_rad)
         self._m = m = len(self.mounts.positions)
-        self._pending: dict[int, float] = {}  # sensor -> range (NaN when invalid)
-        self._pending_t = -math.inf
-        self._heard = [-math.inf] * m  # last sample of each sensor, valid or not
-        # The first LIDAR sample, or the first after every sensor fell silent: for a stale time
-        # from then every sensor counts as alive, so the first cycle waits for all of them.
-        self._first_t = -math.inf
-        self._previous = [math.nan] * m  # last valid range, for the stuck test
-        self._unchanged = [0] * m
-        self._attitude: AttitudeSample | None = None
-        self._levelled: wallfit.Levelled | None = None  # the mounts at self._attitude
-        # True heading - the autopilot's (rad): 0 (trust the autopilot) until the LIDAR fits it.
-        self._heading_offset = 0.0
-        self._yaw_t = -math.inf
-        self._yaw_fits = 0
-        self._uwb_t = -math.inf
-        self._wall: WallEstimate | tuple | None = None  # see wall_estimate
-        self._wall_sigma = math.nan
-        self._lidars_used: tuple[bool, ...] = ()
-        self._wall_t = -math.inf  # last valid wall estimate
-        self._without_fit = 0  # LIDAR cycles in a row without a fit
-        self._lost_reason = WALL_STALE
+        self._levelled: wallfit.Levelled | None = None  # the mounts at self.attitude
+        self._heading = HeadingTracker(
+            self._wall_normal, self.wall.heading_rad, s.yaw_time_constant_s
+        )
+        self._track = WallTrack(m, s.lidar_stale_s, s.wall_lost_cycles)
         self._edge_side = 0
-        # Each beam's error (m) while it sees another surface than the wall, NaN on the wall.
-        self._other = [math.nan] * m
-        lo, hi = s.wall_extent_m
-        self._surveyed = math.isfinite(lo) or math.isfinite(hi)
-        self.counts = {
-            "lidar_invalid": 0,
-            "lidar_stuck": 0,
-            "lidar_gated": 0,
-            "lidar_off_survey": 0,
-            "uwb_gated": 0,
-            "heading_resets": 0,
-        }
+        self._survey = WallSurvey(self._wall_normal, s.wall_extent_m, s.wall_edge_margin_m)
+        self.counts = dict.fromkeys(COUNTS, 0)
+        gate_m = s.outlier_gate_m if self._levelled_fit else max(s.outlier_gate_m, FREE_FIT_GATE_M)
+        self._beam_gate = BeamGate(m, s.stuck_cycles, gate_m, self.counts)
+        self._fitter = WallFitter(
+            self.mounts, s.sigma_range_m, s.max_incidence_deg, s.outlier_gate_m
+        )
+        self._cycles = LidarCycles(m, s.lidar_stale_s, self.counts)
 
     # --- inputs -----------------------------------------------------------------------
 
     def on_attitude(self, sample: AttitudeSample) -> None:
-        previous = self._attitude
-        if previous is None:  # keep the heading learnt so far (against a yaw of 0)
-            self._heading_offset = wrap_angle(self._heading_offset - sample.yaw_rad)
-        elif _heading_reset(previous, sample):  # the world heading stays where it was
-            jump = wrap_angle(sample.yaw_rad - previous.yaw_rad)
-            self._heading_offset = wrap_angle(self._heading_offset - jump)
+        if self._heading.on_attitude(sample):
             self.counts["heading_resets"] += 1
-        self._attitude = sample
         self._levelled = None
 
     def on_accel(self, sample: AccelSample) -> None:
         """The autopilot's accelerometer (specific force, body FRD) as the vehicle's
         acceleration in world NED (gravity added back), rotated by the latest attitude with
         the heading the estimator believes; ignored before any attitude."""
-        attitude = self._attitude
+        attitude = self.attitude
         if attitude is None:
             return
         self.fusion.on_accel(
             sample.t,
             body_to_ned(
-                sample.specific_force_frd, attitude.roll_rad, attitude.pitch_rad, self._heading()
+                sample.specific_force_frd,
+                attitude.roll_rad,
+                attitude.pitch_rad,
+                self._heading.best(),
             ),
         )
 
@@ -293,7 +279,7 @@ class Estimator:
     @property
     def attitude(self) -> AttitudeSample | None:
         """The latest attitude sample, None before any."""
-        return self._attitude
+        return self._heading.attitude
 
     @property
     def levelled_fit(self) -> bool:
@@ -302,58 +288,24 @@ class Estimator:
 
     def on_uwb_levelled(self, t: float, position_ned, tag_levelled) -> None:
         """on_uwb with the tag offset in the levelled frame of the current attitude (m)."""
-        x, y, z = tag_levelled
-        heading = self._heading()
-        cy, sy = math.cos(heading), math.sin(heading)
-        n, e, d = position_ned
-        origin = (float(n) - (cy * x - sy * y), float(e) - (sy * x + cy * y), float(d) - z)
-        if not self.fusion.on_uwb(t, origin):
+        if not self.fusion.on_uwb(t, body_origin(position_ned, tag_levelled, self._heading.best())):
             self.counts["uwb_gated"] += 1
-        self._uwb_t = t
+        self._sources.uwb_t = t
 
     def on_range(self, t: float, index: int, range_m: float) -> None:
         """on_lidar without the sample object: range_m NaN (or inf, <= 0) when invalid."""
-        if not 0 <= index < self._m:
-            return
-        pending = self._pending
-        if index in pending:
-            self._fit_pending()
-        pending[index] = range_m
-        if t > self._pending_t:
-            self._pending_t = t
-        if max(self._heard) < t - self.settings.lidar_stale_s:  # a (re)start: see _first_t
-            self._first_t = t
-        self._heard[index] = t
-        if len(pending) == self._m:
-            self._fit_pending()
-            return
-        # Before the first stale time every sensor counts as alive; later, a silent one does
-        # not hold the cycle back.
-        since = t - self.settings.lidar_stale_s
-        if self._first_t >= since:
-            return
-        for i, heard in enumerate(self._heard):
-            if heard >= since and i not in pending:
-                return
-        self._fit_pending()
+        for cycle_t, d in self._cycles.add(t, index, range_m):
+            self._fit_samples(cycle_t, d)
 
     def on_cycle(self, t: float, d: list[float], invalid: int, beams, fit_of=None) -> None:
         """A sample of every sensor at t, as on_range would take them one by one in sensor
         order, with what the cycle needs computed in advance: the ranges d (m, NaN for the
         invalid, a list on_cycle may change), how many are invalid, their beams (as _beams
         gives them) and fit_of(d), their fit (as _fit_of gives it; None: fitted here)."""
-        m = self._m
-        # One cycle when every prefix of the samples would wait for the last sensor.
-        since = t - self.settings.lidar_stale_s
-        if max(self._heard) < since:
-            self._first_t = t
-        if self._pending or not (m == 1 or self._first_t >= since or self._heard[-1] >= since):
+        if not self._cycles.take_whole(t, invalid):
             for i, r in enumerate(d):  # not one cycle: the general path
                 self.on_range(t, i, r)
             return
-        self._heard = [t] * m
-        if invalid:
-            self.counts["lidar_invalid"] += invalid
         self._fit_cycle(t, d, beams, fit_of or self._fit_of)
 
     # --- the LIDAR cycle --------------------------------------------------------------
@@ -362,175 +314,63 @@ class Estimator:
         """The mounts in the levelled frame of the latest attitude, once per attitude sample."""
         levelled = self._levelled
         if levelled is None:
-            a = self._attitude
+            a = self.attitude
             roll, pitch = (0.0, 0.0) if a is None else (a.roll_rad, a.pitch_rad)
             levelled = self._levelled = self.mounts.levelled(roll, pitch)
         return levelled
 
-    def _heading(self) -> float:
-        """The best heading (rad): the autopilot's, corrected by the filtered offset."""
-        a = self._attitude
-        return (0.0 if a is None else a.yaw_rad) + self._heading_offset
-
-    def _drop_stuck(self, d: list[float]) -> bool:
-        """Drop the stuck readings from d; whether there were any."""
-        previous, unchanged, limit = self._previous, self._unchanged, self.settings.stuck_cycles
-        moved, same = False, []  # whether a valid reading changed; the valid unchanged ones
-        for i, r in enumerate(d):
-            if r != previous[i]:
-                if r == r:  # valid
-                    previous[i], unchanged[i], moved = r, 0, True
-            else:
-                same.append(i)
-        if moved:
-            for i in same:
-                unchanged[i] += 1
-        dropped = False
-        if max(unchanged) >= limit:
-            for i, count in enumerate(unchanged):
-                if count >= limit:
-                    if d[i] == d[i]:
-                        self.counts["lidar_stuck"] += 1
-                        dropped = True
-                    d[i] = math.nan
-        return dropped
-
-    def _levelled_normal(self) -> tuple[float, float]:
-        """The filtered wall normal in the levelled frame (x, y; a vertical wall has no z)."""
-        n, e = self._wall_normal
-        heading = self._heading()
-        cy, sy = math.cos(heading), math.sin(heading)
-        return cy * n + sy * e, cy * e - sy * n
-
     def _beams(self, d: list[float]) -> list:
         """Each beam's hit point and direction in the levelled frame (x, y, ax, ay)."""
         return wallfit.levelled_beams(self._frame().horizontal, d)
-
-    def _gate(self, d: list[float], beams, normal, predicted) -> list[int]:
-        """Drop every beam farther from its prediction than the gate (widened by the
-        prediction's own 3-sigma uncertainty, large while only the UWB has spoken): a beam
-        through an opening, past the wall's end, on a pillar or in a recess. Returns the
-        dropped ones. predicted: the wall distance (m) and its variance (m^2), or None.
-
-        Beam i's error |d_i - predicted range_i| is |n . p_i - D| / |n . a_i| (levelled)."""
-        if predicted is None:
-            return []
-        distance, variance = predicted
-        fixed = self._gate_m
-        gate = fixed + 3 * math.sqrt(variance)
-        c, s = normal
-        other = self._other
-        errors, on_wall = [math.nan] * self._m, [False] * self._m
-        for i, ((x, y, ax, ay), r) in enumerate(zip(beams, d, strict=True)):
-            if r == r:
-                error = errors[i] = c * x + s * y - distance
-                previous = other[i]
-                if previous == previous and abs(error - previous) <= 2 * fixed:
-                    continue  # no jump: still the other surface (unless the kept beams say)
-                on_wall[i] = abs(error) <= gate * abs(c * ax + s * ay)
-        kept = [e for e, on in zip(errors, on_wall, strict=True) if on]
-        wall = statistics.median(kept) if kept else math.nan
-        gated = []
-        for i, error in enumerate(errors):
-            if error == error:
-                if on_wall[i] or abs(error - wall) <= fixed:
-                    other[i] = math.nan
-                else:
-                    other[i] = error
-                    gated.append(i)
-                    d[i] = math.nan
-        self.counts["lidar_gated"] += len(gated)
-        return gated
 
     def _along(self, t: float) -> tuple[float, float] | None:
         """The body origin along the wall (m, wall frame) and its 3-sigma (m), or None."""
         along = self.fusion.along_wall(t)
         return None if along is None else (along[0], 3.0 * math.sqrt(along[1]))
 
-    def _along_axis(self) -> tuple[float, float]:
-        """(a, b) such that a x + b y is a levelled-frame offset (x, y) from the body origin
-        (m) along the wall (wall frame y, + right facing it), at the current heading."""
-        heading = self._heading()
-        c, s = math.cos(heading), math.sin(heading)
-        n, e = self._wall_normal
-        return n * s - e * c, n * c + e * s
-
     def _off_survey(self, t: float, d: list[float], beams) -> list[int]:
         """Drop the beams whose hit point (UWB + IMU along-wall position, the beam's measured
         footprint) is off the surveyed wall or within 3 sigma of its ends; the dropped ones."""
-        if not self._surveyed:
+        if not self._survey.surveyed:
             return []
         along = self._along(t)
         if along is None:
             return []
-        position, three_sigma = along
-        lo, hi = self.settings.wall_extent_m
-        a, b = self._along_axis()
-        off = []
-        for i, ((x, y, _, _), r) in enumerate(zip(beams, d, strict=True)):
-            if r == r:
-                foot = position + a * x + b * y
-                if not lo + three_sigma <= foot <= hi - three_sigma:
-                    off.append(i)
-                    d[i] = math.nan
+        off = self._survey.off_survey(d, beams, along, self._heading.best())
         self.counts["lidar_off_survey"] += len(off)
         return off
 
     def _footprints(self, distance: float) -> list[float]:
         """Each beam's footprint on a wall at distance (m, the filtered normal), along the wall
         from the body origin (m); NaN for a beam that does not meet it."""
-        c, s = self._levelled_normal()
-        a, b = self._along_axis()
-        feet = []
-        for sx, sy, ax, ay in self._frame().horizontal:
-            facing = c * ax + s * ay
-            r = (distance - c * sx - s * sy) / facing if facing > 0.0 else math.nan
-            feet.append(a * (sx + r * ax) + b * (sy + r * ay) if r > 0.0 else math.nan)
-        return feet
+        normal, heading = self._heading.levelled_normal(), self._heading.best()
+        return self._survey.footprints(distance, normal, self._frame().horizontal, heading)
 
     def _side(self, dropped: list[int], predicted) -> int:
         """+1 / -1 when the dropped beams' footprints lie right / left of the body origin."""
         if predicted is None:
             return 0
-        feet = self._footprints(predicted[0])
-        offset = sum(feet[i] for i in dropped if feet[i] == feet[i])
-        return int(offset > 0.0) - int(offset < 0.0)
+        return self._survey.side(dropped, self._footprints(predicted[0]))
 
     def along_limits(self, t: float) -> tuple[float, float]:
         """The body origin's along-wall range (m) that keeps every beam's footprint on the
         wall at its current distance wall_edge_margin_m + 3 sigma (along) inside the surveyed
         ends; (-inf, inf) without a survey, the wall or the along-wall position."""
         located, along = self.fusion.wall_distance(t), self._along(t)
-        if not self._surveyed or located is None or along is None:
+        if not self._survey.surveyed or located is None or along is None:
             return -math.inf, math.inf
-        feet = [f for f in self._footprints(located[0]) if f == f]
-        if not feet:
-            return -math.inf, math.inf
-        margin = self.settings.wall_edge_margin_m + along[1]
-        lo, hi = self.settings.wall_extent_m
-        return lo - min(feet) + margin, hi - max(feet) - margin
-
-    def _predicted_ranges(self, d: list[float], beams, predicted) -> list[float] | None:
-        """Each valid beam's expected range (m), NaN for the others (see _gate)."""
-        if predicted is None:
-            return None
-        distance = predicted[0]
-        c, s = self._levelled_normal()
-        ranges = []
-        for (x, y, ax, ay), r in zip(beams, d, strict=True):
-            facing = c * ax + s * ay
-            off = (c * x + s * y - distance) / facing if facing else math.inf
-            ranges.append(r - off if r == r else math.nan)
-        return ranges
+        return self._survey.along_limits(self._footprints(located[0]), along[1])
 
     def _fit(self, d: list[float], beams, predicted, fit_of):
         """The believable fit of d (wallfit.LineFit or PlaneFit), None without one; fit_of(d):
         the fit of d (see _fit_cycle)."""
-        fit = fit_of(d)
-        if fit is not None and not self._believable(fit):
-            expected = self._predicted_ranges(d, beams, predicted)
-            fit = wallfit.reject_one(self._fit_of, d, self._believable, expected)
-        return fit
+
+        def expected():
+            if predicted is None:
+                return None
+            return predicted_ranges(d, beams, predicted[0], self._heading.levelled_normal())
+
+        return self._fitter.refit(d, fit_of(d), self._fit_of, expected)
 
     def _fit_of(self, d: list[float]):
         """The chosen fit of one cycle's ranges at the current attitude."""
@@ -538,86 +378,26 @@ class Estimator:
             return wallfit.fit_line(self._frame().horizontal, d)
         return wallfit.fit_free(self.mounts, d)
 
-    def _believable(self, fit) -> bool:
-        if not wallfit.is_consistent(fit, self.settings.sigma_range_m):
-            return False
-        if isinstance(fit, wallfit.LineFit):
-            return fit.facing >= self._min_facing
-        return wallfit.faces_beams(fit, self.mounts.directions, self._max_incidence_rad)
-
-    def _agreeing(self, offsets: list[float]) -> list[bool]:
-        """Beams whose own wall offset (n . p_i, n known) is within the gate of the median:
-        with the normal known, each beam measures D alone, and the median outvotes one bad."""
-        valid = [o == o for o in offsets]
-        if not any(valid):
-            return valid
-        median = statistics.median(o for o in offsets if o == o)
-        gate = self.settings.outlier_gate_m
-        return [o == o and abs(o - median) <= gate for o in offsets]
-
-    def _with_normal(self, d: list[float], beams, fit) -> wallfit.LineFit | None:
-        """The wall offset D with the filtered normal n (levelled): the mean of n . p_i over
-        the fit's beams (or, without a fit, the agreeing ones); sigma as the paper's."""
-        c, s = normal = self._levelled_normal()
-        if fit is not None:  # its beams are valid ones
-            used = fit.used
-            known = wallfit.mean_offset(
-                [c * x + s * y for (x, y, _, _), u in zip(beams, used, strict=True) if u]
-            )
-        else:
-            offsets = [
-                c * x + s * y if r == r else math.nan
-                for (x, y, _, _), r in zip(beams, d, strict=True)
-            ]
-            used = tuple(self._agreeing(offsets))
-            known = wallfit.mean_offset([o for o, u in zip(offsets, used, strict=True) if u])
-        if known is None:
-            return None
-        distance, sigma = known
-        return wallfit.LineFit(normal, distance, sigma, used, math.nan, 1)
-
-    def _update_yaw(self, t: float, fit_yaw: float) -> None:
-        autopilot = 0.0 if self._attitude is None else self._attitude.yaw_rad
-        measured = wrap_angle(self._wall_heading - fit_yaw - autopilot)
-        # A first-order filter, started as a running mean: the first fit replaces the
-        # autopilot's heading, the first n fits weigh 1/n each until the time constant rules.
-        self._yaw_fits += 1
-        dt = t - self._yaw_t if math.isfinite(self._yaw_t) else 0.0
-        alpha = max(dt / (self.settings.yaw_time_constant_s + dt), 1.0 / self._yaw_fits)
-        self._heading_offset = wrap_angle(
-            self._heading_offset + alpha * wrap_angle(measured - self._heading_offset)
-        )
-        self._yaw_t = t
-
-    def _fit_pending(self) -> None:
-        """Fit the samples since the last cycle (a sensor that did not report: NaN)."""
-        d = [math.nan] * self._m
-        for i, r in self._pending.items():
-            if 0.0 < r < math.inf:
-                d[i] = r
-            else:
-                self.counts["lidar_invalid"] += 1
-        t = self._pending_t
-        self._pending.clear()
-        self._pending_t = -math.inf
+    def _fit_samples(self, t: float, d: list[float]) -> None:
+        """Fit a cycle LidarCycles made of the samples (a sensor that did not report: NaN)."""
         self._fit_cycle(t, d, self._beams(d), self._fit_of)
 
     def _fit_cycle(self, t: float, d: list[float], beams, fit_of) -> None:
         """Fit one cycle's ranges d (m, NaN invalid) at t (s), with their beams (_beams) and
         fit_of(d), their fit (_fit_of, or the batch replay's computed in advance): used unless
         a reading is dropped, when the cycle refits with _fit_of."""
-        dropped = self._drop_stuck(d)
+        dropped = self._beam_gate.drop_stuck(d)
         predicted = self.fusion.wall_distance(t)
         off = self._off_survey(t, d, beams)
         # After the LIDARs fell silent with the wall in view and nothing else (no UWB fix) to
         # carry the prediction, the first cycle back fits as at the start; after cycles
         # without a fit (another surface), or with the UWB heard since, the prediction rules.
-        resumed = (
-            self._without_fit == 0
-            and t - self._wall_t > self.settings.lidar_stale_s
-            and self._uwb_t <= self._wall_t
+        resumed = self._track.resumed(t, self._sources.uwb_t)
+        gated = (
+            []
+            if resumed
+            else self._beam_gate.gate(d, beams, self._heading.levelled_normal(), predicted)
         )
-        gated = [] if resumed else self._gate(d, beams, self._levelled_normal(), predicted)
         self._edge_side = 0
         if off or gated:
             if not any(r == r for r in d):  # every beam left the wall: none to fit
@@ -628,98 +408,51 @@ class Estimator:
         fit = self._fit(d, beams, predicted, self._fit_of if dropped else fit_of)
         if fit is not None:
             levelled = isinstance(fit, wallfit.LineFit)
-            self._update_yaw(t, fit.yaw if levelled else self._frame().yaw(fit.normal))
+            yaw = fit.yaw if levelled else self._frame().yaw(fit.normal)
+            self._heading.on_fit(t, yaw)
         if self._levelled_fit:
-            fit = self._with_normal(d, beams, fit)
+            fit = self._fitter.with_normal(d, beams, fit, self._heading.levelled_normal())
         self._publish(t, fit, d)
 
     def _publish(self, t: float, fit, d: list[float], reason: str = "") -> None:
-        attitude = self._attitude
+        """Fuse the cycle's fit (None: the wall lost, for reason) and keep it."""
         if fit is None:
-            if not reason:
-                reason = WALL_INCONSISTENT if any(r == r for r in d) else WALL_NO_RANGES
-            self._wall = (t, None, attitude, reason)
-            self._wall_sigma, self._lidars_used = math.nan, (False,) * self._m
-            self._without_fit += 1
-            self._lost_reason = reason
+            self._track.lose(t, d, self.attitude, reason)
             return
-        self._without_fit = 0
-        used = sum(fit.used)
-        redundancy = used - fit.parameters
-        spread = fit.sigma_m**2 / redundancy if redundancy > 0 else 0.0
-        variance = max(self.settings.sigma_range_m**2, spread) / used
-        self.fusion.on_wall(t, fit.distance_m, variance, fit.sigma_m)
-        self._wall = (t, fit, attitude, "")
-        self._wall_sigma, self._lidars_used = fit.sigma_m, fit.used
-        self._wall_t = t
+        self.fusion.on_wall(t, fit.distance_m, self._fitter.variance(fit), fit.sigma_m)
+        self._track.hold(t, fit, self.attitude)
 
     @property
     def heading_offset_rad(self) -> float:
         """The estimate's heading minus the autopilot's (rad): what the LIDAR wall fit has
         learnt of the autopilot's heading error. A yaw in the estimate's frame minus this is
         the same heading in the autopilot's frame, the one its yaw setpoint is held in."""
-        return self._heading_offset
+        return self._heading.offset_rad
 
     @property
     def wall_estimate(self) -> WallEstimate | None:
         """The wall from the latest LIDAR cycle, built when asked for (a cycle needs none)."""
-        wall = self._wall
-        if isinstance(wall, tuple):
-            t, fit, attitude, reason = wall
-            if fit is None:
-                nan = math.nan
-                used = (False,) * self._m
-                wall = WallEstimate(t, nan, nan, (nan,) * 3, nan, nan, used, False, reason)
-            else:
-                a = attitude
-                frame = self.mounts.levelled(
-                    *((0.0, 0.0) if a is None else (a.roll_rad, a.pitch_rad))
-                )
-                if isinstance(fit, wallfit.LineFit):
-                    normal = frame.to_body((*fit.normal, 0.0))
-                    fit = wallfit.PlaneFit(normal, fit.distance_m, fit.sigma_m, fit.used, 1)
-                tool_gap, _ = wallfit.tool_distances(fit, self.tool_tip, self.tool_axis)
-                yaw = frame.yaw(fit.normal)
-                wall = WallEstimate(
-                    t, fit.distance_m, yaw, fit.normal, fit.sigma_m, tool_gap, fit.used, True
-                )
-            self._wall = wall
-        return wall
+        track = self._track
+        if isinstance(track.latest, tuple):
+            track.latest = wall_estimate_of(
+                *track.latest, self.mounts, self.tool_tip, self.tool_axis
+            )
+        return track.latest
 
     # --- output -----------------------------------------------------------------------
 
     def healthy(self, t: float) -> bool:
         """Every source the chosen fusion relies on has reported within its stale time."""
-        s = self.settings
-        if self._needs_attitude:
-            attitude = self._attitude
-            if attitude is None or not t - attitude.t <= s.attitude_stale_s:
-                return False
-        if self._needs_lidar and not t - self._wall_t <= s.lidar_stale_s:
-            return False
-        return not self._needs_uwb or t - self._uwb_t <= s.uwb_stale_s
+        return self._sources.healthy(t, self.attitude, self._track)
 
     def position_measured(self, t: float) -> bool:
         """The world position's fix is fresh: the UWB's (the LIDARs' without a UWB)."""
-        if self._needs_uwb:
-            return t - self._uwb_t <= self.settings.uwb_stale_s
-        return t - self._wall_t <= self.settings.lidar_stale_s
+        return self._sources.position_measured(t, self._track)
 
     def wall_status(self, t: float) -> tuple[bool, str]:
         """Whether the LIDARs hold the wall at t (s), and if not why (a WALL_* reason): lost
         after wall_lost_cycles cycles in a row without a fit, or no fit for lidar_stale_s."""
-        if self._without_fit >= self.settings.wall_lost_cycles:
-            return False, self._lost_reason
-        if not t - self._wall_t <= self.settings.lidar_stale_s:
-            return False, WALL_STALE
-        return True, ""
-
-    def _heading_now(self) -> tuple[float, float]:
-        """The world heading and the relative yaw (rad), NaN before any attitude or fit."""
-        if self._attitude is None and not math.isfinite(self._yaw_t):
-            return math.nan, math.nan
-        heading = wrap_angle(self._heading())
-        return heading, wrap_angle(self._wall_heading - heading)
+        return self._track.status(t)
 
     def estimate(self, t: float) -> NwpsEstimate:
         """The fused estimate at time t (s); NaN where nothing is known yet."""
@@ -729,21 +462,21 @@ class Estimator:
             position, velocity, covariance, distance = nan3, nan3, (nan3,) * 3, math.nan
         else:
             position, velocity, covariance, distance, _ = fused
-        heading, wall_yaw = self._heading_now()
+        heading, wall_yaw = self._heading.now()
         wall_valid, wall_reason = self.wall_status(t)
         along = self.fusion.along_wall(t)
         return NwpsEstimate(
             t=t,
             wall_distance_m=distance,
             wall_yaw_rad=wall_yaw,
-            sigma_m=self._wall_sigma,
+            sigma_m=self._track.sigma_m,
             position_ned=position,
             velocity_ned=velocity,
             covariance_ned=covariance,
             yaw_rad=heading,
             healthy=fused is not None and self.healthy(t),
             reset_counter=self.fusion.resets,
-            lidars_used=self._lidars_used,
+            lidars_used=self._track.lidars_used,
             source=self.fusion.name,
             wall_valid=wall_valid,
             wall_reason=wall_reason,
@@ -758,7 +491,7 @@ class Estimator:
         without the fields it leaves out (velocity, covariance): a third of the cost."""
         located = self.fusion.position(t)
         position, distance = ((math.nan,) * 3, math.nan) if located is None else located
-        wall_yaw = self._heading_now()[1]
+        wall_yaw = self._heading.now()[1]
         healthy = located is not None and self.healthy(t)
         wall_valid = self.wall_status(t)[0]
-        return (t, distance, wall_yaw, self._wall_sigma, *position, healthy, wall_valid)
+        return (t, distance, wall_yaw, self._track.sigma_m, *position, healthy, wall_valid)
