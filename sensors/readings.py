@@ -87,17 +87,22 @@ class AccelMean:
         self.period_s = 1.0 / rate_hz
         self.span_s = window_s - 0.5 * self.period_s
         self.value: tuple[float, float, float] = (math.nan, math.nan, math.nan)
-        self._sum = [0.0, 0.0, 0.0]
+        self._x = self._y = self._z = 0.0  # the window's sums
         self._n = 0
         self._completed_t = -math.inf
 
     def add(self, t: float, accel: tuple[float, float, float]) -> bool:
         if self._completed_t == -math.inf:  # the first sample opens the first window
             self._completed_t = t - self.period_s
-        self._sum = [a + b for a, b in zip(self._sum, accel, strict=True)]
+        x, y, z = accel
+        self._x += x
+        self._y += y
+        self._z += z
         self._n += 1
         if self._n < self.samples_per_window and t - self._completed_t < self.span_s:
             return False
-        self.value = (self._sum[0] / self._n, self._sum[1] / self._n, self._sum[2] / self._n)
-        self._sum, self._n, self._completed_t = [0.0, 0.0, 0.0], 0, t
+        n = self._n
+        self.value = (self._x / n, self._y / n, self._z / n)
+        self._x = self._y = self._z = 0.0
+        self._n, self._completed_t = 0, t
         return True
