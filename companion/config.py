@@ -78,9 +78,7 @@ def parse_config(data: dict, source: str = "<config>") -> CompanionConfig:
     link = read_link_settings(root.table("link", optional=True))
     for name in RESERVED_SECTIONS:
         root.table(name, optional=True)
-    for key in data:
-        if key not in root._read:
-            problems.append(f"[{key}]: unknown section")
+    problems += [f"[{key}]: unknown section" for key in root.unread()]
     config = CompanionConfig(
         source=source,
         vehicle=vehicle,

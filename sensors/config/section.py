@@ -168,8 +168,11 @@ class Section:
         prefix = f"{self.name}.{key}" if self.name else key
         return [Section(v, f"{prefix}[{i}]", self.problems) for i, v in enumerate(value)]
 
+    def unread(self) -> list[str]:
+        """The keys nobody has read."""
+        return [key for key in self.data if key not in self._read]
+
     def finish(self) -> None:
         """Flag keys nobody read: a typo must not silently fall back to a default."""
-        for key in self.data:
-            if key not in self._read:
-                self.fail(key, "unknown key")
+        for key in self.unread():
+            self.fail(key, "unknown key")
